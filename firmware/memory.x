@@ -1,0 +1,7 @@
+/* QEMU mps2-an386 (Cortex-M4F): 4 MiB SSRAM1 for code at 0, 4 MiB SSRAM2/3 for data.
+   The image is far smaller; the flash and RAM budgets are checked from the size report. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  RAM   : ORIGIN = 0x20000000, LENGTH = 4M
+}

@@ -1,0 +1,66 @@
+//! The `host-sim` command line. Each subcommand lives in its own module with its arguments.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+pub mod bench;
+pub mod common;
+pub mod controller;
+pub mod design;
+pub mod hil;
+pub mod paper;
+pub mod pil;
+pub mod plant_info;
+pub mod run;
+
+/// Flexible inverted pendulum rig: plant simulator, controller design, loop runners.
+#[derive(Parser, Debug)]
+#[command(name = "host-sim", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Plant parameters, modal frequencies and the linearisation about upright.
+    PlantInfo(plant_info::Args),
+    /// Design the controller from the plant parameters (and emit the firmware's coefficients).
+    Design(design::Args),
+    /// Run a scenario in-process (open loop, or closed loop with a controller).
+    Run(run::Args),
+    /// The paper's cases: the main job.
+    Paper(paper::Args),
+    /// Hardware-in-the-loop: the controller in its own process over iceoryx2.
+    Hil(hil::Args),
+    /// The controller node of the HIL rig (started by `hil`, or by hand).
+    Controller(controller::Args),
+    /// Processor-in-the-loop: the Cortex-M4F image under QEMU.
+    Pil(pil::Args),
+    /// Benchmarks, printed as figures.
+    Bench(bench::Args),
+}
+
+/// Parses the command line, runs the command, and turns an error into a message and exit code 1.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::PlantInfo(a) => plant_info::run(a),
+        Command::Design(a) => design::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Paper(a) => paper::run(a),
+        Command::Hil(a) => hil::run(a),
+        Command::Controller(a) => controller::run(a),
+        Command::Pil(a) => pil::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("host-sim: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,15 @@
+//! Host side of the rig: the nonlinear flexible pendulum (the "hardware"), the controller design
+//! tools, the ways of closing the loop (in-process, HIL over iceoryx2, PIL under QEMU), metrics,
+//! reports and the `host-sim` CLI.
+
+pub mod bench;
+pub mod cli;
+pub mod design;
+pub mod hil;
+pub mod params;
+pub mod pil;
+pub mod plant;
+pub mod report;
+pub mod sim;
+
+pub use params::Params;

@@ -1,0 +1,275 @@
+//! Plant parameters: the nominal TOML shipped in the repo, optionally overridden key by key by a
+//! user file. Unknown keys and non-physical values are refused with the key's name.
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The nominal plant, compiled in so the tools work from any directory.
+pub const NOMINAL_TOML: &str = include_str!("../params/nominal.toml");
+
+/// All plant parameters (SI units, named in the keys).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Gravitational acceleration g (m/s^2).
+    pub gravity_m_s2: f64,
+    /// The motor-driven cart.
+    pub cart: Cart,
+    /// The cart motor and the tip thruster.
+    pub actuator: Actuator,
+    /// The flexible beam.
+    pub beam: Beam,
+    /// The tip mass (payload).
+    pub tip: Tip,
+    /// Sensor models.
+    pub sensors: Sensors,
+    /// Travel and actuator limits.
+    pub limits: Limits,
+}
+
+/// The cart.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cart {
+    /// Equivalent cart mass m_c, rotor inertia included (kg).
+    pub mass_kg: f64,
+    /// Viscous friction Beq (N s/m).
+    pub friction_ns_m: f64,
+}
+
+/// Actuators: F1 = a1 u1 - a2 xdot on the cart, F2 = ka u2 along -b2 at the tip.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    /// a1 (N/V).
+    pub a1_n_per_v: f64,
+    /// a2, the back-EMF damping (N s/m).
+    pub a2_ns_m: f64,
+    /// Thruster gain ka (N per unit u2).
+    pub ka: f64,
+}
+
+/// The beam (uniform Euler-Bernoulli, clamped to the pivot hub).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Beam {
+    /// Length L (m).
+    pub length_m: f64,
+    /// Mass per length rhoA (kg/m).
+    pub mass_per_length_kg_m: f64,
+    /// Bending stiffness EI (N m^2).
+    pub ei_nm2: f64,
+    /// Number of assumed modes retained.
+    pub modes: usize,
+    /// Modal damping ratio of each elastic mode.
+    pub damping_ratio: f64,
+    /// Hub rotary inertia Jh about the pivot (kg m^2).
+    pub hub_inertia_kgm2: f64,
+}
+
+/// The tip mass.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tip {
+    /// Tip mass Mt (kg).
+    pub mass_kg: f64,
+    /// Tip rotary inertia Jt about its centre (kg m^2).
+    pub inertia_kgm2: f64,
+}
+
+/// Sensor models.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensors {
+    /// Quantise y1 and y2 at the encoder resolutions.
+    pub quantize: bool,
+    /// Cart encoder resolution (m/count).
+    pub cart_m_per_count: f64,
+    /// Pendulum encoder resolution (rad/count).
+    pub angle_rad_per_count: f64,
+    /// Accelerometer white noise, 1 sigma (m/s^2).
+    pub accel_noise_m_s2: f64,
+    /// Seed of the noise generator.
+    pub seed: u64,
+    /// Add the gravity component -g sin(theta + beta) to y3.
+    pub accel_senses_gravity: bool,
+}
+
+/// Limits of the rig.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Half the track travel (m): |x| beyond it is the end of the track.
+    pub track_half_m: f64,
+    /// Amplifier limit on u1 (V).
+    pub u1_max_v: f64,
+    /// Thruster limit on u2 (N).
+    pub u2_max_n: f64,
+}
+
+impl Params {
+    /// The nominal plant.
+    pub fn nominal() -> Self {
+        Self::from_toml_str("").expect("the shipped nominal.toml is valid")
+    }
+
+    /// The nominal plant with the keys of `path` overriding it.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read parameter file {}", path.display()))?;
+        Self::from_toml_str(&text).with_context(|| format!("in parameter file {}", path.display()))
+    }
+
+    /// The nominal plant, or the nominal plant overridden by `path` when given.
+    pub fn load_or_nominal(path: Option<&Path>) -> Result<Self> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Ok(Self::nominal()),
+        }
+    }
+
+    /// The nominal plant with the keys in `overrides` (TOML text) replacing its own.
+    pub fn from_toml_str(overrides: &str) -> Result<Self> {
+        let mut base: toml::Table = NOMINAL_TOML.parse().context("nominal.toml")?;
+        let user: toml::Table = overrides.parse().context("not valid TOML")?;
+        merge(&mut base, user, "")?;
+        let params: Params = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?;
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// The parameters as TOML text (same structure as the file).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("plain data serialises")
+    }
+
+    /// Refuses non-physical values, naming the key.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("gravity_m_s2", self.gravity_m_s2),
+            ("cart.mass_kg", self.cart.mass_kg),
+            ("actuator.a1_n_per_v", self.actuator.a1_n_per_v),
+            ("actuator.ka", self.actuator.ka),
+            ("beam.length_m", self.beam.length_m),
+            ("beam.mass_per_length_kg_m", self.beam.mass_per_length_kg_m),
+            ("beam.ei_nm2", self.beam.ei_nm2),
+            ("sensors.cart_m_per_count", self.sensors.cart_m_per_count),
+            (
+                "sensors.angle_rad_per_count",
+                self.sensors.angle_rad_per_count,
+            ),
+            ("limits.track_half_m", self.limits.track_half_m),
+            ("limits.u1_max_v", self.limits.u1_max_v),
+            ("limits.u2_max_n", self.limits.u2_max_n),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("{key} = {v} is not physical: it must be finite and > 0");
+            }
+        }
+        let non_negative = [
+            ("cart.friction_ns_m", self.cart.friction_ns_m),
+            ("actuator.a2_ns_m", self.actuator.a2_ns_m),
+            ("beam.damping_ratio", self.beam.damping_ratio),
+            ("beam.hub_inertia_kgm2", self.beam.hub_inertia_kgm2),
+            ("tip.mass_kg", self.tip.mass_kg),
+            ("tip.inertia_kgm2", self.tip.inertia_kgm2),
+            ("sensors.accel_noise_m_s2", self.sensors.accel_noise_m_s2),
+        ];
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("{key} = {v} is not physical: it must be finite and >= 0");
+            }
+        }
+        if self.beam.damping_ratio >= 1.0 {
+            bail!(
+                "beam.damping_ratio = {} must be below 1",
+                self.beam.damping_ratio
+            );
+        }
+        if !(1..=8).contains(&self.beam.modes) {
+            bail!("beam.modes = {} must be between 1 and 8", self.beam.modes);
+        }
+        Ok(())
+    }
+}
+
+/// Recursively lays `user` over `base`, refusing keys the nominal file does not have.
+fn merge(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<()> {
+    for (key, value) in user {
+        let name = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(u)) => merge(b, u, &name)?,
+            (Some(toml::Value::Table(_)), _) => bail!("{name} must be a table"),
+            (Some(slot), v) => {
+                if std::mem::discriminant(slot) != std::mem::discriminant(&v)
+                    && !matches!(
+                        (&*slot, &v),
+                        (toml::Value::Float(_), toml::Value::Integer(_))
+                    )
+                {
+                    bail!("{name} has the wrong type: expected {}", slot.type_str());
+                }
+                *slot = match (&*slot, v) {
+                    (toml::Value::Float(_), toml::Value::Integer(i)) => {
+                        toml::Value::Float(i as f64)
+                    }
+                    (_, v) => v,
+                };
+            }
+            (None, _) => bail!("unknown key {name}"),
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nominal_loads() {
+        let p = Params::nominal();
+        assert_eq!(p.beam.modes, 3);
+        assert_eq!(p.actuator.a1_n_per_v, 1.72);
+    }
+
+    #[test]
+    fn override_replaces_one_key() {
+        let p = Params::from_toml_str("[beam]\nei_nm2 = 3\n").unwrap();
+        assert_eq!(p.beam.ei_nm2, 3.0);
+        assert_eq!(p.beam.length_m, 0.6);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = Params::from_toml_str("[beam]\nstiffness = 3\n").unwrap_err();
+        assert!(format!("{e:#}").contains("beam.stiffness"), "{e:#}");
+    }
+
+    #[test]
+    fn non_physical_values_are_named() {
+        for (text, key) in [
+            ("[cart]\nmass_kg = -1.0\n", "cart.mass_kg"),
+            ("[beam]\nlength_m = 0.0\n", "beam.length_m"),
+            ("[beam]\nei_nm2 = nan\n", "beam.ei_nm2"),
+            ("gravity_m_s2 = inf\n", "gravity_m_s2"),
+        ] {
+            let e = Params::from_toml_str(text).unwrap_err();
+            assert!(format!("{e:#}").contains(key), "{text}: {e:#}");
+        }
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let e = Params::from_toml_str("[beam]\nmodes = \"three\"\n").unwrap_err();
+        assert!(format!("{e:#}").contains("beam.modes"), "{e:#}");
+    }
+}

@@ -1,0 +1,1 @@
+//! (pil: to be written.)

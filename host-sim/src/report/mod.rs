@@ -1,0 +1,3 @@
+//! Run records, CSV and JSON output, plots.
+
+pub mod csv;
