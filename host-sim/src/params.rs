@@ -108,7 +108,36 @@ pub struct Limits {
     pub u2_max_n: f64,
 }
 
+/// The beam and tip taken as one rigid body about the pivot (beam elasticity neglected): the
+/// constants of the rigid cart-pendulum that both the rigid plant and the controller design use.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RigidBody {
+    /// Pendulum mass m_t = rhoA L + Mt (kg).
+    pub mass_kg: f64,
+    /// First moment about the pivot S0 = rhoA L^2/2 + Mt L (kg m).
+    pub first_moment_kgm: f64,
+    /// Inertia about the pivot I0 = rhoA L^3/3 + Mt L^2 + Jt + Jh (kg m^2).
+    pub inertia_kgm2: f64,
+}
+
 impl Params {
+    /// The rigid-body constants of beam plus tip about the pivot.
+    pub fn rigid_body(&self) -> RigidBody {
+        let (ra, l, mt) = (
+            self.beam.mass_per_length_kg_m,
+            self.beam.length_m,
+            self.tip.mass_kg,
+        );
+        RigidBody {
+            mass_kg: ra * l + mt,
+            first_moment_kgm: ra * l * l / 2.0 + mt * l,
+            inertia_kgm2: ra * l.powi(3) / 3.0
+                + mt * l * l
+                + self.tip.inertia_kgm2
+                + self.beam.hub_inertia_kgm2,
+        }
+    }
+
     /// The nominal plant.
     pub fn nominal() -> Self {
         Self::from_toml_str("").expect("the shipped nominal.toml is valid")

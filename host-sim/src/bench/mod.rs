@@ -3,6 +3,13 @@
 
 use std::time::Instant;
 
+pub mod controller;
+pub mod link;
+pub mod plant;
+
+/// One benchmark part: adds its figures (`quick`: fewer iterations) to the JSON object.
+pub type Part = fn(bool, &mut serde_json::Map<String, serde_json::Value>) -> anyhow::Result<()>;
+
 /// Percentiles of a set of timings (ns).
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct Percentiles {

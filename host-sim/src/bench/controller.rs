@@ -1,0 +1,9 @@
+//! Benchmark figures of the controller (to be written).
+
+/// Adds this part's figures to `out`.
+pub fn collect(
+    _quick: bool,
+    _out: &mut serde_json::Map<String, serde_json::Value>,
+) -> anyhow::Result<()> {
+    Ok(())
+}
