@@ -1,3 +1,5 @@
 //! Run records, CSV and JSON output, plots.
 
 pub mod csv;
+pub mod paper;
+pub mod plots;

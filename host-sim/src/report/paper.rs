@@ -1,0 +1,424 @@
+//! The paper study's report: the metrics table, summary.json, and Figs. 3 and 4.
+
+use super::plots::{self, Panel, Series};
+use crate::params::Params;
+use crate::plant::PlantKind;
+use crate::sim::closed_loop::RunResult;
+use crate::sim::linear_loop;
+use crate::sim::paper::{cut_pct, Case, Variant};
+use fip_shared::ControllerMode;
+use serde_json::{json, Map, Value};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The modes run on every sweep variant.
+pub const SWEEP_MODES: [ControllerMode; 3] = [
+    ControllerMode::Decentralized,
+    ControllerMode::Coordinated,
+    ControllerMode::Integral,
+];
+
+/// Damping ratios at which the LQG-only loop's linear stability is evaluated.
+const DAMPING_GRID: [f64; 8] = [0.0, 0.0005, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02];
+
+/// Everything the study found, ready to print and write.
+pub struct Study {
+    summary: Map<String, Value>,
+    table: String,
+}
+
+fn find<'a>(results: &'a [(Case, RunResult)], name: &str) -> Option<&'a RunResult> {
+    results.iter().find(|(c, _)| c.name == name).map(|(_, r)| r)
+}
+
+/// Cuts of `new` against `base` for x, theta and y3 (percent; y3 as a change).
+fn comparison(base: &RunResult, new: &RunResult) -> Value {
+    let (b, n) = (&base.report, &new.report);
+    json!({
+        "x_err_cut_pct": cut_pct(b.rms_x_err_m, n.rms_x_err_m),
+        "theta_err_cut_pct": cut_pct(b.rms_theta_err_rad, n.rms_theta_err_rad),
+        "y3_change_pct": -cut_pct(b.rms_y3_m_s2, n.rms_y3_m_s2),
+    })
+}
+
+impl Study {
+    /// Computes the linear figures, the comparisons and the sensitivity studies.
+    pub fn build(
+        params: &Params,
+        results: &[(Case, RunResult)],
+        sweep: &[(Variant, Vec<(Case, RunResult)>)],
+        sensitivity: bool,
+    ) -> anyhow::Result<Self> {
+        let mut summary = Map::new();
+        let mut table = String::new();
+        writeln!(
+            table,
+            "| case | diverged | rms x err (m) | rms theta err (rad) | rms y3 (m/s^2) | max abs u1 (V) | max abs u2 (N) | linear max Re (1/s) |"
+        )?;
+        writeln!(table, "|---|---|---|---|---|---|---|---|")?;
+        for (case, r) in results {
+            let scn = &case.scenario;
+            let mut extra = Map::new();
+            let mut lin = String::from("-");
+            if case.linear {
+                let re = linear_loop::max_real_part(&scn.params, scn.plant, scn.mode)?;
+                extra.insert("linear_max_real_1_s".into(), json!(re));
+                lin = format!("{re:+.3}");
+            }
+            summary.insert(case.name.clone(), r.summary_json(scn, &extra));
+            let rep = &r.report;
+            let div = match (rep.diverged_at_s, rep.divergence) {
+                (Some(t), Some(d)) => format!("yes, {d:?} at {t:.2} s"),
+                _ => "no".into(),
+            };
+            writeln!(
+                table,
+                "| {} | {div} | {:.4} | {:.4} | {:.3} | {:.1} | {:.2} | {lin} |",
+                case.name,
+                rep.rms_x_err_m,
+                rep.rms_theta_err_rad,
+                rep.rms_y3_m_s2,
+                rep.max_abs_u1_v,
+                rep.max_abs_u2_n
+            )?;
+        }
+
+        let mut cmp = Map::new();
+        for (base, new) in [
+            ("decentralized", "coordinated"),
+            ("decentralized", "integral"),
+            ("integral", "coordinated"),
+            ("decentralized-10v", "coordinated-10v"),
+            ("decentralized-10v", "integral-10v"),
+        ] {
+            if let (Some(b), Some(n)) = (find(results, base), find(results, new)) {
+                cmp.insert(format!("{new}_vs_{base}"), comparison(b, n));
+            }
+        }
+        summary.insert("comparisons".into(), Value::Object(cmp.clone()));
+        writeln!(
+            table,
+            "\n| comparison | x err cut (%) | theta err cut (%) | y3 change (%) |"
+        )?;
+        writeln!(table, "|---|---|---|---|")?;
+        for (name, v) in &cmp {
+            writeln!(
+                table,
+                "| {name} | {:.1} | {:.1} | {:+.1} |",
+                v["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                v["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                v["y3_change_pct"].as_f64().unwrap_or(f64::NAN)
+            )?;
+        }
+
+        if !sweep.is_empty() {
+            let mut rows = Vec::new();
+            writeln!(
+                table,
+                "\n| variant | decentralized diverged | coordinated diverged | x err cut (%) | theta err cut (%) | y3 change (%) | integral: x cut (%) | integral: theta cut (%) |"
+            )?;
+            writeln!(table, "|---|---|---|---|---|---|---|---|")?;
+            for (v, runs) in sweep {
+                let get = |m: ControllerMode| {
+                    runs.iter()
+                        .find(|(c, _)| c.scenario.mode == m)
+                        .map(|(_, r)| r)
+                };
+                let (Some(d), Some(c), Some(i)) = (
+                    get(ControllerMode::Decentralized),
+                    get(ControllerMode::Coordinated),
+                    get(ControllerMode::Integral),
+                ) else {
+                    continue;
+                };
+                let cc = comparison(d, c);
+                let ci = comparison(d, i);
+                writeln!(
+                    table,
+                    "| {} | {} | {} | {:.1} | {:.1} | {:+.1} | {:.1} | {:.1} |",
+                    v.name,
+                    d.report.diverged,
+                    c.report.diverged,
+                    cc["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                    cc["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                    cc["y3_change_pct"].as_f64().unwrap_or(f64::NAN),
+                    ci["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                    ci["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                )?;
+                let runs_json: Map<String, Value> = runs
+                    .iter()
+                    .map(|(case, r)| {
+                        (
+                            case.scenario.mode.name().to_string(),
+                            r.summary_json(&case.scenario, &Map::new()),
+                        )
+                    })
+                    .collect();
+                rows.push(json!({
+                    "variant": v.name,
+                    "theta0_deg": v.theta0_deg,
+                    "ei_nm2": v.params.beam.ei_nm2,
+                    "tip_mass_kg": v.params.tip.mass_kg,
+                    "runs": runs_json,
+                    "coordinated_vs_decentralized": cc,
+                    "integral_vs_decentralized": ci,
+                }));
+            }
+            summary.insert("sweep".into(), Value::Array(rows));
+        }
+
+        if sensitivity {
+            let mut damping = Vec::new();
+            writeln!(
+                table,
+                "\n| modal damping ratio | LQG-only linear max Re (1/s) |"
+            )?;
+            writeln!(table, "|---|---|")?;
+            for zeta in DAMPING_GRID {
+                let mut p = params.clone();
+                p.beam.damping_ratio = zeta;
+                let re = linear_loop::max_real_part(&p, PlantKind::Flexible, ControllerMode::Lqg)?;
+                writeln!(table, "| {zeta} | {re:+.3} |")?;
+                damping.push(json!({"damping_ratio": zeta, "lqg_only_linear_max_real_1_s": re}));
+            }
+            let largest_unstable = largest_unstable_damping(params)?;
+            writeln!(table, "\nlargest modal damping ratio with the LQG-only loop unstable: {largest_unstable:?}")?;
+            summary.insert(
+                "damping_sensitivity".into(),
+                json!({"grid": damping, "largest_unstable_damping_ratio": largest_unstable}),
+            );
+        }
+        Ok(Self { summary, table })
+    }
+
+    /// The metrics tables (Markdown).
+    pub fn table(&self) -> &str {
+        &self.table
+    }
+
+    /// Writes each run's directory, summary.json and the figures under `dir`.
+    pub fn write(&self, dir: &Path, results: &[(Case, RunResult)]) -> anyhow::Result<()> {
+        for (case, r) in results {
+            r.write(&dir.join(&case.name), &case.scenario, &Map::new())?;
+        }
+        std::fs::write(
+            dir.join("summary.json"),
+            serde_json::to_string_pretty(&Value::Object(self.summary.clone()))? + "\n",
+        )?;
+        std::fs::write(dir.join("table.md"), &self.table)?;
+        draw_figures(dir, results)
+    }
+}
+
+/// Bisection for the largest modal damping ratio at which the LQG-only loop is still linearly
+/// unstable, in [0, 0.05]; None when it is stable even undamped, 0.05 when still unstable there.
+fn largest_unstable_damping(params: &Params) -> anyhow::Result<Option<f64>> {
+    let unstable = |zeta: f64| -> anyhow::Result<bool> {
+        let mut p = params.clone();
+        p.beam.damping_ratio = zeta;
+        Ok(linear_loop::max_real_part(&p, PlantKind::Flexible, ControllerMode::Lqg)? > 0.0)
+    };
+    if !unstable(0.0)? {
+        return Ok(None);
+    }
+    let (mut lo, mut hi) = (0.0, 0.05);
+    if unstable(hi)? {
+        return Ok(Some(hi));
+    }
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if unstable(mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(Some(lo))
+}
+
+fn column(r: &RunResult, f: impl Fn(&crate::report::csv::Row) -> f64) -> Vec<(f64, f64)> {
+    r.rows.iter().map(|row| (row.t_s, f(row))).collect()
+}
+
+fn ctrl(
+    r: &RunResult,
+    f: impl Fn(&crate::report::csv::ControllerColumns) -> f64,
+) -> Vec<(f64, f64)> {
+    r.rows
+        .iter()
+        .filter_map(|row| row.ctrl.as_ref().map(|c| (row.t_s, f(c))))
+        .collect()
+}
+
+fn series(label: &str, color: plotters::style::RGBColor, points: Vec<(f64, f64)>) -> Series {
+    Series {
+        label: label.into(),
+        color,
+        points,
+    }
+}
+
+fn draw_figures(dir: &Path, results: &[(Case, RunResult)]) -> anyhow::Result<()> {
+    let t_max = |r: &RunResult| r.rows.last().map_or(1.0, |row| row.t_s).max(0.1);
+    if let (Some(lqg), Some(rigid)) = (find(results, "lqg-only"), find(results, "lqg-rigid-plant"))
+    {
+        let t = t_max(rigid).max(t_max(lqg));
+        plots::time_panels(
+            &dir.join("fig3.png"),
+            "Fig. 3: reference model vs the rigid-model LQG on the flexible plant",
+            t,
+            &[
+                Panel {
+                    y_label: "cart x (m)".into(),
+                    series: vec![
+                        series(
+                            "reference model",
+                            plots::REFERENCE,
+                            ctrl(rigid, |c| c.x_ref_m),
+                        ),
+                        series("LQG, rigid plant", plots::SECOND, column(rigid, |r| r.x_m)),
+                        series("LQG, flexible plant", plots::FIRST, column(lqg, |r| r.x_m)),
+                    ],
+                },
+                Panel {
+                    y_label: "theta (deg)".into(),
+                    series: vec![
+                        series(
+                            "reference model",
+                            plots::REFERENCE,
+                            ctrl(rigid, |c| c.theta_ref_rad.to_degrees()),
+                        ),
+                        series(
+                            "LQG, rigid plant",
+                            plots::SECOND,
+                            column(rigid, |r| r.theta_rad.to_degrees()),
+                        ),
+                        series(
+                            "LQG, flexible plant",
+                            plots::FIRST,
+                            column(lqg, |r| r.theta_rad.to_degrees()),
+                        ),
+                    ],
+                },
+                Panel {
+                    y_label: "tip acceleration y3 (m/s^2)".into(),
+                    series: vec![series(
+                        "LQG, flexible plant",
+                        plots::FIRST,
+                        column(lqg, |r| r.y3_m_s2),
+                    )],
+                },
+            ],
+        )?;
+    }
+    if let (Some(dec), Some(coord)) = (find(results, "decentralized"), find(results, "coordinated"))
+    {
+        let t = t_max(dec).max(t_max(coord));
+        let mut panels = vec![
+            Panel {
+                y_label: "cart x (m)".into(),
+                series: vec![
+                    series(
+                        "reference model",
+                        plots::REFERENCE,
+                        ctrl(coord, |c| c.x_ref_m),
+                    ),
+                    series(
+                        "without NN (decentralized)",
+                        plots::FIRST,
+                        column(dec, |r| r.x_m),
+                    ),
+                    series(
+                        "with NN (coordinated)",
+                        plots::SECOND,
+                        column(coord, |r| r.x_m),
+                    ),
+                ],
+            },
+            Panel {
+                y_label: "theta (deg)".into(),
+                series: vec![
+                    series(
+                        "reference model",
+                        plots::REFERENCE,
+                        ctrl(coord, |c| c.theta_ref_rad.to_degrees()),
+                    ),
+                    series(
+                        "without NN (decentralized)",
+                        plots::FIRST,
+                        column(dec, |r| r.theta_rad.to_degrees()),
+                    ),
+                    series(
+                        "with NN (coordinated)",
+                        plots::SECOND,
+                        column(coord, |r| r.theta_rad.to_degrees()),
+                    ),
+                ],
+            },
+            Panel {
+                y_label: "tip acceleration y3 (m/s^2)".into(),
+                series: vec![
+                    series(
+                        "without NN (decentralized)",
+                        plots::FIRST,
+                        column(dec, |r| r.y3_m_s2),
+                    ),
+                    series(
+                        "with NN (coordinated)",
+                        plots::SECOND,
+                        column(coord, |r| r.y3_m_s2),
+                    ),
+                ],
+            },
+        ];
+        if let Some(int) = find(results, "integral") {
+            panels[0].series.push(series(
+                "integral baseline",
+                plots::THIRD,
+                column(int, |r| r.x_m),
+            ));
+            panels[1].series.push(series(
+                "integral baseline",
+                plots::THIRD,
+                column(int, |r| r.theta_rad.to_degrees()),
+            ));
+        }
+        plots::time_panels(
+            &dir.join("fig4.png"),
+            "Fig. 4: with and without the network",
+            t,
+            &panels,
+        )?;
+        plots::time_panels(
+            &dir.join("weights.png"),
+            "Network weight norms (coordinated run)",
+            t_max(coord),
+            &[
+                Panel {
+                    y_label: "||M-hat||_F".into(),
+                    series: vec![series(
+                        "output weights M-hat",
+                        plots::SECOND,
+                        ctrl(coord, |c| c.norm_m),
+                    )],
+                },
+                Panel {
+                    y_label: "||N-hat||_F".into(),
+                    series: vec![series(
+                        "hidden-layer weights N-hat",
+                        plots::FIRST,
+                        ctrl(coord, |c| c.norm_n),
+                    )],
+                },
+                Panel {
+                    y_label: "u_ad".into(),
+                    series: vec![
+                        series("u_ad1 (V)", plots::SECOND, ctrl(coord, |c| c.u_ad1)),
+                        series("u_ad2 (N)", plots::FIRST, ctrl(coord, |c| c.u_ad2)),
+                    ],
+                },
+            ],
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,109 @@
+//! The paper's claims (Figs. 3 and 4), checked on the real closed loop: the nonlinear flexible
+//! plant, the designed controller, the network. A regression in any of them fails here.
+
+use fip_host_sim::params::Params;
+use fip_host_sim::plant::PlantKind;
+use fip_host_sim::sim::closed_loop::{self, RunResult, Scenario};
+use fip_host_sim::sim::linear_loop::max_real_part;
+use fip_host_sim::sim::paper::cut_pct;
+use fip_shared::ControllerMode;
+
+fn scenario(mode: ControllerMode, plant: PlantKind, params: &Params, theta0_deg: f64) -> Scenario {
+    Scenario {
+        mode,
+        plant,
+        params: params.clone(),
+        theta0_rad: theta0_deg.to_radians(),
+        duration_s: 10.0,
+        stop_on_divergence: true,
+    }
+}
+
+fn run(mode: ControllerMode, plant: PlantKind, params: &Params, theta0_deg: f64) -> RunResult {
+    let scn = scenario(mode, plant, params, theta0_deg);
+    let mut link = scn.in_process_link();
+    let r = closed_loop::run(&scn, &mut link).expect("run");
+    assert!(r.link_error.is_none());
+    r
+}
+
+#[test]
+fn fig3_rigid_model_lqg_is_stable_on_the_rigid_plant_and_unstable_on_the_flexible_one() {
+    let p = Params::nominal();
+    let rigid_re = max_real_part(&p, PlantKind::Rigid, ControllerMode::Lqg).unwrap();
+    let flex_re = max_real_part(&p, PlantKind::Flexible, ControllerMode::Lqg).unwrap();
+    assert!(
+        rigid_re < 0.0,
+        "LQG on the rigid plant: largest real part {rigid_re} 1/s"
+    );
+    assert!(
+        flex_re > 0.0,
+        "LQG on the flexible plant: largest real part {flex_re} 1/s"
+    );
+
+    let rigid = run(ControllerMode::Lqg, PlantKind::Rigid, &p, 10.0);
+    assert!(!rigid.report.diverged, "rigid plant: {}", rigid.one_line());
+    let flex = run(ControllerMode::Lqg, PlantKind::Flexible, &p, 10.0);
+    assert!(flex.report.diverged, "flexible plant: {}", flex.one_line());
+}
+
+#[test]
+fn fig4_the_network_cuts_the_rigid_body_errors_at_the_same_acceleration_level() {
+    let p = Params::nominal();
+    let re = max_real_part(&p, PlantKind::Flexible, ControllerMode::Decentralized).unwrap();
+    assert!(
+        re < 0.0,
+        "decentralized linear loop: largest real part {re} 1/s"
+    );
+    let dec = run(ControllerMode::Decentralized, PlantKind::Flexible, &p, 10.0);
+    let coord = run(ControllerMode::Coordinated, PlantKind::Flexible, &p, 10.0);
+    assert!(!dec.report.diverged, "decentralized: {}", dec.one_line());
+    assert!(!coord.report.diverged, "coordinated: {}", coord.one_line());
+    let x_cut = cut_pct(dec.report.rms_x_err_m, coord.report.rms_x_err_m);
+    let th_cut = cut_pct(dec.report.rms_theta_err_rad, coord.report.rms_theta_err_rad);
+    let y3_change = (coord.report.rms_y3_m_s2 / dec.report.rms_y3_m_s2 - 1.0) * 100.0;
+    assert!(x_cut >= 30.0, "x error cut {x_cut:.1} %");
+    assert!(th_cut >= 30.0, "theta error cut {th_cut:.1} %");
+    assert!(
+        y3_change.abs() <= 25.0,
+        "y3 rms changed by {y3_change:.1} %"
+    );
+}
+
+#[test]
+fn away_from_nominal_the_network_never_diverges_and_keeps_cutting_the_cart_error() {
+    let nominal = Params::nominal();
+    let mut cases: Vec<(String, Params, f64)> = [5.0, 15.0]
+        .into_iter()
+        .map(|d| (format!("{d} deg"), nominal.clone(), d))
+        .collect();
+    for f in [0.7, 1.3] {
+        let mut p = nominal.clone();
+        p.beam.ei_nm2 *= f;
+        cases.push((format!("EI x{f}"), p, 10.0));
+        let mut p = nominal.clone();
+        p.tip.mass_kg *= f;
+        cases.push((format!("tip mass x{f}"), p, 10.0));
+    }
+    for (name, p, theta0) in cases {
+        let dec = run(
+            ControllerMode::Decentralized,
+            PlantKind::Flexible,
+            &p,
+            theta0,
+        );
+        let coord = run(ControllerMode::Coordinated, PlantKind::Flexible, &p, theta0);
+        assert!(
+            !coord.report.diverged,
+            "{name}: coordinated {}",
+            coord.one_line()
+        );
+        assert!(
+            coord.report.rms_x_err_m <= dec.report.rms_x_err_m
+                && coord.report.rms_theta_err_rad <= dec.report.rms_theta_err_rad,
+            "{name}: coordinated worse than decentralized"
+        );
+        let x_cut = cut_pct(dec.report.rms_x_err_m, coord.report.rms_x_err_m);
+        assert!(x_cut >= 20.0, "{name}: x error cut {x_cut:.1} %");
+    }
+}
