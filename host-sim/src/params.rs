@@ -26,6 +26,17 @@ pub struct Params {
     pub sensors: Sensors,
     /// Travel and actuator limits.
     pub limits: Limits,
+    /// Integration of the plant.
+    pub integrator: Integrator,
+}
+
+/// The plant's fixed-step integrator (RK4, see `plant::integrator`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Integrator {
+    /// RK4 sub-steps per 2 ms control period; 0 = chosen from the fastest linearised pole
+    /// (`plant::integrator::auto_substeps`).
+    pub substeps_per_period: usize,
 }
 
 /// The cart.
@@ -217,6 +228,12 @@ impl Params {
             bail!(
                 "beam.damping_ratio = {} must be below 1",
                 self.beam.damping_ratio
+            );
+        }
+        if self.integrator.substeps_per_period > 100_000 {
+            bail!(
+                "integrator.substeps_per_period = {} must be at most 100000 (0 = automatic)",
+                self.integrator.substeps_per_period
             );
         }
         if !(1..=8).contains(&self.beam.modes) {

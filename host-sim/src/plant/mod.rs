@@ -1,1 +1,275 @@
-//! (plant: to be written.)
+//! The plant: the nonlinear flexible inverted pendulum on a cart (the rig's "hardware").
+//!
+//! - [`modes`]: clamped-free mode shapes with a tip mass and their integrals;
+//! - [`model`]: the equations of motion, energy, momentum and tip kinematics (MODEL.md);
+//! - [`integrator`]: fixed-step RK4, sub-steps inside the 2 ms period, ZOH inputs;
+//! - [`sensors`]: encoder quantisation and the seeded accelerometer noise;
+//! - [`linear`]: the linearisation about upright and the modal frequencies.
+//!
+//! [`Plant`] puts them together behind the per-period interface the loop runners use:
+//! `sample(k)`, `apply(u1, u2)`, `advance()`.
+
+pub mod integrator;
+pub mod linear;
+pub mod model;
+pub mod modes;
+pub mod sensors;
+
+use crate::params::{Limits, Params};
+use anyhow::Result;
+use fip_shared::{SensorSample, SAMPLE_PERIOD_S, SAMPLE_PERIOD_US};
+use integrator::{Rk4, StateVec, System, MAX_STATE};
+pub use linear::LinearModel;
+use model::MAX_DOF;
+pub use model::{Input, Model};
+use sensors::Sensors;
+
+/// Which plant model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlantKind {
+    /// The flexible beam with `beam.modes` elastic modes.
+    Flexible,
+    /// The rigid cart-pendulum with `Params::rigid_body()` constants and no elastic modes.
+    Rigid,
+}
+
+impl From<crate::cli::common::PlantArg> for PlantKind {
+    fn from(p: crate::cli::common::PlantArg) -> Self {
+        match p {
+            crate::cli::common::PlantArg::Flexible => PlantKind::Flexible,
+            crate::cli::common::PlantArg::Rigid => PlantKind::Rigid,
+        }
+    }
+}
+
+impl Model {
+    /// The model of `kind` for `params`.
+    pub fn of_kind(params: &Params, kind: PlantKind) -> Result<Model> {
+        match kind {
+            PlantKind::Flexible => Model::flexible(params),
+            PlantKind::Rigid => Ok(Model::rigid(params)),
+        }
+    }
+}
+
+/// The model as a first-order system: state [pos(0..dof), vel(0..dof)].
+impl System for Model {
+    type Input = Input;
+
+    fn dim(&self) -> usize {
+        2 * self.dof()
+    }
+
+    fn derivative(&self, x: &StateVec, u: &Input, dx: &mut StateVec) {
+        let dof = self.dof();
+        let (pos, vel) = x[..2 * dof].split_at(dof);
+        let (dpos, dvel) = dx[..2 * dof].split_at_mut(dof);
+        dpos.copy_from_slice(vel);
+        self.accelerations(pos, vel, *u, dvel);
+    }
+}
+
+/// What the plant is doing now (true values, SI units).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Observation {
+    /// Time (s).
+    pub t_s: f64,
+    /// Cart position (m).
+    pub x_m: f64,
+    /// Root angle (rad).
+    pub theta_rad: f64,
+    /// Cart velocity (m/s).
+    pub xdot_m_s: f64,
+    /// Root angular rate (rad/s).
+    pub thetadot_rad_s: f64,
+    /// Tip deflection w(L) (m).
+    pub tip_w_m: f64,
+    /// Noise-free y3 with the held input: the tip acceleration along b2 (m/s^2), with gravity
+    /// when the accelerometer is set to sense it.
+    pub y3_true_m_s2: f64,
+    /// Total mechanical energy (J).
+    pub energy_j: f64,
+    /// Horizontal momentum (kg m/s).
+    pub momentum_x_kg_m_s: f64,
+    /// Held u1 after saturation (V).
+    pub u1_v: f64,
+    /// Held u2 after saturation (N).
+    pub u2_n: f64,
+    /// |x| is at or past the end of the track (`limits.track_half_m`); the model has no end stop.
+    pub at_track_end: bool,
+}
+
+/// The simulated rig: model, integrator, sensors, held input and time.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    kind: PlantKind,
+    model: Model,
+    rk: Rk4,
+    x: StateVec,
+    period_index: u64,
+    held: Input,
+    sensors: Sensors,
+    seed: u64,
+    substeps: usize,
+    limits: Limits,
+}
+
+impl Plant {
+    /// A plant of `kind` at rest upright, t = 0. The RK4 sub-step count is
+    /// `integrator.substeps_per_period`, or chosen from the fastest linearised pole when 0.
+    pub fn new(params: &Params, kind: PlantKind) -> Result<Plant> {
+        params.validate()?;
+        let model = Model::of_kind(params, kind)?;
+        let substeps = match params.integrator.substeps_per_period {
+            0 => integrator::auto_substeps(
+                linear::linearize(&model)?.fastest_pole_rad_s(),
+                SAMPLE_PERIOD_S,
+            ),
+            n => n,
+        };
+        let seed = params.sensors.seed;
+        Ok(Plant {
+            kind,
+            model,
+            rk: Rk4::default(),
+            x: [0.0; MAX_STATE],
+            period_index: 0,
+            held: Input::default(),
+            sensors: Sensors::new(&params.sensors, seed),
+            seed,
+            substeps,
+            limits: params.limits.clone(),
+        })
+    }
+
+    /// The linearisation about upright of the plant of `kind` (A, B, C, D continuous).
+    pub fn linearize(params: &Params, kind: PlantKind) -> Result<LinearModel> {
+        linear::linearize(&Model::of_kind(params, kind)?)
+    }
+
+    /// Tilted start: theta = `theta0_rad`, everything else zero, no input, t = 0, and the noise
+    /// generator re-seeded from the current seed (`params.sensors.seed` unless
+    /// [`Plant::set_seed`] changed it).
+    pub fn reset(&mut self, theta0_rad: f64) {
+        self.x = [0.0; MAX_STATE];
+        self.x[1] = theta0_rad;
+        self.period_index = 0;
+        self.held = Input::default();
+        self.sensors.reseed(self.seed);
+    }
+
+    /// Replaces the noise seed (kept across [`Plant::reset`]) and re-seeds the generator now.
+    pub fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
+        self.sensors.reseed(seed);
+    }
+
+    /// The sensors now: sample time `t_us` = k * 2000, y1, y2 quantised, y3 from the
+    /// accelerations with the input currently held, plus noise.
+    pub fn sample(&mut self, seq: u32) -> SensorSample {
+        let (x, th) = (self.x[0], self.x[1]);
+        let y3 = self.y3_true();
+        let r = self.sensors.read(x, th, y3);
+        SensorSample {
+            seq,
+            t_us: self.period_index * SAMPLE_PERIOD_US,
+            y1_m: r.y1_m as f32,
+            y2_rad: r.y2_rad as f32,
+            y3_m_s2: r.y3_m_s2 as f32,
+            ..Default::default()
+        }
+    }
+
+    /// Holds a new input (ZOH) until the next `apply`, saturated at `limits`; a non-finite
+    /// command holds 0.
+    pub fn apply(&mut self, u1_v: f64, u2_n: f64) {
+        let sat = |u: f64, max: f64| {
+            if u.is_finite() {
+                u.clamp(-max, max)
+            } else {
+                0.0
+            }
+        };
+        self.held = Input {
+            u1_v: sat(u1_v, self.limits.u1_max_v),
+            u2_n: sat(u2_n, self.limits.u2_max_n),
+        };
+    }
+
+    /// Integrates one control period d = 2 ms with the held input (allocation-free).
+    pub fn advance(&mut self) {
+        let h = SAMPLE_PERIOD_S / self.substeps as f64;
+        self.rk
+            .advance(&self.model, &mut self.x, &self.held, h, self.substeps);
+        self.period_index += 1;
+    }
+
+    /// Time t = k d (s).
+    pub fn t_s(&self) -> f64 {
+        self.period_index as f64 * SAMPLE_PERIOD_S
+    }
+
+    /// The true state and derived quantities now.
+    pub fn observe(&self) -> Observation {
+        let (pos, vel) = self.pos_vel();
+        Observation {
+            t_s: self.t_s(),
+            x_m: pos[0],
+            theta_rad: pos[1],
+            xdot_m_s: vel[0],
+            thetadot_rad_s: vel[1],
+            tip_w_m: self.model.tip_w_m(pos),
+            y3_true_m_s2: self.y3_true(),
+            energy_j: self.model.energy_j(pos, vel),
+            momentum_x_kg_m_s: self.model.momentum_x(pos, vel),
+            u1_v: self.held.u1_v,
+            u2_n: self.held.u2_n,
+            at_track_end: pos[0].abs() >= self.limits.track_half_m,
+        }
+    }
+
+    /// Which model this is.
+    pub fn kind(&self) -> PlantKind {
+        self.kind
+    }
+
+    /// The equations of motion in use.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// RK4 sub-steps per control period.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+
+    /// The held input.
+    pub fn held_input(&self) -> Input {
+        self.held
+    }
+
+    /// Positions [x, theta, q] and velocities of the current state.
+    pub fn pos_vel(&self) -> (&[f64], &[f64]) {
+        let dof = self.model.dof();
+        self.x[..2 * dof].split_at(dof)
+    }
+
+    /// Sets the state (for tests and scenarios that start elsewhere than a tilt); extra entries
+    /// are ignored, missing ones are zero.
+    pub fn set_state(&mut self, pos: &[f64], vel: &[f64]) {
+        let dof = self.model.dof();
+        self.x = [0.0; MAX_STATE];
+        for (i, p) in pos.iter().take(dof).enumerate() {
+            self.x[i] = *p;
+        }
+        for (i, v) in vel.iter().take(dof).enumerate() {
+            self.x[dof + i] = *v;
+        }
+    }
+
+    fn y3_true(&self) -> f64 {
+        let (pos, vel) = self.pos_vel();
+        let mut acc = [0.0; MAX_DOF];
+        self.model.accelerations(pos, vel, self.held, &mut acc)
+    }
+}
