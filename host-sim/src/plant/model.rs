@@ -30,12 +30,15 @@
 //!   about 1 % at 1.5 rad/s for the nominal plant, omega_1 = 14.9 rad/s) and it stays
 //!   conservative (the energy test holds for any swing), but spins near omega_1 are outside it.
 //!
-//! Structural damping is `C qd` on the q rows, `C = diag(2 zeta omega_i)`. The mass matrix is
-//! solved by Cholesky at every evaluation (n = 2 + modes <= 10), on the stack.
+//! Structural damping is `C qd` on the q rows, `C = diag(2 zeta omega_i)`. The state-dependent
+//! mass matrix is solved at every evaluation, on the stack, by block elimination: its modal block
+//! is constant and factored once (Cholesky) at construction, the 2x2 Schur complement of the
+//! (x, theta) block is solved per evaluation. [`Model::mass_matrix`] and [`cholesky_solve`] give
+//! the full (2+n) matrix and a general solve, which the tests use to check the block solve.
 
 use super::modes::{ModalBasis, ModeMatrix, ModeVector, MAX_MODES};
 use crate::params::Params;
-use anyhow::Result;
+use anyhow::{bail, Result};
 
 /// Largest number of degrees of freedom (x, theta and up to 8 modes).
 pub const MAX_DOF: usize = 2 + MAX_MODES;
@@ -92,6 +95,55 @@ pub struct Model {
     pub omega_rad_s: ModeVector,
     /// y3 includes the gravity component -g sin(theta + beta).
     pub accel_senses_gravity: bool,
+    /// Factors of the constant modal mass block, from `m`, `e`, `h` at construction (change
+    /// those only through the constructors).
+    mass_solve: MassSolve,
+}
+
+/// The constant parts of the mass matrix solve: M_qq^-1, M_qq^-1 e, M_qq^-1 h and the scalars
+/// e^T M_qq^-1 e, e^T M_qq^-1 h, h^T M_qq^-1 h.
+#[derive(Clone, Debug, Default)]
+struct MassSolve {
+    m_qq_inv: ModeMatrix,
+    mi_e: ModeVector,
+    mi_h: ModeVector,
+    e_mi_e: f64,
+    e_mi_h: f64,
+    h_mi_h: f64,
+}
+
+impl MassSolve {
+    fn new(n: usize, m: &ModeMatrix, e: &ModeVector, h: &ModeVector) -> Result<Self> {
+        let mut out = MassSolve::default();
+        for col in 0..n {
+            let mut a = [[0.0; MAX_DOF]; MAX_DOF];
+            let mut b = [0.0; MAX_DOF];
+            for i in 0..n {
+                for j in 0..n {
+                    a[i][j] = m[i][j];
+                }
+            }
+            b[col] = 1.0;
+            if !cholesky_solve(&mut a, &mut b, n) {
+                bail!("the modal mass matrix is not positive definite");
+            }
+            for i in 0..n {
+                out.m_qq_inv[i][col] = b[i];
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                out.mi_e[i] += out.m_qq_inv[i][j] * e[j];
+                out.mi_h[i] += out.m_qq_inv[i][j] * h[j];
+            }
+        }
+        for i in 0..n {
+            out.e_mi_e += e[i] * out.mi_e[i];
+            out.e_mi_h += e[i] * out.mi_h[i];
+            out.h_mi_h += h[i] * out.mi_h[i];
+        }
+        Ok(out)
+    }
 }
 
 /// Quantities of one state that several outputs share.
@@ -127,6 +179,7 @@ impl Model {
         for i in 0..basis.n {
             model.c[i][i] = 2.0 * params.beam.damping_ratio * basis.omega_rad_s[i] * basis.m[i][i];
         }
+        model.mass_solve = MassSolve::new(model.n, &model.m, &model.e, &model.h)?;
         Ok(model)
     }
 
@@ -156,6 +209,7 @@ impl Model {
             c: zero_m,
             omega_rad_s: zero_v,
             accel_senses_gravity: params.sensors.accel_senses_gravity,
+            mass_solve: MassSolve::default(),
         }
     }
 
@@ -207,8 +261,8 @@ impl Model {
         let f2 = self.ka * u.u2_n;
         let f1 = self.a1_n_per_v * u.u1_v - self.cart_damping_ns_m * xd;
 
-        let mut mm = [[0.0; MAX_DOF]; MAX_DOF];
-        let mut f = [0.0; MAX_DOF];
+        // Right-hand sides: generalised forces minus velocity and stiffness terms.
+        let mut fq = [0.0; MAX_MODES];
         // q^T M^w q, q^T M^w qd, q^T G q, and the M^w q, G q, K q, C qd rows.
         let (mut qmwq, mut qmwqd, mut qgq) = (0.0, 0.0, 0.0);
         for i in 0..n {
@@ -219,37 +273,79 @@ impl Model {
                 gq += self.gg[i][j] * qj;
                 kq += self.k[i][j] * qj;
                 cqd += self.c[i][j] * vel[2 + j];
-                mm[2 + i][2 + j] = self.m[i][j];
             }
             let qi = pos[2 + i];
             qmwq += qi * mwq;
             qmwqd += vel[2 + i] * mwq;
             qgq += qi * gq;
-            mm[0][2 + i] = t.c * self.e[i];
-            mm[2 + i][0] = mm[0][2 + i];
-            mm[1][2 + i] = self.h[i];
-            mm[2 + i][1] = self.h[i];
-            f[2 + i] = -f2 * self.phi_tip[i] * t.cb + thd * thd * mwq - kq
+            fq[i] = -f2 * self.phi_tip[i] * t.cb + thd * thd * mwq - kq
                 + g * t.c * gq
                 + g * t.s * self.e[i]
                 - cqd;
         }
         let mxt = self.s0_kgm * t.c - t.s * t.eq;
         let s_term = self.s0_kgm * t.s + t.c * t.eq;
-        mm[0][0] = self.m_total_kg;
-        mm[0][1] = mxt;
-        mm[1][0] = mxt;
-        mm[1][1] = self.i0_kgm2 + qmwq;
-        f[0] = f1 - f2 * t.c_tb + s_term * thd * thd + 2.0 * t.s * thd * t.eqd;
-        f[1] = -f2 * (self.length_m * t.cb + t.w_l * t.sb) - 2.0 * thd * qmwqd + g * s_term
+        let fx = f1 - f2 * t.c_tb + s_term * thd * thd + 2.0 * t.s * thd * t.eqd;
+        let fth = -f2 * (self.length_m * t.cb + t.w_l * t.sb) - 2.0 * thd * qmwqd + g * s_term
             - 0.5 * g * t.s * qgq;
 
-        if !cholesky_solve(&mut mm, &mut f, dof) {
+        // Block solve of M acc = f. M = [[A, B], [B^T, M_qq]] with A = [[m, mxt], [mxt, Mtt]],
+        // B = [c e^T; h^T] and M_qq constant: with M_qq^-1 factored once (`MassSolve`), the
+        // 2x2 Schur complement A - B M_qq^-1 B^T is formed from precomputed scalars and solved
+        // directly, then qdd = M_qq^-1 (f_q - B^T [xdd, thdd]). Exact, and ~4x cheaper than a
+        // general (2+n) Cholesky (`cholesky_solve`, used by the tests to check this one).
+        let ms = &self.mass_solve;
+        let mut mi_fq = [0.0; MAX_MODES];
+        let (mut ae_fq, mut ah_fq) = (0.0, 0.0);
+        for i in 0..n {
+            let mut v = 0.0;
+            for j in 0..n {
+                v += ms.m_qq_inv[i][j] * fq[j];
+            }
+            mi_fq[i] = v;
+            ae_fq += self.e[i] * v;
+            ah_fq += self.h[i] * v;
+        }
+        let s00 = self.m_total_kg - t.c * t.c * ms.e_mi_e;
+        let s01 = mxt - t.c * ms.e_mi_h;
+        let s11 = self.i0_kgm2 + qmwq - ms.h_mi_h;
+        let det = s00 * s11 - s01 * s01;
+        if !(s00 > 0.0 && det > 0.0) {
             acc[..dof].fill(f64::NAN);
             return f64::NAN;
         }
-        acc[..dof].copy_from_slice(&f[..dof]);
+        let r0 = fx - t.c * ae_fq;
+        let r1 = fth - ah_fq;
+        let xdd = (s11 * r0 - s01 * r1) / det;
+        let thdd = (s00 * r1 - s01 * r0) / det;
+        acc[0] = xdd;
+        acc[1] = thdd;
+        for i in 0..n {
+            acc[2 + i] = mi_fq[i] - ms.mi_e[i] * t.c * xdd - ms.mi_h[i] * thdd;
+        }
         self.y3_from(&t, vel, acc)
+    }
+
+    /// The full mass matrix M(pos) (leading (2+n) block), for checks.
+    pub fn mass_matrix(&self, pos: &[f64]) -> [[f64; MAX_DOF]; MAX_DOF] {
+        let t = self.terms(pos, &[0.0; MAX_DOF]);
+        let mut mm = [[0.0; MAX_DOF]; MAX_DOF];
+        let mut qmwq = 0.0;
+        for i in 0..self.n {
+            for j in 0..self.n {
+                mm[2 + i][2 + j] = self.m[i][j];
+                qmwq += pos[2 + i] * self.mw[i][j] * pos[2 + j];
+            }
+            mm[0][2 + i] = t.c * self.e[i];
+            mm[2 + i][0] = mm[0][2 + i];
+            mm[1][2 + i] = self.h[i];
+            mm[2 + i][1] = self.h[i];
+        }
+        mm[0][0] = self.m_total_kg;
+        mm[0][1] = self.s0_kgm * t.c - t.s * t.eq;
+        mm[1][0] = mm[0][1];
+        mm[1][1] = self.i0_kgm2 + qmwq;
+        mm
     }
 
     /// Tip acceleration along b2 from the state's terms and its accelerations.

@@ -1,0 +1,305 @@
+//! Conservation and balance laws of the nonlinear model: with friction, back-EMF and damping off
+//! and no input the energy and the horizontal momentum are conserved over a large swing; with
+//! inputs (and every loss on) dE/dt = F1 xd + F2 . v_tip - qd^T C qd; and y3 is the tip's
+//! acceleration along b2, checked against a finite difference of the tip position.
+
+use fip_host_sim::plant::model::MAX_DOF;
+use fip_host_sim::plant::{Input, Model, Plant, PlantKind};
+use fip_host_sim::Params;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn lossless() -> Params {
+    let mut p = Params::nominal();
+    p.actuator.a2_ns_m = 0.0;
+    p.cart.friction_ns_m = 0.0;
+    p.beam.damping_ratio = 0.0;
+    p
+}
+
+/// Largest |E - E0| (J), |p - p0| (kg m/s), kinetic energy (J), cart momentum (kg m/s), swing
+/// (rad) and |thd| (rad/s) over 3 s of free motion from the given start.
+struct Drift {
+    de: f64,
+    dp: f64,
+    e0: f64,
+    t_max: f64,
+    p_scale: f64,
+    swing: f64,
+    thd_max: f64,
+    substeps: usize,
+}
+
+fn drift(kind: PlantKind, theta0: f64, bend_j: f64, substeps: usize) -> Drift {
+    let mut p = lossless();
+    p.integrator.substeps_per_period = substeps;
+    let mut plant = Plant::new(&p, kind).unwrap();
+    let m = plant.model().clone();
+    let dof = m.dof();
+    let mut pos = vec![0.0; dof];
+    let mut vel = vec![0.0; dof];
+    pos[1] = theta0;
+    vel[0] = 0.3;
+    // Each mode bent to `bend_j` of strain energy (1/2 omega^2 q^2, mass-normalised modes).
+    for i in 0..m.n {
+        pos[2 + i] = (2.0 * bend_j).sqrt() / m.omega_rad_s[i];
+    }
+    plant.set_state(&pos, &vel);
+    let o0 = plant.observe();
+    let mut d = Drift {
+        de: 0.0,
+        dp: 0.0,
+        e0: o0.energy_j,
+        t_max: 0.0,
+        p_scale: 0.0,
+        swing: 0.0,
+        thd_max: 0.0,
+        substeps: plant.substeps(),
+    };
+    let zero = vec![0.0; dof];
+    for _ in 0..1500 {
+        plant.advance();
+        let o = plant.observe();
+        let (pos, _) = plant.pos_vel();
+        d.t_max = d.t_max.max(o.energy_j - m.energy_j(pos, &zero));
+        d.p_scale = d.p_scale.max((m.m_total_kg * o.xdot_m_s).abs());
+        d.swing = d.swing.max((o.theta_rad - theta0).abs());
+        d.thd_max = d.thd_max.max(o.thetadot_rad_s.abs());
+        d.de = d.de.max((o.energy_j - d.e0).abs());
+        d.dp = d.dp.max((o.momentum_x_kg_m_s - o0.momentum_x_kg_m_s).abs());
+    }
+    d
+}
+
+/// The brief's case at the automatic step: a tilted start (the cart pushed at 0.3 m/s), no input,
+/// a swing over the bottom and back; the beam is excited by the swing itself.
+fn check_conservation(kind: PlantKind, theta0: f64) {
+    let d = drift(kind, theta0, 0.0, 0);
+    // Relative to the smaller of |E0| and the largest kinetic energy of the swing.
+    let rel_e = d.de / d.e0.abs().min(d.t_max);
+    let rel_p = d.dp / d.p_scale;
+    println!(
+        "{kind:?}: {} sub-steps, swing {:.2} rad, max |thd| {:.1} rad/s, E0 {:.4} J, T_max {:.4} J, \
+         |dE| {:.3e} J (rel {rel_e:.2e}), |dp| {:.3e} (rel {rel_p:.2e} of {:.3})",
+        d.substeps, d.swing, d.thd_max, d.e0, d.t_max, d.de, d.dp, d.p_scale
+    );
+    assert!(d.swing > 2.0, "not a large swing: {}", d.swing);
+    assert!(rel_e < 1e-6, "energy drift {rel_e:e}");
+    assert!(rel_p < 1e-6, "momentum drift {rel_p:e}");
+}
+
+/// A beam bent at the start (1 mJ in each mode) swings much harder (|thd| about 18 rad/s, past
+/// the first clamped frequency): the drift is then larger at the automatic step, and it must be
+/// the integrator's alone, shrinking at RK4's order as the step is halved.
+#[test]
+fn drift_of_a_bent_start_is_the_integrators() {
+    let d10 = drift(PlantKind::Flexible, 0.5, 1e-3, 10);
+    let d20 = drift(PlantKind::Flexible, 0.5, 1e-3, 20);
+    let d40 = drift(PlantKind::Flexible, 0.5, 1e-3, 40);
+    let rel = |d: &Drift| d.de / d.e0;
+    println!(
+        "bent start, max |thd| {:.1} rad/s: rel |dE| {:.2e} (10 sub-steps), {:.2e} (20), {:.2e} (40)",
+        d10.thd_max,
+        rel(&d10),
+        rel(&d20),
+        rel(&d40)
+    );
+    assert!(rel(&d10) / rel(&d20) > 16.0 && rel(&d20) / rel(&d40) > 16.0);
+    assert!(rel(&d40) < 1e-7);
+}
+
+#[test]
+fn energy_and_momentum_conserved_flexible() {
+    check_conservation(PlantKind::Flexible, 0.5);
+}
+
+#[test]
+fn energy_and_momentum_conserved_rigid() {
+    check_conservation(PlantKind::Rigid, 0.5);
+}
+
+#[test]
+fn energy_and_momentum_conserved_eight_modes() {
+    let mut p = lossless();
+    p.beam.modes = 8;
+    let mut plant = Plant::new(&p, PlantKind::Flexible).unwrap();
+    plant.reset(0.5);
+    let e0 = plant.observe().energy_j;
+    let mut de = 0.0f64;
+    let mut dp = 0.0f64;
+    let mut scale = 0.0f64;
+    for _ in 0..1500 {
+        plant.advance();
+        let o = plant.observe();
+        de = de.max((o.energy_j - e0).abs());
+        dp = dp.max(o.momentum_x_kg_m_s.abs());
+        scale = scale.max((plant.model().m_total_kg * o.xdot_m_s).abs());
+    }
+    println!(
+        "8 modes, {} sub-steps: |dE|/E0 {:.2e}, |dp| rel {:.2e}",
+        plant.substeps(),
+        de / e0,
+        dp / scale
+    );
+    assert!(de / e0 < 1e-6 && dp / scale < 1e-6);
+}
+
+/// A random state of moderate size: angles within +-1 rad, modal coordinates of a few mm.
+fn random_state(rng: &mut ChaCha8Rng, dof: usize) -> ([f64; MAX_DOF], [f64; MAX_DOF]) {
+    let mut pos = [0.0; MAX_DOF];
+    let mut vel = [0.0; MAX_DOF];
+    pos[0] = rng.gen_range(-0.3..0.3);
+    pos[1] = rng.gen_range(-1.0..1.0);
+    vel[0] = rng.gen_range(-1.0..1.0);
+    vel[1] = rng.gen_range(-3.0..3.0);
+    for i in 2..dof {
+        let amp = 0.002 / (i - 1) as f64;
+        pos[i] = rng.gen_range(-amp..amp);
+        vel[i] = rng.gen_range(-0.1..0.1);
+    }
+    (pos, vel)
+}
+
+/// Tip position from MODEL.md's geometry, written here apart from the model.
+fn tip(m: &Model, pos: &[f64]) -> [f64; 2] {
+    let w: f64 = (0..m.n).map(|i| m.phi_tip[i] * pos[2 + i]).sum();
+    let (s, c) = pos[1].sin_cos();
+    [pos[0] + m.length_m * s + w * c, m.length_m * c - w * s]
+}
+
+fn b2(m: &Model, pos: &[f64]) -> [f64; 2] {
+    let beta: f64 = (0..m.n).map(|i| m.dphi_tip[i] * pos[2 + i]).sum();
+    [(pos[1] + beta).cos(), -(pos[1] + beta).sin()]
+}
+
+fn models() -> Vec<Model> {
+    let mut p = Params::nominal();
+    p.cart.friction_ns_m = 5.4;
+    p.beam.damping_ratio = 0.02;
+    p.tip.inertia_kgm2 = 2e-4;
+    let mut out = vec![Model::flexible(&p).unwrap(), Model::rigid(&p)];
+    p.beam.modes = 6;
+    out.push(Model::flexible(&p).unwrap());
+    out
+}
+
+#[test]
+fn power_balance_with_inputs() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for m in models() {
+        let dof = m.dof();
+        for _ in 0..200 {
+            let (pos, vel) = random_state(&mut rng, dof);
+            let u = Input {
+                u1_v: rng.gen_range(-10.0..10.0),
+                u2_n: rng.gen_range(-2.0..2.0),
+            };
+            let mut acc = [0.0; MAX_DOF];
+            m.accelerations(&pos, &vel, u, &mut acc);
+            // dE/dt along the motion, by central differences with Richardson extrapolation.
+            let shifted = |t: f64| {
+                let (mut p, mut v) = (pos, vel);
+                for i in 0..dof {
+                    p[i] += t * vel[i];
+                    v[i] += t * acc[i];
+                }
+                (p, v)
+            };
+            let central = |eps: f64| {
+                let ((pp, vp), (pm, vm)) = (shifted(eps), shifted(-eps));
+                (m.energy_j(&pp, &vp) - m.energy_j(&pm, &vm)) / (2.0 * eps)
+            };
+            let eps = 1e-5;
+            let de_dt = (4.0 * central(0.5 * eps) - central(eps)) / 3.0;
+            let ((pp, _), (pm, _)) = (shifted(eps), shifted(-eps));
+            // F1 xd + F2 . v_tip - qd^T C qd, with v_tip from the geometry above.
+            let f1 = m.a1_n_per_v * u.u1_v - m.cart_damping_ns_m * vel[0];
+            // Tip velocity: the position's derivative along p + t vel (exact to O(eps^2) and
+            // far below the tolerance for this smooth map).
+            let (tp, tm) = (tip(&m, &pp), tip(&m, &pm));
+            let v_tip = [(tp[0] - tm[0]) / (2.0 * eps), (tp[1] - tm[1]) / (2.0 * eps)];
+            let n2 = b2(&m, &pos);
+            let f2 = [-m.ka * u.u2_n * n2[0], -m.ka * u.u2_n * n2[1]];
+            let mut damping = 0.0;
+            for i in 0..m.n {
+                for j in 0..m.n {
+                    damping += vel[2 + i] * m.c[i][j] * vel[2 + j];
+                }
+            }
+            let power = f1 * vel[0] + f2[0] * v_tip[0] + f2[1] * v_tip[1] - damping;
+            let scale = f1.abs() * vel[0].abs()
+                + m.ka * u.u2_n.abs() * (v_tip[0].hypot(v_tip[1]))
+                + damping
+                + 1.0;
+            assert!(
+                (de_dt - power).abs() < 1e-6 * scale,
+                "n = {}: dE/dt {de_dt} vs power {power}",
+                m.n
+            );
+            assert!((power - m.power_w(&pos, &vel, u)).abs() < 1e-6 * scale);
+        }
+    }
+}
+
+#[test]
+fn y3_is_the_tip_acceleration_along_b2() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for m in models() {
+        let dof = m.dof();
+        for _ in 0..200 {
+            let (pos, vel) = random_state(&mut rng, dof);
+            let u = Input {
+                u1_v: rng.gen_range(-10.0..10.0),
+                u2_n: rng.gen_range(-2.0..2.0),
+            };
+            let mut acc = [0.0; MAX_DOF];
+            let y3 = m.accelerations(&pos, &vel, u, &mut acc);
+            // Second derivative of the tip position along p(t) = pos + t vel + t^2/2 acc.
+            // (Central second differences at h and h/2, Richardson-extrapolated.)
+            let path = |t: f64| {
+                let mut p = pos;
+                for i in 0..dof {
+                    p[i] += t * vel[i] + 0.5 * t * t * acc[i];
+                }
+                tip(&m, &p)
+            };
+            let second = |h: f64| {
+                let (a, o, b) = (path(-h), path(0.0), path(h));
+                [
+                    (a[0] - 2.0 * o[0] + b[0]) / (h * h),
+                    (a[1] - 2.0 * o[1] + b[1]) / (h * h),
+                ]
+            };
+            let h = 2e-5;
+            let (d1, d2) = (second(h), second(0.5 * h));
+            let acc_tip = [(4.0 * d2[0] - d1[0]) / 3.0, (4.0 * d2[1] - d1[1]) / 3.0];
+            let n2 = b2(&m, &pos);
+            let along = acc_tip[0] * n2[0] + acc_tip[1] * n2[1];
+            let scale = acc_tip[0].hypot(acc_tip[1]) + 1.0;
+            assert!(
+                (y3 - along).abs() < 1e-5 * scale,
+                "n = {}: y3 {y3} vs {along}",
+                m.n
+            );
+        }
+    }
+}
+
+#[test]
+fn y3_senses_gravity_when_set() {
+    let mut p = Params::nominal();
+    let plain = Model::flexible(&p).unwrap();
+    p.sensors.accel_senses_gravity = true;
+    let with_g = Model::flexible(&p).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..50 {
+        let (pos, vel) = random_state(&mut rng, plain.dof());
+        let mut acc = [0.0; MAX_DOF];
+        let u = Input::default();
+        let d = with_g.accelerations(&pos, &vel, u, &mut acc)
+            - plain.accelerations(&pos, &vel, u, &mut acc);
+        let n2 = b2(&plain, &pos);
+        // The accelerometer senses a - g_vec with g_vec = (0, -g): the extra term is g . b2 (-1).
+        assert!((d - p.gravity_m_s2 * n2[1]).abs() < 1e-12, "{d}");
+    }
+}
