@@ -138,7 +138,7 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
             theta_rad: o.theta_rad,
             x_ref_m: ctrl.x_ref_m,
             theta_ref_rad: ctrl.theta_ref_rad,
-            y3_m_s2: o.y3_m_s2,
+            y3_m_s2: o.y3_true_m_s2,
             u1_v: applied.u1_v,
             u2_n: applied.u2_n,
         });
