@@ -1,17 +1,154 @@
-//! The composed controller behind `step()`. Scaffolding: replaced by the real blocks.
+//! The composed controller behind `step()`: LQG (u1) + filtered acceleration loop (u2) +
+//! reference model + error observer + centralized SHLNN (or the integral baseline), eq. (8):
+//! u = u_c - u_ad.
+//!
+//! Per period k: the sample k (y3 sensed with the input of period k-1 still held) goes in, the
+//! command for [t_k, t_k + d] comes out. The designed coefficients (immutable, generated) are
+//! kept apart from the mutable [`State`]; the runtime [`Config`] holds limits and switches.
 
-use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
+use crate::accel_loop::{AccelCoeffs, AccelState};
+use crate::adaptation::{self, AdaptationCoeffs};
+use crate::coefficients::COEFFICIENTS;
+use crate::delay_line::DelayLine;
+use crate::error_observer::{
+    input_difference, training_signal, ObserverCoeffs, ObserverState, ObserverVariant,
+};
+use crate::input_guard::{GuardConfig, InputGuard};
+use crate::integral::{IntegralCoeffs, IntegralState};
+use crate::lqg::{LqgCoeffs, LqgState};
+use crate::reference_model::{ReferenceCoeffs, ReferenceState};
+use crate::shlnn::{self, Weights};
+use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample, Telemetry};
+
+/// Every designed coefficient (immutable; the nominal set is [`COEFFICIENTS`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Coefficients {
+    /// Sample period d (s).
+    pub period_s: f32,
+    /// Sample period d (us).
+    pub period_us: u64,
+    /// LQG for u1.
+    pub lqg: LqgCoeffs,
+    /// Reference model (7).
+    pub reference: ReferenceCoeffs,
+    /// Acceleration loop for u2.
+    pub accel: AccelCoeffs,
+    /// Error observer and training matrix.
+    pub observer: ObserverCoeffs,
+    /// Adaptation law (21).
+    pub adaptation: AdaptationCoeffs,
+    /// Integral baseline.
+    pub integral: IntegralCoeffs,
+}
+
+/// Runtime configuration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Config {
+    /// |u1| limit (V). The default (1000 V) does not bind; 10 V is the amplifier's.
+    pub u1_max_v: f32,
+    /// |u2| limit (N). The default (1000 N) does not bind.
+    pub u2_max_n: f32,
+    /// Which error observer drives the training signal.
+    pub observer: ObserverVariant,
+    /// Input guard limits.
+    pub guard: GuardConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            u1_max_v: 1000.0,
+            u2_max_n: 1000.0,
+            observer: ObserverVariant::Fixed,
+            guard: GuardConfig::default(),
+        }
+    }
+}
+
+/// The mutable state of every block.
+#[derive(Clone, Debug)]
+pub struct State {
+    /// False until the first good sample initialises the estimators (and after a long outage).
+    pub started: bool,
+    /// LQG filter.
+    pub lqg: LqgState,
+    /// Reference model.
+    pub reference: ReferenceState,
+    /// Acceleration filter.
+    pub accel: AccelState,
+    /// Error observer.
+    pub observer: ObserverState,
+    /// Network weights (coordinated).
+    pub weights: Weights,
+    /// Integrators (integral).
+    pub integral: IntegralState,
+    /// y at k, k-1, k-2.
+    pub y_hist: DelayLine<[f32; 3], 3>,
+    /// The applied u of the previous period.
+    pub u_prev: [f32; 2],
+    /// The last command answering a good sample (held on a refused one).
+    pub last: ActuatorCommand,
+}
+
+impl Default for State {
+    fn default() -> Self {
+        Self {
+            started: false,
+            lqg: LqgState::default(),
+            reference: ReferenceState::default(),
+            accel: AccelState::default(),
+            observer: ObserverState::default(),
+            weights: Weights::default(),
+            integral: IntegralState::default(),
+            y_hist: DelayLine::new([0.0; 3]),
+            u_prev: [0.0; 2],
+            last: ActuatorCommand::default(),
+        }
+    }
+}
 
 /// The controller: one `step` per 2 ms sample.
 #[derive(Clone, Debug)]
 pub struct Controller {
     mode: ControllerMode,
+    coeffs: Coefficients,
+    config: Config,
+    guard: InputGuard,
+    state: State,
+}
+
+#[inline]
+fn clamp(v: f32, max: f32) -> (f32, bool) {
+    if v > max {
+        (max, true)
+    } else if v < -max {
+        (-max, true)
+    } else {
+        (v, false)
+    }
 }
 
 impl Controller {
-    /// A controller in `mode`, at rest.
+    /// A controller in `mode` with the generated coefficients and the default configuration.
     pub fn new(mode: ControllerMode) -> Self {
-        Self { mode }
+        Self::with_config(mode, Config::default())
+    }
+
+    /// A controller in `mode` with the generated coefficients and `config`.
+    pub fn with_config(mode: ControllerMode, config: Config) -> Self {
+        Self::with_coefficients(mode, config, COEFFICIENTS)
+    }
+
+    /// A controller with other coefficients (for example designed on the host for other
+    /// parameters).
+    pub fn with_coefficients(mode: ControllerMode, config: Config, coeffs: Coefficients) -> Self {
+        Self {
+            mode,
+            coeffs,
+            config,
+            guard: InputGuard::default(),
+            state: State::default(),
+        }
     }
 
     /// The running mode.
@@ -19,12 +156,164 @@ impl Controller {
         self.mode
     }
 
-    /// One control period: the command answering `sample`. Deadline: well inside 2 ms.
-    pub fn step(&mut self, sample: &SensorSample) -> ActuatorCommand {
-        ActuatorCommand {
-            seq: sample.seq,
-            t_us: sample.t_us,
-            ..Default::default()
+    /// Switches the mode; the adaptive part (weights, integrators) restarts from zero.
+    pub fn set_mode(&mut self, mode: ControllerMode) {
+        if mode != self.mode {
+            self.state.weights = Weights::default();
+            self.state.integral = IntegralState::default();
+            self.mode = mode;
         }
+    }
+
+    /// The runtime configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Replaces the runtime configuration (limits apply from the next step).
+    pub fn set_config(&mut self, config: Config) {
+        self.config = config;
+    }
+
+    /// The coefficients in use.
+    pub fn coefficients(&self) -> &Coefficients {
+        &self.coeffs
+    }
+
+    /// The mutable state (for inspection).
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    /// One control period: the command answering `sample`, to be applied for [t_k, t_k + d].
+    /// Deadline: well inside 2 ms (about 0.1 us on the host); no allocation, no panic.
+    pub fn step(&mut self, sample: &SensorSample) -> ActuatorCommand {
+        match self
+            .guard
+            .check(&self.config.guard, self.coeffs.period_us, sample)
+        {
+            Ok(()) => self.step_good(sample),
+            Err(_) => self.hold(sample),
+        }
+    }
+
+    /// The safe output for a refused sample: the last good command for up to `hold_limit`
+    /// refused samples in a row, zero beyond (and the estimators restart on the next good one).
+    fn hold(&mut self, sample: &SensorSample) -> ActuatorCommand {
+        let mut cmd = self.state.last;
+        if self.guard.consecutive > self.config.guard.hold_limit || !self.state.started {
+            cmd.u1_v = 0.0;
+            cmd.u2_n = 0.0;
+            self.state.started = false;
+        }
+        cmd.seq = sample.seq;
+        cmd.t_us = sample.t_us;
+        cmd.status = status::SAFE_HOLD;
+        cmd.telemetry.faults = self.guard.counters;
+        cmd
+    }
+
+    fn start(&mut self, y: [f32; 3]) {
+        let st = &mut self.state;
+        st.lqg = LqgState::from_measurement(y[0], y[1]);
+        st.reference = ReferenceState::from_measurement(y[0], y[1]);
+        st.accel = AccelState::default();
+        st.observer = ObserverState::default();
+        st.y_hist.fill(y);
+        st.u_prev = [0.0; 2];
+        st.started = true;
+    }
+
+    fn step_good(&mut self, sample: &SensorSample) -> ActuatorCommand {
+        let y = [sample.y1_m, sample.y2_rad, sample.y3_m_s2];
+        if !self.state.started {
+            self.start(y);
+        }
+        let c = &self.coeffs;
+        let st = &mut self.state;
+        let lqg = st.lqg.step(&c.lqg, [y[0], y[1]]);
+        let rf = st.reference.step(&c.reference);
+        let u_c2 = st.accel.step(&c.accel, rf.y3 - y[2]);
+        let u_c2 = if self.mode == ControllerMode::Lqg {
+            0.0
+        } else {
+            u_c2
+        };
+        let e_kk = st
+            .observer
+            .correct(&c.observer, [rf.x[0] - y[0], rf.x[1] - y[1]]);
+        let mut e_hat = [0.0f32; 9];
+        for i in 0..4 {
+            e_hat[i] = e_kk[i];
+            e_hat[4 + i] = rf.x[i] - lqg.z[i];
+        }
+        e_hat[8] = st.accel.f;
+        let r = training_signal(&c.observer, &e_hat);
+        st.y_hist.push(y);
+
+        let mut status_bits = 0u32;
+        let (mut norm_m, mut norm_n) = (0.0f32, 0.0f32);
+        let u_ad = match self.mode {
+            ControllerMode::Coordinated => {
+                let mu = shlnn::input_vector(&st.y_hist.newest_first(), st.u_prev);
+                let f = shlnn::forward(&st.weights, &mu);
+                let out = adaptation::update(&c.adaptation, &mut st.weights, &f, &mu, r);
+                if out.clipped {
+                    status_bits |= status::WEIGHTS_CLIPPED;
+                }
+                norm_m = out.norm_m;
+                norm_n = out.norm_n;
+                f.u_ad
+            }
+            ControllerMode::Integral => {
+                let (u_ad, clipped) = st.integral.step(&c.integral, r);
+                if clipped {
+                    status_bits |= status::WEIGHTS_CLIPPED;
+                }
+                norm_m = st.integral.norm();
+                u_ad
+            }
+            ControllerMode::Lqg | ControllerMode::Decentralized => [0.0; 2],
+        };
+
+        let (u1, s1) = clamp(lqg.u_c1 - u_ad[0], self.config.u1_max_v);
+        let (u2, s2) = clamp(u_c2 - u_ad[1], self.config.u2_max_n);
+        if s1 || s2 {
+            status_bits |= status::SATURATED;
+        }
+        let mut u = [u1, u2];
+        if !(u1.is_finite() && u2.is_finite()) {
+            // Cannot happen with guarded inputs and bounded weights; if it ever does, refuse
+            // to act on it and restart everything from the next sample.
+            u = [0.0; 2];
+            status_bits |= status::SAFE_HOLD;
+            st.started = false;
+            st.weights = Weights::default();
+            st.integral = IntegralState::default();
+        }
+        let du = input_difference(self.config.observer, rf.u1, lqg.u_c1, u);
+        st.observer.advance(&c.observer, &e_kk, du);
+        st.u_prev = u;
+
+        let cmd = ActuatorCommand {
+            seq: sample.seq,
+            status: status_bits,
+            t_us: sample.t_us,
+            u1_v: u[0],
+            u2_n: u[1],
+            telemetry: Telemetry {
+                x_ref_m: rf.x[0],
+                theta_ref_rad: rf.x[1],
+                y3_ref_m_s2: rf.y3,
+                u_ad1: u_ad[0],
+                u_ad2: u_ad[1],
+                norm_m,
+                norm_n,
+                reserved: 0.0,
+                faults: self.guard.counters,
+            },
+        };
+        st.last = cmd;
+        cmd
     }
 }

@@ -6,7 +6,20 @@
 //! `host-sim design --emit`), mutable state lives apart from them.
 #![cfg_attr(not(test), no_std)]
 
+pub mod accel_loop;
+pub mod adaptation;
+pub mod coefficients;
 pub mod controller;
+pub mod delay_line;
+pub mod error_observer;
+pub mod input_guard;
+pub mod integral;
+pub mod linalg;
+pub mod lqg;
+pub mod reference_model;
+pub mod shlnn;
 
-pub use controller::Controller;
+pub use controller::{Coefficients, Config, Controller, State};
+pub use error_observer::ObserverVariant;
 pub use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
+pub use input_guard::GuardConfig;

@@ -1,12 +1,41 @@
-//! `host-sim design` (to be written).
+//! `host-sim design [--params FILE] [--json] [--emit PATH]`: designs the controller from the
+//! plant parameters, prints the matrices and writes the firmware's coefficients module.
 
+use crate::design::{codegen, Design, DesignConfig};
+use crate::Params;
+use anyhow::Context;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Arguments.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Plant parameter overrides (TOML); the nominal plant without it.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Print the design as JSON (matrices as arrays of rows).
+    #[arg(long)]
+    pub json: bool,
+    /// Write the generated Rust module (firmware/src/coefficients.rs) to PATH.
+    #[arg(long, value_name = "PATH")]
+    pub emit: Option<PathBuf>,
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let params = Params::load_or_nominal(args.params.as_deref())?;
+    let design = Design::new(&params, &DesignConfig::default()).context("design failed")?;
+    if let Some(path) = &args.emit {
+        std::fs::write(path, codegen::emit(&design))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("design: wrote {}", path.display());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&design.to_json())?);
+    } else if args.emit.is_none() {
+        println!("K = {:.6}", design.k);
+        println!("L = {:.6}", design.l);
+        println!("(use --json for every matrix, --emit PATH for the firmware module)");
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,118 @@
+//! The error observer of Section VI and the training signal of eq. (22).
+//!
+//! The tracking error e = x_m - x_t is split as in the paper, e = [e1, x_c2] with
+//! e1 = [e_p, x_c^m - x_c]: the rigid-state error e_p = x_m - x (4, estimated here), the LQG
+//! state error x_m - x_hat(k|k-1) (4, known), and the acceleration filter state f (1, known).
+//! The reduced observer estimates e_p from s = [y_m1 - y1, y_m2 - y2] in the current-estimate
+//! form, e_p(k|k) = e_p(k|k-1) + K (s - C e_p(k|k-1)), and propagates it with
+//!
+//! - [`ObserverVariant::Fixed`] (default): e_p(k+1|k) = Ad e_p(k|k) + Bd (u_m(k) - u(k)), with
+//!   the applied inputs u = u_c - u_ad (both channels, after saturation) and u_m = [u_m1, 0];
+//! - [`ObserverVariant::Printed`]: e_p(k+1|k) = Ad e_p(k|k) + Bd1 (u_c1(y_m) - u_c1(y)), exactly
+//!   as printed. It ignores the rigid-body effect of u2 and of u_ad, which flips the sign of the
+//!   training signal's steady-state gain (host-sim design: `training_gain_steady_state`).
+//!
+//! The training signal is r = e_hat' P B-bar H-hat, one row-vector-matrix product with the
+//! designed `training` = P B-bar H-hat (9x2).
+
+use crate::linalg::{mat_vec, vec_mat, Mat};
+
+/// Designed coefficients (generated).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObserverCoeffs {
+    /// Rigid model Ad (4x4).
+    pub ad: Mat<4, 4>,
+    /// Rigid model Bd (4x2), inputs [u1 (V), u2 (N)].
+    pub bd: Mat<4, 2>,
+    /// Observer gain K (4x2).
+    pub l: Mat<4, 2>,
+    /// P B-bar H-hat (9x2) over e_hat = [e_p (4), x_m - x_hat (4), f (1)].
+    pub training: Mat<9, 2>,
+}
+
+/// Which error observer drives the training signal.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ObserverVariant {
+    /// Driven by Bd (u_m - u) with every applied input (the fix).
+    #[default]
+    Fixed,
+    /// Driven by Bd1 (u_c1(y_m) - u_c1(y)) only, as printed in Section VI.
+    Printed,
+}
+
+/// Observer state: e_p(k|k-1).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ObserverState {
+    /// e_p(k|k-1) = estimate of x_m - x.
+    pub e: [f32; 4],
+}
+
+impl ObserverState {
+    /// Measurement update with s = [y_m1 - y1, y_m2 - y2]: returns e_p(k|k).
+    pub fn correct(&self, c: &ObserverCoeffs, s: [f32; 2]) -> [f32; 4] {
+        let inn = [s[0] - self.e[0], s[1] - self.e[1]];
+        let k = mat_vec(&c.l, &inn);
+        let mut e = self.e;
+        for i in 0..4 {
+            e[i] += k[i];
+        }
+        e
+    }
+
+    /// Time update from e_p(k|k) with the input difference du (see the module doc).
+    pub fn advance(&mut self, c: &ObserverCoeffs, e_kk: &[f32; 4], du: [f32; 2]) {
+        let a = mat_vec(&c.ad, e_kk);
+        let b = mat_vec(&c.bd, &du);
+        for i in 0..4 {
+            self.e[i] = a[i] + b[i];
+        }
+    }
+}
+
+/// The input difference that drives the observer in `variant`: u_m = [u_m1, 0], `u` applied,
+/// `u_c1` the LQG's output.
+pub fn input_difference(variant: ObserverVariant, u_m1: f32, u_c1: f32, u: [f32; 2]) -> [f32; 2] {
+    match variant {
+        ObserverVariant::Fixed => [u_m1 - u[0], -u[1]],
+        ObserverVariant::Printed => [u_m1 - u_c1, 0.0],
+    }
+}
+
+/// Training signal r = e_hat' P B-bar H-hat (eq. 22), [r1, r2].
+pub fn training_signal(c: &ObserverCoeffs, e_hat: &[f32; 9]) -> [f32; 2] {
+    vec_mat(e_hat, &c.training)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coefficients::COEFFICIENTS;
+
+    /// With the fixed variant and a rigid plant driven by (u_m - u), the estimate converges to
+    /// the true error from a wrong start.
+    #[test]
+    fn observer_tracks_the_rigid_error() {
+        let c = &COEFFICIENTS.observer;
+        let mut e_true = [0.01f32, -0.05, 0.0, 0.0];
+        let mut o = ObserverState::default();
+        for k in 0..3000 {
+            let du = [libm::sinf(k as f32 * 0.01), 0.3 * libm::cosf(k as f32 * 0.013)];
+            let e_kk = o.correct(c, [e_true[0], e_true[1]]);
+            o.advance(c, &e_kk, du);
+            let a = mat_vec(&c.ad, &e_true);
+            let b = mat_vec(&c.bd, &du);
+            for i in 0..4 {
+                e_true[i] = a[i] + b[i];
+            }
+        }
+        for i in 0..4 {
+            assert!((o.e[i] - e_true[i]).abs() < 1e-3 * (1.0 + e_true[i].abs()));
+        }
+    }
+
+    #[test]
+    fn variants_differ_only_in_what_drives_them() {
+        assert_eq!(input_difference(ObserverVariant::Fixed, 1.0, 0.5, [0.25, 2.0]), [0.75, -2.0]);
+        assert_eq!(input_difference(ObserverVariant::Printed, 1.0, 0.5, [0.25, 2.0]), [0.5, 0.0]);
+    }
+}

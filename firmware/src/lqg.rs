@@ -1,0 +1,100 @@
+//! The rigid-model LQG for u1 (Section VI): a discrete Kalman filter on y1 = x, y2 = theta in the
+//! current-estimate form and the LQR u_c1 = -K x_hat(k|k).
+//!
+//! The filter's time update uses the LQG's own output u_c1 (not the applied u1): the LQG is the
+//! linear controller of eq. (5), a fixed LTI map from y to u_c1, as the paper's error dynamics
+//! assume. With Acl = Ad - Bd1 K the update is x_hat(k+1|k) = Acl x_hat(k|k).
+
+use crate::linalg::{mat_vec, Mat};
+
+/// Designed coefficients (generated).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LqgCoeffs {
+    /// LQR gain K (V per state unit): u_c1 = -K x.
+    pub k: [f32; 4],
+    /// Kalman gain L (4x2), current-estimate form.
+    pub l: Mat<4, 2>,
+    /// Ad - Bd1 K (4x4).
+    pub acl: Mat<4, 4>,
+}
+
+/// Filter state: the prediction x_hat(k|k-1) = [x, theta, xdot, thetadot].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LqgState {
+    /// x_hat(k|k-1).
+    pub z: [f32; 4],
+}
+
+/// What one LQG update gives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LqgOut {
+    /// u_c1 (V).
+    pub u_c1: f32,
+    /// The prediction x_hat(k|k-1) used (the controller state x_c of the paper).
+    pub z: [f32; 4],
+}
+
+impl LqgState {
+    /// The state that makes x_hat(0|0) = [y1, y2, 0, 0]: the estimator starts at the first
+    /// measurement (starting at zero needs 88 V instead of 33 V at a 10 degree tilt).
+    pub fn from_measurement(y1: f32, y2: f32) -> Self {
+        Self {
+            z: [y1, y2, 0.0, 0.0],
+        }
+    }
+
+    /// One period: measurement update with y = [y1, y2], u_c1, and the time update.
+    pub fn step(&mut self, c: &LqgCoeffs, y: [f32; 2]) -> LqgOut {
+        let z = self.z;
+        let nu = [y[0] - z[0], y[1] - z[1]];
+        let lnu = mat_vec(&c.l, &nu);
+        let mut xh = [0.0f32; 4];
+        for i in 0..4 {
+            xh[i] = z[i] + lnu[i];
+        }
+        let mut u = 0.0f32;
+        for i in 0..4 {
+            u -= c.k[i] * xh[i];
+        }
+        self.z = mat_vec(&c.acl, &xh);
+        LqgOut { u_c1: u, z }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coefficients::COEFFICIENTS;
+
+    /// Simulates the rigid discrete model (Ad, Bd from the observer coefficients) with the LQG
+    /// in the loop from a 10 degree tilt: the state converges to zero.
+    #[test]
+    fn lqg_regulates_the_rigid_linear_model() {
+        let c = &COEFFICIENTS;
+        let mut x = [0.0f32, 0.1745, 0.0, 0.0];
+        let mut s = LqgState::from_measurement(x[0], x[1]);
+        let mut peak = 0.0f32;
+        for _ in 0..5000 {
+            let out = s.step(&c.lqg, [x[0], x[1]]);
+            peak = peak.max(out.u_c1.abs());
+            let ax = mat_vec(&c.observer.ad, &x);
+            let bu = mat_vec(&c.observer.bd, &[out.u_c1, 0.0]);
+            for i in 0..4 {
+                x[i] = ax[i] + bu[i];
+            }
+        }
+        let n: f32 = x.iter().map(|v| v * v).sum();
+        assert!(n < 1e-8, "state after 10 s: {x:?}");
+        // The first command is -K x_hat(0|0) with x_hat(0|0) = the measurement.
+        assert!(peak > 10.0 && peak < 100.0, "peak u1 = {peak} V");
+    }
+
+    #[test]
+    fn first_step_uses_the_measurement() {
+        let c = &COEFFICIENTS;
+        let mut s = LqgState::from_measurement(0.01, 0.1);
+        let out = s.step(&c.lqg, [0.01, 0.1]);
+        let expect = -(c.lqg.k[0] * 0.01 + c.lqg.k[1] * 0.1);
+        assert_eq!(out.u_c1, expect);
+    }
+}
