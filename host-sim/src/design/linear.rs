@@ -103,10 +103,7 @@ impl<'a> LinearController<'a> {
             }
             None => ([0.0; 2], [0.0; 2]),
         };
-        let u = [
-            uc1 - uad[0] - u_ad_ext[0],
-            uc2 - uad[1] - u_ad_ext[1],
-        ];
+        let u = [uc1 - uad[0] - u_ad_ext[0], uc2 - uad[1] - u_ad_ext[1]];
         let du = if self.printed_observer {
             [um1 - uc1, 0.0]
         } else {
@@ -268,8 +265,7 @@ mod tests {
             for printed in [false, true] {
                 let (a, ..) = rigid_closed_loop(&d, m, printed);
                 let rho = spectral_radius(&a);
-                if printed && matches!(m, ControllerMode::Coordinated | ControllerMode::Integral)
-                {
+                if printed && matches!(m, ControllerMode::Coordinated | ControllerMode::Integral) {
                     continue; // reported, not required: see training_gain
                 }
                 assert!(rho < 1.0, "{m:?}: spectral radius {rho}");

@@ -56,9 +56,18 @@ impl Scenario {
         (self.duration_s / SAMPLE_PERIOD_S).round() as u32
     }
 
+    /// The controller's runtime configuration: its output limits are the rig's actuator limits.
+    pub fn controller_config(&self) -> fip_firmware::Config {
+        fip_firmware::Config {
+            u1_max_v: self.params.limits.u1_max_v as f32,
+            u2_max_n: self.params.limits.u2_max_n as f32,
+            ..Default::default()
+        }
+    }
+
     /// The in-process link for this scenario: the firmware controller, configured like it.
     pub fn in_process_link(&self) -> InProcess {
-        InProcess::new(self.mode)
+        InProcess::with_config(self.mode, self.controller_config())
     }
 }
 

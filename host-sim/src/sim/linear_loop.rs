@@ -2,27 +2,38 @@
 //! ZOH at d, closed by the controller's linear part. Its eigenvalues say whether a case is stable
 //! for every small tilt, which a single nonlinear run cannot.
 
-use crate::design::Design;
+use crate::design::{linalg::zoh, Design, DesignConfig};
 use crate::params::Params;
 use crate::plant::{Plant, PlantKind};
 use fip_shared::{ControllerMode, SAMPLE_PERIOD_S};
 use nalgebra::DMatrix;
 
 /// Largest real part (1/s) of the closed loop's eigenvalues, as continuous-time equivalents
-/// s = ln(z)/d of the sampled loop's eigenvalues z.
-///
-/// The loop, with the sensed y_k = C x_k + D u_{k-1} (the accelerometer sees the input held
-/// since the previous sample), the controller x_c' = A_c x_c + B_c y, u = C_c x_c + D_c y and the
-/// plant x' = Phi x + Gamma u, has the state [x, x_c, u_{k-1}].
+/// s = ln(z)/d of the sampled loop's eigenvalues z, with the controller the firmware runs (designed
+/// on the nominal plant, whatever `params` the plant has).
 pub fn max_real_part(
     params: &Params,
     plant: PlantKind,
     mode: ControllerMode,
 ) -> anyhow::Result<f64> {
+    let design = Design::new(&Params::nominal(), &DesignConfig::default())?;
+    max_real_part_with(params, plant, mode, &design)
+}
+
+/// [`max_real_part`] with the controller of `design`.
+///
+/// The loop, with the sensed y_k = C x_k + D u_{k-1} (the accelerometer sees the input held
+/// since the previous sample), the controller x_c' = A_c x_c + B_c y, u = C_c x_c + D_c y and the
+/// plant x' = Phi x + Gamma u, has the state [x, x_c, u_{k-1}].
+pub fn max_real_part_with(
+    params: &Params,
+    plant: PlantKind,
+    mode: ControllerMode,
+    design: &Design,
+) -> anyhow::Result<f64> {
     let lin = Plant::linearize(params, plant)?;
-    let design = Design::new(params)?;
     let (ac, bc, cc, dc) = design.controller_discrete_ss(mode);
-    let (phi, gamma) = crate::design::zoh(&lin.a, &lin.b, SAMPLE_PERIOD_S);
+    let (phi, gamma) = zoh(&lin.a, &lin.b, SAMPLE_PERIOD_S);
     Ok(max_real_of_loop(
         &phi, &gamma, &lin.c, &lin.d, &ac, &bc, &cc, &dc,
     ))

@@ -4,7 +4,7 @@
 //! the loop: a direct call (in-process, the reference for bit-identity), two processes over
 //! iceoryx2 (HIL) and the Cortex-M4F image under QEMU behind a bridge (PIL).
 
-use fip_firmware::Controller;
+use fip_firmware::{Config, Controller};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 
 /// Why a link could not deliver the command for a sample.
@@ -50,6 +50,13 @@ impl InProcess {
     pub fn new(mode: ControllerMode) -> Self {
         Self {
             controller: Controller::new(mode),
+        }
+    }
+
+    /// A fresh controller in `mode` with `config`.
+    pub fn with_config(mode: ControllerMode, config: Config) -> Self {
+        Self {
+            controller: Controller::with_config(mode, config),
         }
     }
 }
