@@ -96,7 +96,10 @@ mod tests {
         let mut e_true = [0.01f32, -0.05, 0.0, 0.0];
         let mut o = ObserverState::default();
         for k in 0..3000 {
-            let du = [libm::sinf(k as f32 * 0.01), 0.3 * libm::cosf(k as f32 * 0.013)];
+            let du = [
+                libm::sinf(k as f32 * 0.01),
+                0.3 * libm::cosf(k as f32 * 0.013),
+            ];
             let e_kk = o.correct(c, [e_true[0], e_true[1]]);
             o.advance(c, &e_kk, du);
             let a = mat_vec(&c.ad, &e_true);
@@ -112,7 +115,13 @@ mod tests {
 
     #[test]
     fn variants_differ_only_in_what_drives_them() {
-        assert_eq!(input_difference(ObserverVariant::Fixed, 1.0, 0.5, [0.25, 2.0]), [0.75, -2.0]);
-        assert_eq!(input_difference(ObserverVariant::Printed, 1.0, 0.5, [0.25, 2.0]), [0.5, 0.0]);
+        assert_eq!(
+            input_difference(ObserverVariant::Fixed, 1.0, 0.5, [0.25, 2.0]),
+            [0.75, -2.0]
+        );
+        assert_eq!(
+            input_difference(ObserverVariant::Printed, 1.0, 0.5, [0.25, 2.0]),
+            [0.5, 0.0]
+        );
     }
 }

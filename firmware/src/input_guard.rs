@@ -5,7 +5,10 @@
 //! (repeat: t or seq not increasing; jump: the step differs from the period by more than the
 //! tolerance), then the values (non-finite, out of the configured range). A repeated sample does
 //! not move the time reference; a jumped or bad-valued one does (its time is the new timeline),
-//! so one bad sample costs one period and the next on-time sample is accepted again.
+//! so one bad sample costs one period and the next on-time sample is accepted again. A time
+//! stamp glitched into the future makes the following samples look like repeats; after
+//! `hold_limit` of them the guard resynchronises to the incoming timeline (counted as a jump),
+//! so no single bad time stamp can lock the controller out for longer than that.
 
 use fip_shared::{FaultCounters, SensorSample};
 
@@ -86,10 +89,21 @@ impl InputGuard {
         r
     }
 
-    fn classify(&mut self, cfg: &GuardConfig, period_us: u64, s: &SensorSample) -> Result<(), Fault> {
+    fn classify(
+        &mut self,
+        cfg: &GuardConfig,
+        period_us: u64,
+        s: &SensorSample,
+    ) -> Result<(), Fault> {
         if let Some((t, seq)) = self.last {
             if s.t_us <= t || (s.seq.wrapping_sub(seq) as i32) <= 0 {
-                return Err(Fault::TimeRepeat);
+                if self.consecutive < cfg.hold_limit {
+                    return Err(Fault::TimeRepeat);
+                }
+                // Still "repeating" after hold_limit refusals: the reference itself was a
+                // glitch (a time stamp in the future); resynchronise to this sample's timeline.
+                self.last = Some((s.t_us, s.seq));
+                return Err(Fault::TimeJump);
             }
             self.last = Some((s.t_us, s.seq));
             if (s.t_us - t).abs_diff(period_us) > cfg.time_tolerance_us {
@@ -133,19 +147,55 @@ mod tests {
         let mut g = InputGuard::default();
         let ok = [0.0, 0.1, 1.0];
         assert_eq!(g.check(&cfg, 2000, &s(0, 0, ok)), Ok(()));
-        assert_eq!(g.check(&cfg, 2000, &s(1, 2000, [f32::NAN, 0.0, 0.0])), Err(Fault::NonFinite));
+        assert_eq!(
+            g.check(&cfg, 2000, &s(1, 2000, [f32::NAN, 0.0, 0.0])),
+            Err(Fault::NonFinite)
+        );
         assert_eq!(g.check(&cfg, 2000, &s(2, 4000, ok)), Ok(()));
-        assert_eq!(g.check(&cfg, 2000, &s(3, 6000, [0.0, f32::INFINITY, 0.0])), Err(Fault::NonFinite));
-        assert_eq!(g.check(&cfg, 2000, &s(4, 8000, [0.0, 0.0, 1e6])), Err(Fault::OutOfRange));
+        assert_eq!(
+            g.check(&cfg, 2000, &s(3, 6000, [0.0, f32::INFINITY, 0.0])),
+            Err(Fault::NonFinite)
+        );
+        assert_eq!(
+            g.check(&cfg, 2000, &s(4, 8000, [0.0, 0.0, 1e6])),
+            Err(Fault::OutOfRange)
+        );
         assert_eq!(g.check(&cfg, 2000, &s(5, 10000, ok)), Ok(()));
-        assert_eq!(g.check(&cfg, 2000, &s(5, 10000, ok)), Err(Fault::TimeRepeat));
-        assert_eq!(g.check(&cfg, 2000, &s(6, 10000, ok)), Err(Fault::TimeRepeat));
+        assert_eq!(
+            g.check(&cfg, 2000, &s(5, 10000, ok)),
+            Err(Fault::TimeRepeat)
+        );
+        assert_eq!(
+            g.check(&cfg, 2000, &s(6, 10000, ok)),
+            Err(Fault::TimeRepeat)
+        );
         assert_eq!(g.check(&cfg, 2000, &s(6, 12000, ok)), Ok(()));
         assert_eq!(g.check(&cfg, 2000, &s(7, 50000, ok)), Err(Fault::TimeJump));
         assert_eq!(g.check(&cfg, 2000, &s(8, 52000, ok)), Ok(()));
         assert_eq!(g.consecutive, 0);
         let c = g.counters;
-        assert_eq!((c.non_finite, c.out_of_range, c.time_jump, c.time_repeat), (2, 1, 1, 2));
+        assert_eq!(
+            (c.non_finite, c.out_of_range, c.time_jump, c.time_repeat),
+            (2, 1, 1, 2)
+        );
         assert_eq!(c.total(), 6);
+    }
+
+    #[test]
+    fn a_future_glitch_locks_out_at_most_hold_limit_samples() {
+        let cfg = GuardConfig::default();
+        let mut g = InputGuard::default();
+        let ok = [0.0, 0.1, 1.0];
+        assert_eq!(g.check(&cfg, 2000, &s(0, 0, ok)), Ok(()));
+        assert_eq!(
+            g.check(&cfg, 2000, &s(1, u64::MAX, ok)),
+            Err(Fault::TimeJump)
+        );
+        let mut k = 2;
+        while g.check(&cfg, 2000, &s(k, k as u64 * 2000, ok)).is_err() {
+            k += 1;
+            assert!(k < 2 + cfg.hold_limit + 2, "locked out");
+        }
+        assert_eq!(g.counters.time_repeat, cfg.hold_limit - 1);
     }
 }

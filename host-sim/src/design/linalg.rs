@@ -200,7 +200,11 @@ mod tests {
 
     #[test]
     fn lyapunov_methods_agree_and_solve() {
-        let (ad, _) = zoh(&(test_a() - Mat::identity(4, 4) * 8.0), &Mat::zeros(4, 1), 0.01);
+        let (ad, _) = zoh(
+            &(test_a() - Mat::identity(4, 4) * 8.0),
+            &Mat::zeros(4, 1),
+            0.01,
+        );
         let q = Mat::identity(4, 4);
         let p1 = dlyap_kron(&ad, &q).unwrap();
         let p2 = dlyap_smith(&ad, &q).unwrap();

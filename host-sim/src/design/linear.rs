@@ -103,10 +103,7 @@ impl<'a> LinearController<'a> {
             }
             None => ([0.0; 2], [0.0; 2]),
         };
-        let u = [
-            uc1 - uad[0] - u_ad_ext[0],
-            uc2 - uad[1] - u_ad_ext[1],
-        ];
+        let u = [uc1 - uad[0] - u_ad_ext[0], uc2 - uad[1] - u_ad_ext[1]];
         let du = if self.printed_observer {
             [um1 - uc1, 0.0]
         } else {
@@ -258,7 +255,15 @@ mod tests {
         assert!(rho < 1.0, "spectral radius {rho}");
         let lqr = spectral_radius(&d.acl);
         let est = spectral_radius(&d.estimator_error_matrix());
-        assert!((rho - lqr.max(est)).abs() < 1e-9 || rho <= lqr.max(est) + 1e-9);
+        assert!((rho - lqr.max(est)).abs() < 1e-9, "{rho} vs {lqr}, {est}");
+        // Every LQR and estimator eigenvalue is one of the loop's.
+        let ev = crate::design::linalg::eigenvalues(&a);
+        for m in [d.acl.clone(), d.estimator_error_matrix()] {
+            for (re, im) in crate::design::linalg::eigenvalues(&m) {
+                let near = ev.iter().any(|e| (e.0 - re).hypot(e.1 - im) < 1e-6);
+                assert!(near, "eigenvalue {re} + {im}i of the separation missing");
+            }
+        }
     }
 
     #[test]
@@ -268,11 +273,12 @@ mod tests {
             for printed in [false, true] {
                 let (a, ..) = rigid_closed_loop(&d, m, printed);
                 let rho = spectral_radius(&a);
-                if printed && matches!(m, ControllerMode::Coordinated | ControllerMode::Integral)
-                {
-                    continue; // reported, not required: see training_gain
+                if printed && matches!(m, ControllerMode::Coordinated | ControllerMode::Integral) {
+                    // The printed observer makes the adaptation positive feedback.
+                    assert!(rho > 1.0, "{m:?} printed: spectral radius {rho}");
+                } else {
+                    assert!(rho < 1.0, "{m:?}: spectral radius {rho}");
                 }
-                assert!(rho < 1.0, "{m:?}: spectral radius {rho}");
             }
         }
     }

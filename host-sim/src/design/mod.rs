@@ -22,7 +22,9 @@ pub mod linear;
 pub mod rigid;
 
 use anyhow::{ensure, Result};
-use linalg::{dare_doubling, dare_iterate, dare_residual, dlyap_kron, dlyap_residual, max_abs, Mat};
+use linalg::{
+    dare_doubling, dare_iterate, dare_residual, dlyap_kron, dlyap_residual, max_abs, Mat,
+};
 use nalgebra::DVector;
 use rigid::RigidModel;
 use serde_json::{json, Value};
@@ -257,7 +259,10 @@ impl Design {
         ensure!(res < 1e-8 * scale, "LQR Riccati residual {res}");
         let x2 = dare_iterate(&self.rigid.ad, &bd1, &self.q, &self.r)?;
         let diff = max_abs(&(&x2 - &self.x_lqr));
-        ensure!(diff < 1e-7 * scale, "LQR Riccati: doubling and iteration differ by {diff}");
+        ensure!(
+            diff < 1e-7 * scale,
+            "LQR Riccati: doubling and iteration differ by {diff}"
+        );
         let res = dare_residual(
             &self.rigid.ad.transpose(),
             &self.rigid.c.transpose(),
@@ -265,7 +270,10 @@ impl Design {
             &self.v,
             &self.sigma,
         )?;
-        ensure!(res < 1e-8 * max_abs(&self.sigma), "Kalman Riccati residual {res}");
+        ensure!(
+            res < 1e-8 * max_abs(&self.sigma),
+            "Kalman Riccati residual {res}"
+        );
         let p1 = self.p.view((0, 0), (8, 8)).into_owned();
         let q1 = Mat::identity(8, 8) * self.config.lyapunov_q;
         let res = dlyap_residual(&self.abar1, &q1, &p1);

@@ -49,7 +49,9 @@ impl RigidModel {
                 rb.inertia_kgm2,
             ],
         );
-        let mi = mass.try_inverse().expect("mass matrix is positive definite");
+        let mi = mass
+            .try_inverse()
+            .expect("mass matrix is positive definite");
         let stiff = Mat::from_row_slice(2, 2, &[0.0, 0.0, 0.0, g * rb.first_moment_kgm]);
         let damp = Mat::from_row_slice(
             2,
@@ -124,9 +126,14 @@ mod tests {
         assert_eq!(unstable.len(), 1, "{eig:?}");
         let s = unstable[0].re;
         let rb = p.rigid_body();
-        let (mm, s0, i0) = (p.cart.mass_kg + rb.mass_kg, rb.first_moment_kgm, rb.inertia_kgm2);
+        let (mm, s0, i0) = (
+            p.cart.mass_kg + rb.mass_kg,
+            rb.first_moment_kgm,
+            rb.inertia_kgm2,
+        );
         let dmp = p.actuator.a2_ns_m + p.cart.friction_ns_m;
-        let det = (s * s * mm + s * dmp) * (s * s * i0 - p.gravity_m_s2 * s0) - (s * s * s0).powi(2);
+        let det =
+            (s * s * mm + s * dmp) * (s * s * i0 - p.gravity_m_s2 * s0) - (s * s * s0).powi(2);
         assert!(det.abs() < 1e-9, "det = {det}");
     }
 }
