@@ -1,1 +1,104 @@
 //! Helpers for the integration tests in this directory.
+
+use fip_shared::ActuatorCommand;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The `host-sim` binary of the profile these tests were built with, built once on first use
+/// (`cargo build -p fip-host-sim --bin host-sim`; `CARGO_BIN_EXE_*` does not cross crates).
+pub fn host_sim_bin() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test executable path");
+        // target/<profile>/deps/<test>-<hash>
+        let profile_dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("test executable lives in target/<profile>/deps");
+        let target_dir = profile_dir.parent().expect("target dir");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args([
+            "build",
+            "--quiet",
+            "-p",
+            "fip-host-sim",
+            "--bin",
+            "host-sim",
+        ])
+        .env("CARGO_TARGET_DIR", target_dir);
+        if profile_dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("run cargo build for host-sim");
+        assert!(status.success(), "cargo build of host-sim failed: {status}");
+        let bin = profile_dir.join("host-sim");
+        assert!(bin.exists(), "{} missing after the build", bin.display());
+        bin
+    })
+    .clone()
+}
+
+/// A rig name and an iceoryx2 file prefix unique to this process and `tag`, so parallel tests
+/// never share resources and each can check that it left none behind.
+pub fn unique_rig(tag: &str) -> (String, String) {
+    let tag: String = tag.chars().filter(|c| c.is_ascii_alphanumeric()).collect();
+    let pid = std::process::id();
+    (format!("fip/test/{pid}/{tag}"), format!("fipt{pid}{tag}_"))
+}
+
+/// Files and directories under /dev/shm and /tmp/iceoryx2 whose name contains `prefix`.
+pub fn iox_leftovers(prefix: &str) -> Vec<PathBuf> {
+    fn walk(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if e.file_name().to_string_lossy().contains(prefix) {
+                out.push(p.clone());
+            }
+            if p.is_dir() {
+                walk(&p, prefix, out);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(Path::new("/dev/shm"), prefix, &mut out);
+    walk(Path::new("/tmp/iceoryx2"), prefix, &mut out);
+    out
+}
+
+/// Every field of a command as raw bits, for bit-identity comparisons.
+pub fn command_bits(c: &ActuatorCommand) -> Vec<u64> {
+    let t = &c.telemetry;
+    let f = |x: f32| u64::from(x.to_bits());
+    vec![
+        u64::from(c.seq),
+        u64::from(c.status),
+        c.t_us,
+        f(c.u1_v),
+        f(c.u2_n),
+        f(t.x_ref_m),
+        f(t.theta_ref_rad),
+        f(t.y3_ref_m_s2),
+        f(t.u_ad1),
+        f(t.u_ad2),
+        f(t.norm_m),
+        f(t.norm_n),
+        f(t.reserved),
+        u64::from(t.faults.non_finite),
+        u64::from(t.faults.out_of_range),
+        u64::from(t.faults.time_jump),
+        u64::from(t.faults.time_repeat),
+    ]
+}
+
+/// A fresh, empty output directory for one test.
+pub fn out_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fip-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create test output dir");
+    d
+}

@@ -5,6 +5,8 @@
 #![cfg_attr(not(test), no_std)]
 
 pub mod records;
+#[cfg(feature = "zero-copy")]
+pub mod zero_copy;
 
 pub use records::*;
 

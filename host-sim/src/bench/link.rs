@@ -1,9 +1,138 @@
-//! Benchmark figures of the link (to be written).
+//! Benchmark figures of the link: the round trip of one sample and its command between two
+//! processes, over iceoryx2 and over a UDP loopback socket (same frames, same checks, same
+//! wake-up strategy), and the lockstep real-time factor.
+
+use super::Percentiles;
+use crate::hil::run::{run_link_only, synthetic_sample};
+use crate::hil::spawn::{spawn_exe, NodeCommand};
+use crate::hil::udp::UdpLink;
+use crate::hil::{HilLink, LinkOptions, Wake, DEFAULT_WAKE};
+use crate::sim::link::ControllerLink;
+use fip_shared::ControllerMode;
+use serde_json::{json, Map, Value};
+use std::time::{Duration, Instant};
+
+/// Round trips (ns) of `n` exchanges after `warmup` untimed ones.
+fn time_exchanges(link: &mut dyn ControllerLink, warmup: u32, n: u32) -> anyhow::Result<Vec<f64>> {
+    let mut out = Vec::with_capacity(n as usize);
+    for k in 0..warmup + n {
+        let s = synthetic_sample(k);
+        let t0 = Instant::now();
+        let cmd = link
+            .exchange(&s)
+            .map_err(|e| anyhow::anyhow!("bench exchange {k}: {e}"))?;
+        let dt = t0.elapsed().as_nanos() as f64;
+        anyhow::ensure!(
+            cmd.seq == k,
+            "bench: command {} answers sample {k}",
+            cmd.seq
+        );
+        if k >= warmup {
+            out.push(dt);
+        }
+    }
+    Ok(out)
+}
+
+fn bench_prefix() -> String {
+    format!("fipbench{}_", std::process::id())
+}
+
+/// iceoryx2 round trips to an echo node (a `host-sim controller --echo` child process).
+pub fn iceoryx2_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percentiles> {
+    let service = format!("fip/bench/{}/{}", std::process::id(), wake.name());
+    let prefix = bench_prefix();
+    let mut node = NodeCommand::this_exe(&service, &prefix, ControllerMode::Coordinated)?;
+    node.echo = true;
+    let mut opts = LinkOptions::lockstep(&service, &prefix, wake);
+    opts.expected_samples = (warmup + n) as usize;
+    let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
+    let mut v = time_exchanges(&mut link, warmup, n)?;
+    Ok(Percentiles::of(&mut v))
+}
+
+/// UDP loopback round trips to an echo node (`host-sim controller --udp-peer ...`).
+pub fn udp_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percentiles> {
+    let mut link = UdpLink::bind(wake)?;
+    let exe = std::env::current_exe()?;
+    let args = vec![
+        "controller".to_string(),
+        "--udp-peer".into(),
+        link.local_addr()?.to_string(),
+        "--wake".into(),
+        wake.name().into(),
+    ];
+    let _child = spawn_exe(&exe, &args)?;
+    link.accept(Duration::from_secs(10))?;
+    let mut v = time_exchanges(&mut link, warmup, n)?;
+    link.end();
+    Ok(Percentiles::of(&mut v))
+}
+
+/// Simulated time over wall time of a lockstep coordinated-mode run over iceoryx2.
+///
+/// Until the plant and the closed-loop runner are merged this is the link-only factor:
+/// synthetic samples, the real controller node (`Controller::step`), no plant integration.
+pub fn lockstep_realtime_factor(samples: u32) -> anyhow::Result<f64> {
+    let service = format!("fip/bench/{}/lockstep", std::process::id());
+    let prefix = bench_prefix();
+    let node = NodeCommand::this_exe(&service, &prefix, ControllerMode::Coordinated)?;
+    let mut opts = LinkOptions::lockstep(&service, &prefix, DEFAULT_WAKE);
+    opts.expected_samples = samples as usize;
+    let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
+    let r = run_link_only(&mut link, samples);
+    if let Some((k, e)) = r.error {
+        anyhow::bail!("lockstep bench failed at sample {k}: {e}");
+    }
+    Ok(r.realtime_factor())
+}
+
+fn ns(p: &Percentiles) -> Value {
+    json!({ "p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max })
+}
 
 /// Adds this part's figures to `out`.
-pub fn collect(
-    _quick: bool,
-    _out: &mut serde_json::Map<String, serde_json::Value>,
-) -> anyhow::Result<()> {
+pub fn collect(quick: bool, out: &mut Map<String, Value>) -> anyhow::Result<()> {
+    let (warmup, n) = if quick {
+        (500, 5_000)
+    } else {
+        (5_000, 100_000)
+    };
+    let mut by_wake = Map::new();
+    let mut chosen = None;
+    for wake in [Wake::BusyPoll, Wake::Event] {
+        let ice = iceoryx2_round_trips(wake, warmup, n)?;
+        let udp = udp_round_trips(wake, warmup, n)?;
+        by_wake.insert(
+            wake.name().into(),
+            json!({
+                "iceoryx2": ns(&ice),
+                "udp": ns(&udp),
+                "udp_over_iceoryx2": {"p50": udp.p50 / ice.p50, "p999": udp.p999 / ice.p999},
+            }),
+        );
+        if wake == DEFAULT_WAKE {
+            chosen = Some((ice, udp));
+        }
+    }
+    let (ice, udp) = chosen.expect("DEFAULT_WAKE is one of the strategies measured");
+    out.insert(
+        "round_trip_ns".into(),
+        json!({ "iceoryx2": ns(&ice), "udp": ns(&udp), "wake": DEFAULT_WAKE.name(), "samples": n }),
+    );
+    out.insert(
+        "round_trip_udp_over_iceoryx2".into(),
+        json!({ "p50": udp.p50 / ice.p50, "p999": udp.p999 / ice.p999 }),
+    );
+    out.insert("round_trip_ns_by_wake".into(), Value::Object(by_wake));
+    let periods = if quick { 2_500 } else { 25_000 };
+    out.insert(
+        "lockstep_realtime_factor".into(),
+        json!(lockstep_realtime_factor(periods)?),
+    );
+    out.insert(
+        "lockstep_realtime_factor_scope".into(),
+        json!("link-only: synthetic samples, controller node in coordinated mode, no plant (runner not merged)"),
+    );
     Ok(())
 }

@@ -1,12 +1,82 @@
-//! `host-sim controller` (to be written).
+//! `host-sim controller`: the controller node of the HIL rig (started by `hil`, or by hand for
+//! `hil --attach`).
 
+use super::common::ControllerArg;
+use crate::hil::controller_node::{self, NodeFault, NodeOptions};
+use crate::hil::{Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE};
 use std::process::ExitCode;
+use std::time::Duration;
 
 /// Arguments.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Rig name (the iceoryx2 services are NAME/sample, NAME/command, ...).
+    #[arg(long, default_value = DEFAULT_SERVICE)]
+    pub service: String,
+    /// Controller mode.
+    #[arg(long, value_enum, default_value_t = ControllerArg::Coordinated)]
+    pub mode: ControllerArg,
+    /// Clip |u1| at this voltage (V) after the controller.
+    #[arg(long = "u1-max-v")]
+    pub u1_max_v: Option<f32>,
+    /// UDP echo only: how to wait (over iceoryx2 the node follows the plant's strategy).
+    #[arg(long, value_enum, default_value_t = DEFAULT_WAKE, hide = true)]
+    pub wake: Wake,
+    /// File prefix of the iceoryx2 resources (must match the plant's).
+    #[arg(long, default_value = DEFAULT_IOX_PREFIX)]
+    pub iox_prefix: String,
+    /// Exit when the first plant session ends (else serve plants until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub once: bool,
+    /// Exit (non-zero) if no sample arrives for this long (s).
+    #[arg(long = "idle-exit-s")]
+    pub idle_exit_s: Option<f64>,
+    /// Answer with the sample's seq and time only (link benchmarks).
+    #[arg(long)]
+    pub echo: bool,
+    /// Echo over UDP to this plant address instead of iceoryx2 (benchmark twin).
+    #[arg(long, hide = true)]
+    pub udp_peer: Option<String>,
+    /// Test fault: corrupt the command answering sample K.
+    #[arg(long, hide = true)]
+    pub fault_corrupt_command_at: Option<u32>,
+    /// Test fault: answer sample K with the previous command again.
+    #[arg(long, hide = true)]
+    pub fault_replay_command_at: Option<u32>,
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(peer) = &args.udp_peer {
+        crate::hil::udp::serve_echo(peer, args.wake)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    if let Some(v) = args.u1_max_v {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("--u1-max-v {v} must be a positive voltage");
+        }
+    }
+    let idle_exit = match args.idle_exit_s {
+        Some(s) if !(s.is_finite() && s > 0.0) => {
+            anyhow::bail!("--idle-exit-s {s} must be positive")
+        }
+        Some(s) => Some(Duration::from_secs_f64(s)),
+        None => None,
+    };
+    let fault = match (args.fault_corrupt_command_at, args.fault_replay_command_at) {
+        (Some(k), None) => NodeFault::CorruptCommandAt(k),
+        (None, Some(k)) => NodeFault::ReplayCommandAt(k),
+        (None, None) => NodeFault::None,
+        _ => anyhow::bail!("one fault at a time"),
+    };
+    controller_node::run(&NodeOptions {
+        service: args.service,
+        iox_prefix: args.iox_prefix,
+        mode: args.mode.into(),
+        u1_max_v: args.u1_max_v,
+        echo: args.echo,
+        once: args.once,
+        idle_exit,
+        fault,
+    })
 }

@@ -1,0 +1,312 @@
+//! The controller node: `fip_firmware::Controller` behind the rig's services, in its own
+//! process, as a controller board would be.
+//!
+//! Per sample: check the frame (magic, checksum, session, sequence number: the next one, or any
+//! one when the plant flags a resync), step the controller, publish the command with the same
+//! number. The plant leads the wake-up strategy: the node follows the flag in its samples (and
+//! waits on the event, polling every millisecond, while no session runs). A refused sample is answered with [`FLAG_REJECT`] and a
+//! [`reason`] code (the controller's state is left untouched).
+
+use super::services::{
+    self, reason, CommandFrame, Endpoint, Frame, FrameHeader, Ipc, Peer, SampleFrame, Services,
+    Wake, FLAG_END, FLAG_REALTIME, FLAG_REJECT, FLAG_RESYNC, FLAG_WAKE_EVENT,
+};
+use fip_firmware::Controller;
+use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample};
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
+use iceoryx2::prelude::*;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Deliberate faults of the controller side, for the fault tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NodeFault {
+    /// None.
+    #[default]
+    None,
+    /// Flip one bit of command k after sealing it (the plant must refuse it as corrupt).
+    CorruptCommandAt(u32),
+    /// Answer sample k with the command of sample k - 1 again (the plant must refuse it).
+    ReplayCommandAt(u32),
+}
+
+/// How the node runs.
+#[derive(Clone, Debug)]
+pub struct NodeOptions {
+    /// Rig name.
+    pub service: String,
+    /// iceoryx2 file prefix.
+    pub iox_prefix: String,
+    /// Controller mode.
+    pub mode: ControllerMode,
+    /// Clip |u1| at this voltage (V) after the controller (sets `status::SATURATED`).
+    pub u1_max_v: Option<f32>,
+    /// Answer with seq/time only, without running the controller (link benchmarks).
+    pub echo: bool,
+    /// Exit when the first plant session ends (else serve sessions until SIGINT/SIGTERM).
+    pub once: bool,
+    /// Exit if no sample arrives for this long.
+    pub idle_exit: Option<Duration>,
+    /// Fault injection (tests only).
+    pub fault: NodeFault,
+}
+
+/// What the node knows about the plant session it serves.
+struct Session {
+    id: u32,
+    next_seq: u32,
+    last: ActuatorCommand,
+}
+
+/// Longest wait for the first sample of a session before polling again.
+const IDLE_SLICE: Duration = Duration::from_millis(1);
+
+/// Why the node stopped serving.
+enum Stop {
+    SessionEnded,
+    PlantDied(i32),
+    Terminated,
+    Idle,
+}
+
+fn taken(service: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{} controller is already attached to HIL service {service:?}: one controller per \
+         plant (stop the other node, or use another --service)",
+        services::ROLE_TAKEN
+    )
+}
+
+/// Runs the node until its session ends (with `once`), it is terminated or left idle.
+pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
+    services::quiet_iceoryx2_log();
+    let config = services::iox_config(&opts.iox_prefix)?;
+    services::cleanup_dead_nodes(&config);
+    let _domain = services::DomainGuard::new(&config);
+    let node = services::create_node(&config, "fip-controller")?;
+    let svc = Services::open(&node, &opts.service)?;
+    // The sample subscriber is the controller's seat: iceoryx2 allows one.
+    let subscriber = svc
+        .sample
+        .subscriber_builder()
+        .create()
+        .map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => taken(&opts.service),
+            e => anyhow::anyhow!("cannot subscribe to {}/sample: {e:?}", opts.service),
+        })?;
+    let publisher = svc
+        .command
+        .publisher_builder()
+        .max_loaned_samples(2)
+        .create()
+        .map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => taken(&opts.service),
+            e => anyhow::anyhow!("cannot publish on {}/command: {e:?}", opts.service),
+        })?;
+    let notifier = svc
+        .command_ready
+        .notifier_builder()
+        .create()
+        .map_err(|_| taken(&opts.service))?;
+    let listener = svc
+        .sample_ready
+        .listener_builder()
+        .create()
+        .map_err(|_| taken(&opts.service))?;
+    let mut ep = Endpoint {
+        publisher,
+        subscriber,
+        notifier,
+        listener,
+        wake: Wake::Event,
+    };
+    eprintln!(
+        "controller: pid {} serving {:?}, mode {}{}",
+        std::process::id(),
+        opts.service,
+        opts.mode.name(),
+        if opts.echo { ", echo" } else { "" }
+    );
+    loop {
+        let stop = serve(opts, &node, &svc, &mut ep)?;
+        match stop {
+            Stop::SessionEnded if opts.once => return Ok(ExitCode::SUCCESS),
+            Stop::SessionEnded => eprintln!("controller: session ended; waiting for a plant"),
+            Stop::PlantDied(pid) => {
+                let n = svc.cleanup_dead(&node);
+                eprintln!("controller: the plant (pid {pid}) died; {n} dead node(s) cleaned up");
+                if opts.once {
+                    return Ok(ExitCode::FAILURE);
+                }
+            }
+            Stop::Terminated => return Ok(ExitCode::SUCCESS),
+            Stop::Idle => {
+                eprintln!("controller: no sample for {:?}; exiting", opts.idle_exit);
+                return Ok(ExitCode::FAILURE);
+            }
+        }
+    }
+}
+
+/// Serves one plant session.
+fn serve(
+    opts: &NodeOptions,
+    node: &Node<Ipc>,
+    svc: &Services,
+    ep: &mut Endpoint<CommandFrame, SampleFrame>,
+) -> anyhow::Result<Stop> {
+    let mut controller = Controller::new(opts.mode);
+    let mut session: Option<Session> = None;
+    let mut last_sample = Instant::now();
+    // Realtime samples overwritten in the queue before this node took them.
+    let mut lost: u64 = 0;
+    loop {
+        // No session: wait on the event in short slices, polling too, so that the first
+        // sample of a busy-polling plant is seen within IDLE_SLICE.
+        if session.is_none() {
+            ep.wake = Wake::Event;
+        }
+        let slice = if session.is_none() {
+            IDLE_SLICE
+        } else {
+            Duration::from_millis(10)
+        };
+        let frame = ep
+            .receive_until(Instant::now() + slice)
+            .map_err(|e| anyhow::anyhow!(e))?;
+        let Some(frame) = frame else {
+            if node.wait(Duration::ZERO).is_err() {
+                return Ok(Stop::Terminated);
+            }
+            if let Peer::Dead { pid } = svc.peer(node) {
+                if session.is_some() {
+                    return Ok(Stop::PlantDied(pid));
+                }
+                svc.cleanup_dead(node);
+            }
+            if opts.idle_exit.is_some_and(|t| last_sample.elapsed() > t) {
+                return Ok(Stop::Idle);
+            }
+            continue;
+        };
+        last_sample = Instant::now();
+        let h = frame.header;
+        if !frame.verify() {
+            reject(ep, h.session, h.seq, reason::CORRUPT);
+            continue;
+        }
+        if h.flags & FLAG_END != 0 {
+            if session.as_ref().is_none_or(|s| s.id == h.session) {
+                if lost > 0 {
+                    eprintln!("controller: {lost} realtime sample(s) lost in the queue");
+                }
+                return Ok(Stop::SessionEnded);
+            }
+            continue;
+        }
+        ep.wake = if h.flags & FLAG_WAKE_EVENT != 0 {
+            Wake::Event
+        } else {
+            Wake::BusyPoll
+        };
+        let resync = h.flags & FLAG_RESYNC != 0;
+        match &session {
+            Some(s) if s.id == h.session && !resync => {
+                let ahead = h.seq.wrapping_sub(s.next_seq) as i32;
+                let realtime_gap = ahead > 0 && h.flags & FLAG_REALTIME != 0;
+                if realtime_gap {
+                    lost += ahead as u64;
+                } else if ahead != 0 || frame.sample.seq != h.seq {
+                    let why = if ahead > 0 {
+                        reason::OUT_OF_ORDER
+                    } else {
+                        reason::DUPLICATE
+                    };
+                    reject(ep, h.session, h.seq, why);
+                    continue;
+                }
+            }
+            Some(s) if s.id == h.session => {} // same plant, new controller state is kept
+            _ => {
+                // A new plant session: a fresh controller.
+                controller = Controller::new(opts.mode);
+            }
+        }
+        let cmd = step(opts, &mut controller, &frame.sample);
+        let last = session.as_ref().map(|s| s.last).unwrap_or_default();
+        let mut out = CommandFrame {
+            header: FrameHeader {
+                session: h.session,
+                seq: h.seq,
+                flags: h.flags & FLAG_WAKE_EVENT,
+                ..FrameHeader::default()
+            },
+            command: cmd,
+        };
+        match opts.fault {
+            NodeFault::ReplayCommandAt(k) if k == h.seq && session.is_some() => {
+                out.header.seq = last.seq;
+                out.command = last;
+                out.seal();
+            }
+            NodeFault::CorruptCommandAt(k) if k == h.seq => {
+                out.seal();
+                out.command.u1_v = f32::from_bits(out.command.u1_v.to_bits() ^ 1);
+            }
+            _ => out.seal(),
+        }
+        if let Err(e) = ep.send(out) {
+            eprintln!("controller: cannot send command {}: {e:?}", h.seq);
+        }
+        session = Some(Session {
+            id: h.session,
+            next_seq: h.seq.wrapping_add(1),
+            last: cmd,
+        });
+    }
+}
+
+/// One controller period (or the echo), then the optional output clip.
+fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) -> ActuatorCommand {
+    let mut cmd = if opts.echo {
+        ActuatorCommand {
+            seq: sample.seq,
+            t_us: sample.t_us,
+            ..ActuatorCommand::default()
+        }
+    } else {
+        controller.step(sample)
+    };
+    if let Some(max) = opts.u1_max_v {
+        if cmd.u1_v.abs() > max {
+            cmd.u1_v = cmd.u1_v.clamp(-max, max);
+            cmd.status |= status::SATURATED;
+        }
+    }
+    cmd
+}
+
+/// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`).
+fn reject(ep: &Endpoint<CommandFrame, SampleFrame>, session: u32, seq: u32, why: u32) {
+    eprintln!(
+        "controller: refused sample {seq}: {}",
+        reason::describe(why)
+    );
+    let mut out = CommandFrame {
+        header: FrameHeader {
+            session,
+            seq,
+            flags: FLAG_REJECT,
+            reason: why,
+            ..FrameHeader::default()
+        },
+        command: ActuatorCommand {
+            seq,
+            status: status::SAFE_HOLD,
+            ..ActuatorCommand::default()
+        },
+    };
+    out.seal();
+    let _ = ep.send(out);
+}

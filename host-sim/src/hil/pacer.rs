@@ -1,0 +1,75 @@
+//! Real-time pacing on absolute deadlines: release k is due at `t0 + k * period`, never at
+//! "previous release + period", so lateness does not accumulate.
+
+use std::time::{Duration, Instant};
+
+/// Sleep only until this long before a deadline, then spin (the scheduler's wake-up slack on
+/// Linux is tens of us, more under load).
+pub const SPIN_MARGIN: Duration = Duration::from_micros(300);
+
+/// Releases periods at absolute times.
+#[derive(Clone, Debug)]
+pub struct Pacer {
+    period: Duration,
+    t0: Option<Instant>,
+}
+
+impl Pacer {
+    /// A pacer with `period`; the clock starts at the first release.
+    pub fn new(period: Duration) -> Self {
+        Self { period, t0: None }
+    }
+
+    /// The scheduled time of release `k`.
+    pub fn release_time(&self, k: u32) -> Option<Instant> {
+        self.t0.map(|t0| t0 + self.period * k)
+    }
+
+    /// Restarts the schedule so that release `k` is due now (after the loop was stopped, e.g.
+    /// while waiting for a restarted controller).
+    pub fn rebase(&mut self, k: u32) {
+        self.t0 = Some(Instant::now() - self.period * k);
+    }
+
+    /// Waits for release `k` (the first call starts the clock); returns the scheduled release
+    /// time and the lateness (ns) of the actual release.
+    pub fn wait_release(&mut self, k: u32) -> (Instant, f64) {
+        let t0 = *self.t0.get_or_insert_with(Instant::now);
+        let due = t0 + self.period * k;
+        wait_until(due);
+        let late = Instant::now().saturating_duration_since(due);
+        (due, late.as_nanos() as f64)
+    }
+}
+
+/// Sleeps, then spins, until `t` (returns at once if `t` has passed).
+pub fn wait_until(t: Instant) {
+    let now = Instant::now();
+    if t > now + SPIN_MARGIN {
+        std::thread::sleep(t - now - SPIN_MARGIN);
+    }
+    while Instant::now() < t {
+        core::hint::spin_loop();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn releases_are_absolute() {
+        let mut p = Pacer::new(Duration::from_millis(2));
+        let (r0, _) = p.wait_release(0);
+        std::thread::sleep(Duration::from_millis(5)); // overrun periods 1 and 2
+        let (r3, late3) = p.wait_release(3);
+        assert_eq!(r3 - r0, Duration::from_millis(6));
+        assert!(
+            late3 < 2e6,
+            "release 3 at most one period late, was {late3} ns"
+        );
+        let (r4, _) = p.wait_release(4);
+        assert_eq!(r4 - r0, Duration::from_millis(8));
+        assert!(Instant::now() >= r4);
+    }
+}

@@ -1,0 +1,137 @@
+//! Running a scenario over a HIL link: the one call into the closed-loop runner, and a
+//! link-only driver (synthetic samples, no plant) for soak runs, fault tests and benchmarks.
+
+use crate::cli::common::ScenarioArgs;
+use crate::sim::link::{ControllerLink, LinkError};
+use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample, SAMPLE_PERIOD_US};
+use serde_json::{Map, Value};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Exit code of a run the link ended early (controller died, protocol violation, timeout).
+pub const EXIT_LINK_FAULT: u8 = 2;
+
+/// The closed-loop scenario over `link`; `extra_summary` is called once after the last period
+/// (also after a link failure) and its keys are merged into summary.json.
+///
+/// The runner this calls is expected with exactly this signature (branch `loop`):
+///
+/// ```text
+/// pub fn crate::sim::closed_loop::run_with_link(
+///     mode: ControllerMode,
+///     args: &ScenarioArgs,
+///     link: &mut dyn ControllerLink,
+///     extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
+/// ) -> anyhow::Result<ExitCode>
+/// ```
+///
+/// and on `Err(LinkError)` from `link.exchange` it applies [`safe_command`], writes run.csv and
+/// summary.json so far (with `"link_error"`), and returns `ExitCode::from(EXIT_LINK_FAULT)`.
+pub fn run_scenario(
+    mode: ControllerMode,
+    args: &ScenarioArgs,
+    link: &mut dyn ControllerLink,
+    extra_summary: &mut dyn FnMut() -> Map<String, Value>,
+) -> anyhow::Result<ExitCode> {
+    // Wire here: crate::sim::closed_loop::run_with_link(mode, args, link, extra_summary)
+    let _ = (mode, args, link, extra_summary);
+    anyhow::bail!(
+        "closed-loop runner not merged yet (use --link-only to exercise the HIL link with \
+         synthetic samples)"
+    )
+}
+
+/// What the plant applies when the link fails: both outputs zero, flagged `SAFE_HOLD`.
+pub fn safe_command(sample: &SensorSample) -> ActuatorCommand {
+    ActuatorCommand {
+        seq: sample.seq,
+        status: status::SAFE_HOLD,
+        t_us: sample.t_us,
+        ..ActuatorCommand::default()
+    }
+}
+
+/// Sample k of a deterministic synthetic sequence (smooth signals plus hashed "noise"), so two
+/// links can be fed exactly the same samples.
+pub fn synthetic_sample(k: u32) -> SensorSample {
+    let t = f64::from(k) * SAMPLE_PERIOD_US as f64 * 1e-6;
+    let h = super::services::checksum(&k.to_le_bytes());
+    let noise = (f64::from(h) / f64::from(u32::MAX) - 0.5) * 1e-3;
+    SensorSample {
+        seq: k,
+        reserved: 0,
+        t_us: u64::from(k) * SAMPLE_PERIOD_US,
+        y1_m: (0.2 * (1.3 * t).sin() + noise) as f32,
+        y2_rad: (0.17 * (-0.8 * t).exp() * (9.0 * t).cos() + noise) as f32,
+        y3_m_s2: (3.0 * (40.0 * t).sin() + 100.0 * noise) as f32,
+        reserved2: 0.0,
+    }
+}
+
+/// How a link-only run ended.
+#[derive(Debug)]
+pub struct LinkOnlyRun {
+    /// Samples answered.
+    pub exchanged: u32,
+    /// Wall time of the whole run.
+    pub wall: Duration,
+    /// The failure, with the sample it happened at.
+    pub error: Option<(u32, LinkError)>,
+    /// The last command applied (the safe command after a failure).
+    pub last_command: ActuatorCommand,
+}
+
+impl LinkOnlyRun {
+    /// Simulated time over wall time.
+    pub fn realtime_factor(&self) -> f64 {
+        f64::from(self.exchanged) * SAMPLE_PERIOD_US as f64 * 1e-6 / self.wall.as_secs_f64()
+    }
+}
+
+/// Feeds `n` synthetic samples through `link`, as the plant would, stopping at the first error.
+pub fn run_link_only(link: &mut dyn ControllerLink, n: u32) -> LinkOnlyRun {
+    let t0 = Instant::now();
+    let mut last = ActuatorCommand::default();
+    for k in 0..n {
+        let s = synthetic_sample(k);
+        match link.exchange(&s) {
+            Ok(cmd) => last = cmd,
+            Err(e) => {
+                return LinkOnlyRun {
+                    exchanged: k,
+                    wall: t0.elapsed(),
+                    error: Some((k, e)),
+                    last_command: safe_command(&s),
+                }
+            }
+        }
+    }
+    LinkOnlyRun {
+        exchanged: n,
+        wall: t0.elapsed(),
+        error: None,
+        last_command: last,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::link::InProcess;
+
+    #[test]
+    fn synthetic_samples_are_deterministic_and_distinct() {
+        assert_eq!(synthetic_sample(17), synthetic_sample(17));
+        assert_ne!(synthetic_sample(17).y3_m_s2, synthetic_sample(18).y3_m_s2);
+        assert_eq!(synthetic_sample(5).t_us, 10_000);
+    }
+
+    #[test]
+    fn link_only_run_answers_every_sample() {
+        let mut link = InProcess::new(ControllerMode::Coordinated);
+        let r = run_link_only(&mut link, 100);
+        assert!(r.error.is_none());
+        assert_eq!(r.exchanged, 100);
+        assert_eq!(r.last_command.seq, 99);
+    }
+}

@@ -1,0 +1,131 @@
+//! Starting and stopping the controller node process (`host-sim controller ...`).
+
+use fip_shared::ControllerMode;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// What the node process is started with.
+#[derive(Clone, Debug)]
+pub struct NodeCommand {
+    /// The `host-sim` executable.
+    pub exe: PathBuf,
+    /// Rig name.
+    pub service: String,
+    /// iceoryx2 file prefix.
+    pub iox_prefix: String,
+    /// Controller mode.
+    pub mode: ControllerMode,
+    /// Echo the sample's seq/time back instead of running the controller (link benchmarks).
+    pub echo: bool,
+    /// Further arguments (e.g. `--u1-max-v 5`, fault injection).
+    pub extra: Vec<String>,
+}
+
+impl NodeCommand {
+    /// The node for rig `service`, started from this very executable.
+    pub fn this_exe(service: &str, iox_prefix: &str, mode: ControllerMode) -> anyhow::Result<Self> {
+        Ok(Self {
+            exe: std::env::current_exe()
+                .map_err(|e| anyhow::anyhow!("cannot locate the host-sim executable: {e}"))?,
+            service: service.into(),
+            iox_prefix: iox_prefix.into(),
+            mode,
+            echo: false,
+            extra: Vec::new(),
+        })
+    }
+
+    /// The command line (after the executable).
+    pub fn args(&self) -> Vec<String> {
+        let mut a = vec![
+            "controller".to_string(),
+            "--service".into(),
+            self.service.clone(),
+            "--mode".into(),
+            self.mode.name().into(),
+            "--iox-prefix".into(),
+            self.iox_prefix.clone(),
+            "--once".into(),
+        ];
+        if self.echo {
+            a.push("--echo".into());
+        }
+        a.extend(self.extra.iter().cloned());
+        a
+    }
+
+    /// Starts the node (stderr shared with this process, so its messages are seen).
+    pub fn spawn(&self) -> anyhow::Result<NodeProcess> {
+        spawn_exe(&self.exe, &self.args())
+    }
+}
+
+/// Starts `exe args...` with stdin/stdout detached.
+pub fn spawn_exe(exe: &Path, args: &[String]) -> anyhow::Result<NodeProcess> {
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| anyhow::anyhow!("cannot start {} {}: {e}", exe.display(), args.join(" ")))?;
+    Ok(NodeProcess { child: Some(child) })
+}
+
+/// A running node process; stopped (politely, then by force) when dropped.
+#[derive(Debug)]
+pub struct NodeProcess {
+    child: Option<Child>,
+}
+
+impl NodeProcess {
+    /// Its process id.
+    pub fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(|c| c.id())
+    }
+
+    /// `Some(description)` once the process has exited.
+    pub fn exit_status(&mut self) -> Option<String> {
+        let child = self.child.as_mut()?;
+        match child.try_wait() {
+            Ok(Some(status)) => Some(describe(status)),
+            Ok(None) => None,
+            Err(e) => Some(format!("unknown exit ({e})")),
+        }
+    }
+
+    /// Waits up to `grace` for it to exit by itself, then kills it; returns how it ended.
+    pub fn finish(&mut self, grace: Duration) -> Option<String> {
+        let mut child = self.child.take()?;
+        let until = Instant::now() + grace;
+        loop {
+            match child.try_wait() {
+                Ok(Some(status)) => return Some(describe(status)),
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(2)),
+                _ => {
+                    let _ = child.kill();
+                    return child
+                        .wait()
+                        .ok()
+                        .map(|s| format!("{} (killed)", describe(s)));
+                }
+            }
+        }
+    }
+}
+
+impl Drop for NodeProcess {
+    fn drop(&mut self) {
+        self.finish(Duration::from_secs(2));
+    }
+}
+
+fn describe(status: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "unknown exit".into(),
+    }
+}

@@ -1,0 +1,150 @@
+//! HIL over iceoryx2 in lockstep is bit-identical to the in-process loop, sample for sample,
+//! with the controller node in a separate `host-sim controller` process.
+
+use fip_host_sim::hil::run::synthetic_sample;
+use fip_host_sim::hil::spawn::NodeCommand;
+use fip_host_sim::hil::{HilLink, LinkOptions, Wake};
+use fip_host_sim::sim::link::{ControllerLink, InProcess};
+use fip_shared::ControllerMode;
+use fip_tests::{command_bits, host_sim_bin, iox_leftovers, out_dir, unique_rig};
+use std::process::Command;
+
+fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
+    NodeCommand {
+        exe: host_sim_bin(),
+        service: service.into(),
+        iox_prefix: prefix.into(),
+        mode,
+        echo: false,
+        extra: Vec::new(),
+    }
+}
+
+fn compare(mode: ControllerMode, wake: Wake, tag: &str) {
+    const N: u32 = 5_000;
+    let (service, prefix) = unique_rig(tag);
+    {
+        let mut opts = LinkOptions::lockstep(&service, &prefix, wake);
+        opts.expected_samples = N as usize;
+        let process = node(&service, &prefix, mode).spawn().unwrap();
+        let mut hil = HilLink::connect(opts, Some(process)).unwrap();
+        let mut local = InProcess::new(mode);
+        for k in 0..N {
+            let s = synthetic_sample(k);
+            let a = hil
+                .exchange(&s)
+                .unwrap_or_else(|e| panic!("sample {k}: {e}"));
+            let b = local.exchange(&s).unwrap();
+            assert_eq!(a.seq, k, "command {} answers sample {k}", a.seq);
+            assert_eq!(command_bits(&a), command_bits(&b), "sample {k} differs");
+        }
+        let st = hil.stats();
+        let st = st.borrow();
+        assert_eq!(st.exchanged, u64::from(N));
+        assert_eq!(st.round_trip.len(), N as usize);
+        assert_eq!(st.foreign_frames + st.late_commands + st.reconnects, 0);
+    }
+    let left = iox_leftovers(&prefix);
+    assert!(left.is_empty(), "iceoryx2 resources left behind: {left:?}");
+}
+
+#[test]
+fn lockstep_busy_poll_is_bit_identical_coordinated() {
+    compare(ControllerMode::Coordinated, Wake::BusyPoll, "bitbusy");
+}
+
+#[test]
+fn lockstep_event_is_bit_identical_lqg() {
+    compare(ControllerMode::Lqg, Wake::Event, "bitevent");
+}
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+#[test]
+fn cli_lockstep_link_only_starts_its_node_and_cleans_up() {
+    let (service, prefix) = unique_rig("clilock");
+    let out = out_dir("clilock");
+    let o = Command::new(host_sim_bin())
+        .args([
+            "hil",
+            "--controller",
+            "decentralized",
+            "--mode",
+            "lockstep",
+            "--link-only",
+        ])
+        .args([
+            "--duration",
+            "2",
+            "--service",
+            &service,
+            "--iox-prefix",
+            &prefix,
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "hil failed: {err}");
+    let s = summary(&out);
+    assert_eq!(s["link_samples"], 1000);
+    assert_eq!(s["last_command_seq"], 999);
+    assert_eq!(s["hil_mode"], "lockstep");
+    assert!(s["round_trip_us"]["p50"].as_f64().unwrap() > 0.0);
+    assert!(
+        iox_leftovers(&prefix).is_empty(),
+        "{:?}",
+        iox_leftovers(&prefix)
+    );
+}
+
+#[test]
+fn cli_realtime_reports_jitter_round_trip_and_misses() {
+    let (service, prefix) = unique_rig("clirt");
+    let out = out_dir("clirt");
+    let o = Command::new(host_sim_bin())
+        .args([
+            "hil",
+            "--controller",
+            "coordinated",
+            "--mode",
+            "realtime",
+            "--link-only",
+        ])
+        .args([
+            "--duration",
+            "1",
+            "--service",
+            &service,
+            "--iox-prefix",
+            &prefix,
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "hil failed: {err}");
+    let s = summary(&out);
+    assert_eq!(s["hil_mode"], "realtime");
+    assert_eq!(s["link_samples"], 500);
+    for key in ["period_jitter_us", "round_trip_us"] {
+        for p in ["p50", "p99", "p999", "max"] {
+            let v = s[key][p].as_f64();
+            assert!(v.is_some_and(|v| v >= 0.0), "{key}.{p} = {:?}", s[key][p]);
+        }
+    }
+    let misses = s["deadline_misses"].as_u64().expect("deadline_misses");
+    // 1 s at 500 Hz takes about 1 s of wall time: the pacer really waits.
+    let answered = s["round_trip_us"]["count"].as_u64().unwrap();
+    assert_eq!(answered + misses, 500);
+    assert!(
+        iox_leftovers(&prefix).is_empty(),
+        "{:?}",
+        iox_leftovers(&prefix)
+    );
+}
