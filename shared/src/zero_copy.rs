@@ -43,7 +43,7 @@ mod tests {
 
     fn name_of<T: ZeroCopySend>() -> &'static str {
         // SAFETY: only reads the name.
-        unsafe { T::type_name() }
+        unsafe { <T as ZeroCopySend>::type_name() }
     }
 
     #[test]

@@ -182,7 +182,8 @@ pub fn checksum(bytes: &[u8]) -> u32 {
 /// How a side waits for the other's frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Wake {
-    /// Spin on the subscriber (one core per side stays busy).
+    /// Spin on the subscriber (one core per side stays busy), sleep-polling after
+    /// [`SPIN_BUDGET`].
     #[default]
     BusyPoll,
     /// Block on an iceoryx2 event the sender notifies after each frame.
@@ -293,10 +294,8 @@ impl Services {
         let mut peer = Peer::Absent;
         let _ = self.sample.nodes(|state| {
             match state {
-                NodeState::Alive(view) if *view.id() != own_id => {
-                    if peer == Peer::Absent {
-                        peer = Peer::Alive;
-                    }
+                NodeState::Alive(view) if *view.id() != own_id && peer == Peer::Absent => {
+                    peer = Peer::Alive;
                 }
                 NodeState::Dead(view) => {
                     let pid = view
@@ -454,18 +453,16 @@ where
 
     /// The next frame, waiting at most until `until` (busy or on the event).
     pub fn receive_until(&self, until: Instant) -> Result<Option<Rx>, String> {
-        let mut spins = 0u32;
+        let mut poller = Poller::new();
         loop {
             if let Some(frame) = self.try_receive()? {
                 return Ok(Some(frame));
             }
             match self.wake {
                 Wake::BusyPoll => {
-                    spins = spins.wrapping_add(1);
-                    if spins % 64 == 0 && Instant::now() >= until {
+                    if !poller.idle(until) {
                         return Ok(None);
                     }
-                    spin_or_yield(spins);
                 }
                 Wake::Event => {
                     let now = Instant::now();
@@ -492,19 +489,60 @@ where
     }
 }
 
-/// Busy-poll: spins (pause instruction) this many times, then also yields the core between
-/// polls, so that on an oversubscribed machine a descheduled peer can run. Without the yield a
-/// spinning side burns its whole time slice while the other waits for a core (measured round
-/// trip p99 of 16-28 ms with 2 cores under a load of 9; see [`crate::hil`]).
-pub const SPINS_BEFORE_YIELD: u32 = 4096;
+/// Busy-poll: spin this long on the subscriber, then poll with short sleeps. Half a control
+/// period: far longer than any compute step of plant or controller, so a healthy lockstep
+/// exchange never gets there; a side that has waited this long waits for a peer that lost its
+/// core, or (realtime) for the next period, and spinning on would only keep the core from others.
+/// (Measured on the 2-core build machine under load: a 200 us budget gave no better lockstep
+/// factor than pure spinning, 10-82x vs 58-87x, and a worse p99.)
+pub const SPIN_BUDGET: Duration = Duration::from_millis(1);
+/// Busy-poll after [`SPIN_BUDGET`]: sleep between polls (plus the kernel's timer slack, 50 us).
+pub const POLL_SLEEP: Duration = Duration::from_micros(20);
 
-/// One step of a busy-poll loop (`spins` polls so far).
-#[inline]
-pub fn spin_or_yield(spins: u32) {
-    if spins < SPINS_BEFORE_YIELD {
+/// The idle steps of a busy-poll wait: spin, then sleep-poll (see [`SPIN_BUDGET`]).
+#[derive(Debug)]
+pub struct Poller {
+    start: Instant,
+    spins: u32,
+    sleeping: bool,
+}
+
+impl Poller {
+    /// A wait starting now.
+    pub fn new() -> Self {
+        Self {
+            start: Instant::now(),
+            spins: 0,
+            sleeping: false,
+        }
+    }
+
+    /// One idle step between two polls; `false` once `until` has passed.
+    #[inline]
+    pub fn idle(&mut self, until: Instant) -> bool {
+        if self.sleeping {
+            if Instant::now() >= until {
+                return false;
+            }
+            std::thread::sleep(POLL_SLEEP);
+            return true;
+        }
+        self.spins = self.spins.wrapping_add(1);
+        if self.spins & 31 == 0 {
+            let now = Instant::now();
+            if now >= until {
+                return false;
+            }
+            self.sleeping = now.duration_since(self.start) >= SPIN_BUDGET;
+        }
         core::hint::spin_loop();
-    } else {
-        std::thread::yield_now();
+        true
+    }
+}
+
+impl Default for Poller {
+    fn default() -> Self {
+        Self::new()
     }
 }
 

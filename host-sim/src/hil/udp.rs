@@ -3,7 +3,7 @@
 //! loop; [`Wake::Event`]: blocking `recv`, woken by the kernel).
 
 use super::services::{
-    spin_or_yield, CommandFrame, Frame, FrameHeader, SampleFrame, Wake, FLAG_END, FLAG_WAKE_EVENT,
+    CommandFrame, Frame, FrameHeader, Poller, SampleFrame, Wake, FLAG_END, FLAG_WAKE_EVENT,
 };
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::{ActuatorCommand, SensorSample};
@@ -25,17 +25,17 @@ fn socket(bind: &str, wake: Wake) -> anyhow::Result<UdpSocket> {
 
 /// Receives one datagram into `buf`, spinning or blocking, until `until`.
 fn recv(s: &UdpSocket, buf: &mut [u8], wake: Wake, until: Instant) -> std::io::Result<usize> {
-    let mut spins = 0u32;
+    let mut poller = Poller::new();
     loop {
         match s.recv(buf) {
             Ok(n) => return Ok(n),
             Err(e) if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::TimedOut => {
-                spins = spins.wrapping_add(1);
-                if (wake == Wake::Event || spins % 64 == 0) && Instant::now() >= until {
+                let more = match wake {
+                    Wake::BusyPoll => poller.idle(until),
+                    Wake::Event => Instant::now() < until,
+                };
+                if !more {
                     return Err(ErrorKind::TimedOut.into());
-                }
-                if wake == Wake::BusyPoll {
-                    spin_or_yield(spins);
                 }
             }
             Err(e) => return Err(e),
