@@ -172,7 +172,7 @@ fn killed_mid_run(mode: &str, tag: &str) {
     );
     assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
     rig.assert_clean();
-    eprintln!("{mode}: plant stopped {reaction:?} after the kill");
+    eprintln!("{mode}: plant stopped {reaction:?} after the kill; it said: {err}");
 }
 
 #[test]
@@ -319,4 +319,26 @@ fn out_of_order_sample_is_refused_by_the_controller() {
         &["--fault-skip-sample-at", "300"],
         "refused sample 301: out-of-order",
     );
+}
+
+#[test]
+fn plant_killed_mid_run_the_controller_notices_and_cleans_up() {
+    let rig = Rig::new("plantkill");
+    let ctl = rig.controller(&[]);
+    let mut plant = rig.plant("realtime", "600", &[]);
+    settle();
+    let t_kill = Instant::now();
+    plant.get().kill().unwrap();
+    plant.get().wait().unwrap();
+    let o = wait_output(ctl, Duration::from_secs(10));
+    let reaction = t_kill.elapsed();
+    let err = stderr(&o);
+    assert!(!o.status.success(), "controller stderr: {err}");
+    assert!(err.contains("the plant (pid"), "controller stderr: {err}");
+    assert!(err.contains("died"), "controller stderr: {err}");
+    assert!(
+        reaction < Duration::from_secs(1),
+        "controller took {reaction:?} to stop"
+    );
+    rig.assert_clean();
 }

@@ -131,15 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let mut link = HilLink::connect(opts, process)?;
     let stats = link.stats();
-    let mut extra = move || {
-        let mut m = stats.borrow().summary(realtime);
-        m.insert("hil_wake".into(), json!(wake.name()));
-        m.insert(
-            "hil_mode".into(),
-            json!(if realtime { "realtime" } else { "lockstep" }),
-        );
-        m
-    };
+    let mut extra = move || crate::hil::plant_side::summary_of(&stats.borrow(), realtime, wake);
     if !args.link_only {
         return run_scenario(mode, sa, &mut link, &mut extra);
     }

@@ -279,12 +279,17 @@ fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) 
         controller.step(sample)
     };
     if let Some(max) = opts.u1_max_v {
-        if cmd.u1_v.abs() > max {
-            cmd.u1_v = cmd.u1_v.clamp(-max, max);
-            cmd.status |= status::SATURATED;
-        }
+        clip_u1(&mut cmd, max);
     }
     cmd
+}
+
+/// Clips |u1| at `max_v` (V), flagging `status::SATURATED` when it did.
+pub fn clip_u1(cmd: &mut ActuatorCommand, max_v: f32) {
+    if cmd.u1_v.abs() > max_v {
+        cmd.u1_v = cmd.u1_v.clamp(-max_v, max_v);
+        cmd.status |= status::SATURATED;
+    }
 }
 
 /// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`).
@@ -309,4 +314,26 @@ fn reject(ep: &Endpoint<CommandFrame, SampleFrame>, session: u32, seq: u32, why:
     };
     out.seal();
     let _ = ep.send(out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn u1_clip_limits_and_flags() {
+        let mut c = ActuatorCommand {
+            u1_v: -7.5,
+            ..ActuatorCommand::default()
+        };
+        clip_u1(&mut c, 5.0);
+        assert_eq!(c.u1_v, -5.0);
+        assert_eq!(c.status & status::SATURATED, status::SATURATED);
+        let mut d = ActuatorCommand {
+            u1_v: 4.0,
+            ..ActuatorCommand::default()
+        };
+        clip_u1(&mut d, 5.0);
+        assert_eq!((d.u1_v, d.status), (4.0, 0));
+    }
 }

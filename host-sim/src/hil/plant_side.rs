@@ -198,18 +198,7 @@ impl HilLink {
 
     /// The keys this link adds to summary.json.
     pub fn summary(&self) -> serde_json::Map<String, serde_json::Value> {
-        let mut m = self.stats.borrow().summary(self.opts.realtime);
-        m.insert("hil_wake".into(), self.opts.wake.name().into());
-        m.insert(
-            "hil_mode".into(),
-            if self.opts.realtime {
-                "realtime"
-            } else {
-                "lockstep"
-            }
-            .into(),
-        );
-        m
+        summary_of(&self.stats.borrow(), self.opts.realtime, self.opts.wake)
     }
 
     /// Whether a controller is attached: alive and subscribed to samples, publishing commands.
@@ -338,7 +327,7 @@ impl HilLink {
 
     /// The controller died while sample `seq` was in flight: clean up after it, then fail or
     /// wait for a new controller and resend.
-    fn handle_death(&mut self, pid: i32, seq: u32) -> Result<(), LinkError> {
+    fn handle_death(&mut self, pid: i32, seq: u32, waited: Duration) -> Result<(), LinkError> {
         let cleaned = self.services.cleanup_dead(&self.node);
         self.stats.borrow_mut().dead_nodes_cleaned += cleaned;
         let status = self
@@ -346,8 +335,9 @@ impl HilLink {
             .map(|s| format!(", {s}"))
             .unwrap_or_default();
         let what = format!(
-            "controller node (pid {pid}{status}) died while sample {seq} was in flight; \
-             {cleaned} dead node(s) cleaned up"
+            "controller node (pid {pid}{status}) died while sample {seq} was in flight \
+             (noticed {:.2} ms after sending it); {cleaned} dead node(s) cleaned up",
+            waited.as_secs_f64() * 1e3
         );
         let Some(wait) = self.opts.restart_wait else {
             return Err(LinkError::Disconnected(what));
@@ -425,7 +415,7 @@ impl HilLink {
             }
             let now = Instant::now();
             if let Peer::Dead { pid } = self.services.peer(&self.node) {
-                self.handle_death(pid, seq)?;
+                self.handle_death(pid, seq, t_send.elapsed())?;
                 t_send = self.send_or_recover(sample)?;
                 deadline = self.command_deadline(idx);
                 give_up = deadline.unwrap_or(t_send + self.opts.command_timeout);
@@ -454,7 +444,7 @@ impl HilLink {
             Ok(t) => Ok(t),
             Err(e) => match self.services.peer(&self.node) {
                 Peer::Dead { pid } => {
-                    self.handle_death(pid, sample.seq)?;
+                    self.handle_death(pid, sample.seq, Duration::ZERO)?;
                     self.send(sample)
                 }
                 _ => Err(e),
@@ -528,6 +518,21 @@ impl Drop for HilLink {
             self.services.cleanup_dead(&self.node);
         }
     }
+}
+
+/// The keys a HIL run adds to summary.json: [`LinkStats::summary`] plus mode and wake-up.
+pub fn summary_of(
+    stats: &LinkStats,
+    realtime: bool,
+    wake: Wake,
+) -> serde_json::Map<String, serde_json::Value> {
+    let mut m = stats.summary(realtime);
+    m.insert("hil_wake".into(), wake.name().into());
+    m.insert(
+        "hil_mode".into(),
+        if realtime { "realtime" } else { "lockstep" }.into(),
+    );
+    m
 }
 
 /// A session number unlikely to repeat between runs (pid and clock mixed).
