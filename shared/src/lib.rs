@@ -4,6 +4,7 @@
 //! iceoryx2 shared memory as it is (feature `zero-copy`, host only) or framed over a UART.
 #![cfg_attr(not(test), no_std)]
 
+pub mod frame;
 pub mod records;
 
 pub use records::*;

@@ -1,0 +1,717 @@
+//! The PIL link's wire format: one [`Message`] per frame, COBS-encoded, ending in a zero byte.
+//!
+//! Frame before COBS: `kind (u8) | payload (little-endian fields) | CRC-32 (IEEE, LE, 4 bytes)`.
+//! The CRC covers kind and payload. A zero byte never occurs inside an encoded frame, so a
+//! receiver that lost bytes resynchronises at the next zero. [`Deframer`] refuses frames that
+//! are too long, badly COBS-coded, of the wrong length for their kind, or with a bad CRC; the
+//! caller counts the refusals. Floats travel as their IEEE bits, so both sides see the same bits.
+//! No allocation: fixed buffers of [`MAX_FRAME`] bytes.
+
+use crate::{ActuatorCommand, ControllerMode, FaultCounters, SensorSample, Telemetry};
+
+/// Longest payload (bytes) of any message, without kind and CRC.
+pub const MAX_PAYLOAD: usize = 96;
+/// Longest raw frame (kind + payload + CRC) before COBS.
+pub const MAX_RAW: usize = 1 + MAX_PAYLOAD + 4;
+/// Longest encoded frame on the wire, with COBS overhead and the closing zero.
+pub const MAX_FRAME: usize = MAX_RAW + MAX_RAW / 254 + 2;
+
+/// Per-step figures measured on the target, sent with each command.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StepStats {
+    /// Instructions executed by `Controller::step` for this sample (SysTick under QEMU icount).
+    pub instructions: u32,
+    /// Steps so far whose instructions exceeded the period's budget.
+    pub overruns: u32,
+}
+
+/// Whole-run figures of the target, sent on request.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FirmwareStats {
+    /// Controller steps run.
+    pub steps: u32,
+    /// Frames refused by the target (COBS, length, CRC, kind).
+    pub bad_frames: u32,
+    /// Steps whose instruction count exceeded the budget.
+    pub overruns: u32,
+    /// Largest instruction count of one step.
+    pub max_step_instructions: u32,
+    /// Deepest stack use seen (bytes, from the painted stack).
+    pub stack_peak_bytes: u32,
+    /// Size of the painted stack window (bytes): a peak equal to it means "at least".
+    pub stack_painted_bytes: u32,
+    /// Samples answered again from the last command (repeated seq), without a new step.
+    pub repeats: u32,
+}
+
+/// The messages of the link. Host to target: `Config`, `Sample`, `StatsRequest`, `Stop`.
+/// Target to host: `ConfigAck`, `Command`, `Stats`, `Nack`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Message {
+    /// Start over: a fresh controller in `mode`.
+    Config {
+        /// The controller configuration to run.
+        mode: ControllerMode,
+    },
+    /// The target runs `mode` now.
+    ConfigAck {
+        /// The mode the controller was created in.
+        mode: ControllerMode,
+        /// Instruction budget of one step (period times the stated clock).
+        budget_instructions: u32,
+    },
+    /// One sensor sample: run a step.
+    Sample(SensorSample),
+    /// The command answering the sample with the same seq, and what the step cost.
+    Command {
+        /// The controller's output.
+        command: ActuatorCommand,
+        /// Figures of this step.
+        stats: StepStats,
+    },
+    /// Ask for [`Message::Stats`].
+    StatsRequest,
+    /// Whole-run figures.
+    Stats(FirmwareStats),
+    /// End the run (the target exits QEMU with success).
+    Stop,
+    /// The target refused a frame; the host may send it again.
+    Nack {
+        /// Frames refused by the target so far.
+        bad_frames: u32,
+    },
+}
+
+/// Wire codes of the message kinds.
+mod kind {
+    pub const CONFIG: u8 = 1;
+    pub const CONFIG_ACK: u8 = 2;
+    pub const SAMPLE: u8 = 3;
+    pub const COMMAND: u8 = 4;
+    pub const STATS_REQUEST: u8 = 5;
+    pub const STATS: u8 = 6;
+    pub const STOP: u8 = 7;
+    pub const NACK: u8 = 8;
+}
+
+/// Why a frame was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameError {
+    /// More bytes than [`MAX_FRAME`] before the closing zero.
+    TooLong,
+    /// The COBS code bytes do not fit the frame.
+    Cobs,
+    /// Shorter than kind + CRC.
+    TooShort,
+    /// The CRC does not match.
+    Crc,
+    /// A kind code no message has.
+    UnknownKind(u8),
+    /// The payload's length does not fit the kind.
+    Length {
+        /// The kind code.
+        kind: u8,
+        /// The payload length received (bytes).
+        len: usize,
+    },
+    /// A controller mode code no mode has.
+    BadMode(u32),
+}
+
+impl core::fmt::Display for FrameError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FrameError::TooLong => write!(f, "frame longer than {MAX_FRAME} bytes"),
+            FrameError::Cobs => write!(f, "bad COBS coding"),
+            FrameError::TooShort => write!(f, "frame shorter than kind and CRC"),
+            FrameError::Crc => write!(f, "CRC mismatch"),
+            FrameError::UnknownKind(k) => write!(f, "unknown message kind {k}"),
+            FrameError::Length { kind, len } => {
+                write!(f, "payload of {len} bytes does not fit kind {kind}")
+            }
+            FrameError::BadMode(m) => write!(f, "unknown controller mode code {m}"),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// CRC-32 (IEEE 802.3, reflected, poly 0xEDB88320), a nibble table: 64 bytes of flash.
+
+const CRC_TABLE: [u32; 16] = {
+    let mut t = [0u32; 16];
+    let mut i = 0;
+    while i < 16 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 4 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+/// CRC-32 (IEEE) of `data`; `crc32(b"123456789") == 0xCBF4_3926`.
+pub fn crc32(data: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in data {
+        c = CRC_TABLE[((c ^ b as u32) & 0xF) as usize] ^ (c >> 4);
+        c = CRC_TABLE[((c ^ (b as u32 >> 4)) & 0xF) as usize] ^ (c >> 4);
+    }
+    !c
+}
+
+// ---------------------------------------------------------------------------------------------
+// COBS
+
+/// COBS-encodes `src` into `dst` (no closing zero); returns the encoded length. `dst` must hold
+/// `src.len() + src.len() / 254 + 1` bytes.
+fn cobs_encode(src: &[u8], dst: &mut [u8]) -> usize {
+    let mut code_at = 0;
+    let mut out = 1;
+    let mut code = 1u8;
+    for &b in src {
+        if b == 0 {
+            dst[code_at] = code;
+            code_at = out;
+            out += 1;
+            code = 1;
+        } else {
+            dst[out] = b;
+            out += 1;
+            code += 1;
+            if code == 0xFF {
+                dst[code_at] = code;
+                code_at = out;
+                out += 1;
+                code = 1;
+            }
+        }
+    }
+    dst[code_at] = code;
+    out
+}
+
+/// Decodes COBS in place; returns the decoded length.
+fn cobs_decode_in_place(buf: &mut [u8]) -> Result<usize, FrameError> {
+    let mut read = 0;
+    let mut write = 0;
+    while read < buf.len() {
+        let code = buf[read] as usize;
+        if code == 0 || read + code > buf.len() {
+            return Err(FrameError::Cobs);
+        }
+        read += 1;
+        for _ in 1..code {
+            buf[write] = buf[read];
+            write += 1;
+            read += 1;
+        }
+        if code != 0xFF && read < buf.len() {
+            buf[write] = 0;
+            write += 1;
+        }
+    }
+    Ok(write)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fields
+
+struct Writer<'a> {
+    buf: &'a mut [u8],
+    pos: usize,
+}
+
+impl Writer<'_> {
+    fn u8(&mut self, v: u8) {
+        self.buf[self.pos] = v;
+        self.pos += 1;
+    }
+    fn u32(&mut self, v: u32) {
+        self.buf[self.pos..self.pos + 4].copy_from_slice(&v.to_le_bytes());
+        self.pos += 4;
+    }
+    fn u64(&mut self, v: u64) {
+        self.buf[self.pos..self.pos + 8].copy_from_slice(&v.to_le_bytes());
+        self.pos += 8;
+    }
+    fn f32(&mut self, v: f32) {
+        self.u32(v.to_bits());
+    }
+}
+
+struct Reader<'a> {
+    buf: &'a [u8],
+    pos: usize,
+}
+
+impl Reader<'_> {
+    fn u32(&mut self) -> u32 {
+        let mut b = [0u8; 4];
+        b.copy_from_slice(&self.buf[self.pos..self.pos + 4]);
+        self.pos += 4;
+        u32::from_le_bytes(b)
+    }
+    fn u64(&mut self) -> u64 {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&self.buf[self.pos..self.pos + 8]);
+        self.pos += 8;
+        u64::from_le_bytes(b)
+    }
+    fn f32(&mut self) -> f32 {
+        f32::from_bits(self.u32())
+    }
+    fn mode(&mut self) -> Result<ControllerMode, FrameError> {
+        let code = self.u32();
+        ControllerMode::from_code(code).ok_or(FrameError::BadMode(code))
+    }
+}
+
+const SAMPLE_LEN: usize = 32;
+const COMMAND_LEN: usize = 72 + 8;
+const STATS_LEN: usize = 7 * 4;
+
+fn payload_len(kind: u8) -> Result<usize, FrameError> {
+    Ok(match kind {
+        kind::CONFIG => 4,
+        kind::CONFIG_ACK => 8,
+        kind::SAMPLE => SAMPLE_LEN,
+        kind::COMMAND => COMMAND_LEN,
+        kind::STATS_REQUEST | kind::STOP => 0,
+        kind::STATS => STATS_LEN,
+        kind::NACK => 4,
+        k => return Err(FrameError::UnknownKind(k)),
+    })
+}
+
+fn write_payload(msg: &Message, w: &mut Writer<'_>) {
+    match msg {
+        Message::Config { mode } => {
+            w.u8(kind::CONFIG);
+            w.u32(*mode as u32);
+        }
+        Message::ConfigAck {
+            mode,
+            budget_instructions,
+        } => {
+            w.u8(kind::CONFIG_ACK);
+            w.u32(*mode as u32);
+            w.u32(*budget_instructions);
+        }
+        Message::Sample(s) => {
+            w.u8(kind::SAMPLE);
+            w.u32(s.seq);
+            w.u32(s.reserved);
+            w.u64(s.t_us);
+            w.f32(s.y1_m);
+            w.f32(s.y2_rad);
+            w.f32(s.y3_m_s2);
+            w.f32(s.reserved2);
+        }
+        Message::Command { command: c, stats } => {
+            w.u8(kind::COMMAND);
+            w.u32(c.seq);
+            w.u32(c.status);
+            w.u64(c.t_us);
+            w.f32(c.u1_v);
+            w.f32(c.u2_n);
+            let t = &c.telemetry;
+            for v in [
+                t.x_ref_m,
+                t.theta_ref_rad,
+                t.y3_ref_m_s2,
+                t.u_ad1,
+                t.u_ad2,
+                t.norm_m,
+                t.norm_n,
+                t.reserved,
+            ] {
+                w.f32(v);
+            }
+            let f = &t.faults;
+            for v in [f.non_finite, f.out_of_range, f.time_jump, f.time_repeat] {
+                w.u32(v);
+            }
+            w.u32(stats.instructions);
+            w.u32(stats.overruns);
+        }
+        Message::StatsRequest => w.u8(kind::STATS_REQUEST),
+        Message::Stats(s) => {
+            w.u8(kind::STATS);
+            for v in [
+                s.steps,
+                s.bad_frames,
+                s.overruns,
+                s.max_step_instructions,
+                s.stack_peak_bytes,
+                s.stack_painted_bytes,
+                s.repeats,
+            ] {
+                w.u32(v);
+            }
+        }
+        Message::Stop => w.u8(kind::STOP),
+        Message::Nack { bad_frames } => {
+            w.u8(kind::NACK);
+            w.u32(*bad_frames);
+        }
+    }
+}
+
+fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
+    Ok(match kind {
+        kind::CONFIG => Message::Config { mode: r.mode()? },
+        kind::CONFIG_ACK => Message::ConfigAck {
+            mode: r.mode()?,
+            budget_instructions: r.u32(),
+        },
+        kind::SAMPLE => Message::Sample(SensorSample {
+            seq: r.u32(),
+            reserved: r.u32(),
+            t_us: r.u64(),
+            y1_m: r.f32(),
+            y2_rad: r.f32(),
+            y3_m_s2: r.f32(),
+            reserved2: r.f32(),
+        }),
+        kind::COMMAND => {
+            let seq = r.u32();
+            let status = r.u32();
+            let t_us = r.u64();
+            let u1_v = r.f32();
+            let u2_n = r.f32();
+            let telemetry = Telemetry {
+                x_ref_m: r.f32(),
+                theta_ref_rad: r.f32(),
+                y3_ref_m_s2: r.f32(),
+                u_ad1: r.f32(),
+                u_ad2: r.f32(),
+                norm_m: r.f32(),
+                norm_n: r.f32(),
+                reserved: r.f32(),
+                faults: FaultCounters {
+                    non_finite: r.u32(),
+                    out_of_range: r.u32(),
+                    time_jump: r.u32(),
+                    time_repeat: r.u32(),
+                },
+            };
+            let command = ActuatorCommand {
+                seq,
+                status,
+                t_us,
+                u1_v,
+                u2_n,
+                telemetry,
+            };
+            let stats = StepStats {
+                instructions: r.u32(),
+                overruns: r.u32(),
+            };
+            Message::Command { command, stats }
+        }
+        kind::STATS_REQUEST => Message::StatsRequest,
+        kind::STATS => Message::Stats(FirmwareStats {
+            steps: r.u32(),
+            bad_frames: r.u32(),
+            overruns: r.u32(),
+            max_step_instructions: r.u32(),
+            stack_peak_bytes: r.u32(),
+            stack_painted_bytes: r.u32(),
+            repeats: r.u32(),
+        }),
+        kind::STOP => Message::Stop,
+        kind::NACK => Message::Nack {
+            bad_frames: r.u32(),
+        },
+        k => return Err(FrameError::UnknownKind(k)),
+    })
+}
+
+/// Encodes `msg` as one frame (COBS, closing zero included) into `out`; returns its length.
+pub fn encode(msg: &Message, out: &mut [u8; MAX_FRAME]) -> usize {
+    let mut raw = [0u8; MAX_RAW];
+    let mut w = Writer {
+        buf: &mut raw,
+        pos: 0,
+    };
+    write_payload(msg, &mut w);
+    let n = w.pos;
+    let crc = crc32(&raw[..n]);
+    raw[n..n + 4].copy_from_slice(&crc.to_le_bytes());
+    let len = cobs_encode(&raw[..n + 4], &mut out[..]);
+    out[len] = 0;
+    len + 1
+}
+
+/// Decodes one frame's bytes (without the closing zero), checking COBS, CRC and length. The
+/// bytes are decoded in place.
+pub fn decode(frame: &mut [u8]) -> Result<Message, FrameError> {
+    if frame.len() > MAX_FRAME - 1 {
+        return Err(FrameError::TooLong);
+    }
+    let n = cobs_decode_in_place(frame)?;
+    if n < 5 {
+        return Err(FrameError::TooShort);
+    }
+    let (body, crc_bytes) = frame[..n].split_at(n - 4);
+    let mut c = [0u8; 4];
+    c.copy_from_slice(crc_bytes);
+    if crc32(body) != u32::from_le_bytes(c) {
+        return Err(FrameError::Crc);
+    }
+    let kind = body[0];
+    let len = body.len() - 1;
+    if payload_len(kind)? != len {
+        return Err(FrameError::Length { kind, len });
+    }
+    read_payload(
+        kind,
+        &mut Reader {
+            buf: &body[1..],
+            pos: 0,
+        },
+    )
+}
+
+/// Collects bytes into frames: feed every received byte to [`Deframer::push`].
+#[derive(Clone, Debug)]
+pub struct Deframer {
+    buf: [u8; MAX_FRAME],
+    len: usize,
+    overflow: bool,
+}
+
+impl Default for Deframer {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Deframer {
+    /// An empty deframer.
+    pub const fn new() -> Self {
+        Self {
+            buf: [0; MAX_FRAME],
+            len: 0,
+            overflow: false,
+        }
+    }
+
+    /// Takes one byte; at a frame's closing zero returns the decoded message or why the frame
+    /// was refused. Zeros with nothing before them (idle line) return `None`.
+    pub fn push(&mut self, byte: u8) -> Option<Result<Message, FrameError>> {
+        if byte != 0 {
+            if self.len < self.buf.len() {
+                self.buf[self.len] = byte;
+                self.len += 1;
+            } else {
+                self.overflow = true;
+            }
+            return None;
+        }
+        let (len, overflow) = (self.len, self.overflow);
+        self.len = 0;
+        self.overflow = false;
+        if overflow {
+            return Some(Err(FrameError::TooLong));
+        }
+        if len == 0 {
+            return None;
+        }
+        Some(decode(&mut self.buf[..len]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(seq: u32) -> SensorSample {
+        SensorSample {
+            seq,
+            reserved: 0,
+            t_us: seq as u64 * 2000 + (1 << 40),
+            y1_m: -0.125,
+            y2_rad: f32::from_bits(0x3DCC_CCCD),
+            y3_m_s2: f32::MIN_POSITIVE,
+            reserved2: 0.0,
+        }
+    }
+
+    fn command() -> ActuatorCommand {
+        let mut c = ActuatorCommand {
+            seq: 7,
+            status: 3,
+            t_us: 14_000,
+            u1_v: 1.5,
+            u2_n: -0.0,
+            ..Default::default()
+        };
+        c.telemetry.norm_m = 2.5;
+        c.telemetry.faults.time_jump = 9;
+        c
+    }
+
+    fn all_messages() -> [Message; 8] {
+        [
+            Message::Config {
+                mode: ControllerMode::Integral,
+            },
+            Message::ConfigAck {
+                mode: ControllerMode::Lqg,
+                budget_instructions: 336_000,
+            },
+            Message::Sample(sample(0)),
+            Message::Command {
+                command: command(),
+                stats: StepStats {
+                    instructions: 1234,
+                    overruns: 1,
+                },
+            },
+            Message::StatsRequest,
+            Message::Stats(FirmwareStats {
+                steps: 1,
+                bad_frames: 2,
+                overruns: 3,
+                max_step_instructions: 4,
+                stack_peak_bytes: 5,
+                stack_painted_bytes: 6,
+                repeats: 7,
+            }),
+            Message::Stop,
+            Message::Nack { bad_frames: 0 },
+        ]
+    }
+
+    fn feed(d: &mut Deframer, bytes: &[u8]) -> Option<Result<Message, FrameError>> {
+        let mut last = None;
+        for &b in bytes {
+            if let Some(r) = d.push(b) {
+                last = Some(r);
+            }
+        }
+        last
+    }
+
+    #[test]
+    fn crc_matches_the_check_value() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn every_message_round_trips_bit_exactly() {
+        let mut d = Deframer::new();
+        for m in all_messages() {
+            let mut out = [0u8; MAX_FRAME];
+            let n = encode(&m, &mut out);
+            assert_eq!(out[n - 1], 0);
+            assert!(out[..n - 1].iter().all(|&b| b != 0));
+            assert_eq!(feed(&mut d, &out[..n]), Some(Ok(m)));
+        }
+        // -0.0 keeps its sign bit.
+        let mut out = [0u8; MAX_FRAME];
+        let n = encode(&all_messages()[3], &mut out);
+        match feed(&mut d, &out[..n]) {
+            Some(Ok(Message::Command { command, .. })) => {
+                assert_eq!(command.u2_n.to_bits(), 0x8000_0000)
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn cobs_handles_long_runs_without_zeros() {
+        let src: [u8; 600] = core::array::from_fn(|i| (i % 255) as u8 + 1);
+        let mut enc = [0u8; 610];
+        let n = cobs_encode(&src, &mut enc);
+        assert!(enc[..n].iter().all(|&b| b != 0));
+        let m = cobs_decode_in_place(&mut enc[..n]).unwrap();
+        assert_eq!(&enc[..m], &src[..]);
+    }
+
+    #[test]
+    fn every_single_byte_corruption_is_refused() {
+        let mut out = [0u8; MAX_FRAME];
+        let n = encode(&Message::Sample(sample(3)), &mut out);
+        for i in 0..n - 1 {
+            for flip in [0x01u8, 0x80, 0xFF] {
+                let mut bad = out;
+                bad[i] ^= flip;
+                if bad[i] == 0 {
+                    continue; // a zero splits the frame: covered below
+                }
+                let mut d = Deframer::new();
+                let r = feed(&mut d, &bad[..n]);
+                assert!(matches!(r, Some(Err(_))), "byte {i} ^ {flip:#x}: {r:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_broken_frame_does_not_hide_the_next_one() {
+        let mut out = [0u8; MAX_FRAME];
+        let n = encode(&Message::Sample(sample(5)), &mut out);
+        let mut d = Deframer::new();
+        // Truncated frame (a lost tail), then line noise with a zero inside, then a good frame.
+        let mut r = feed(&mut d, &out[..n / 2]);
+        assert_eq!(r, None);
+        r = feed(&mut d, &[0x00]);
+        assert!(matches!(r, Some(Err(_))));
+        r = feed(&mut d, &[0x55, 0x02, 0x00, 0x00, 0x00]);
+        assert!(matches!(r, Some(Err(_))));
+        assert_eq!(
+            feed(&mut d, &out[..n]),
+            Some(Ok(Message::Sample(sample(5))))
+        );
+    }
+
+    #[test]
+    fn overlong_garbage_is_refused_and_forgotten() {
+        let mut d = Deframer::new();
+        let garbage = [0xA5u8; 3 * MAX_FRAME];
+        assert_eq!(feed(&mut d, &garbage), None);
+        assert_eq!(d.push(0), Some(Err(FrameError::TooLong)));
+        let mut out = [0u8; MAX_FRAME];
+        let n = encode(&Message::Stop, &mut out);
+        assert_eq!(feed(&mut d, &out[..n]), Some(Ok(Message::Stop)));
+    }
+
+    #[test]
+    fn wrong_length_kind_and_mode_are_refused() {
+        // A well-formed frame (good CRC) with a payload too short for its kind.
+        let mut raw = [kind::SAMPLE, 1, 2, 3, 0, 0, 0, 0];
+        let crc = crc32(&raw[..4]);
+        raw[4..].copy_from_slice(&crc.to_le_bytes());
+        let mut enc = [0u8; 16];
+        let n = cobs_encode(&raw, &mut enc);
+        assert_eq!(
+            decode(&mut enc[..n]),
+            Err(FrameError::Length {
+                kind: kind::SAMPLE,
+                len: 3
+            })
+        );
+        let mut raw = [99u8, 0, 0, 0, 0];
+        let crc = crc32(&raw[..1]);
+        raw[1..].copy_from_slice(&crc.to_le_bytes());
+        let n = cobs_encode(&raw, &mut enc);
+        assert_eq!(decode(&mut enc[..n]), Err(FrameError::UnknownKind(99)));
+        let mut raw = [kind::CONFIG, 9, 0, 0, 0, 0, 0, 0, 0];
+        let crc = crc32(&raw[..5]);
+        raw[5..].copy_from_slice(&crc.to_le_bytes());
+        let n = cobs_encode(&raw, &mut enc);
+        assert_eq!(decode(&mut enc[..n]), Err(FrameError::BadMode(9)));
+    }
+
+    #[test]
+    fn the_longest_message_fits() {
+        assert!(COMMAND_LEN <= MAX_PAYLOAD);
+        assert_eq!(core::mem::size_of::<ActuatorCommand>(), 72);
+        assert_eq!(core::mem::size_of::<SensorSample>(), SAMPLE_LEN);
+    }
+}
