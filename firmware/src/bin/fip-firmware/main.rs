@@ -1,0 +1,58 @@
+//! The Cortex-M4F application (thumbv7em-none-eabihf, QEMU mps2-an386): the controller in the
+//! loop over UART0.
+//!
+//! At each received sample frame it runs `Controller::step` and answers with the command and the
+//! step's instruction count. The link protocol (shared::frame) lives in [`app`], the UART in
+//! [`uart`], the measurement in [`meter`]; the control code knows none of them. Start-up and
+//! end of run are printed over semihosting; `Stop` ends the QEMU run with success, a panic or
+//! HardFault with failure. On the host this file builds to a stub.
+#![cfg_attr(target_os = "none", no_std)]
+#![cfg_attr(target_os = "none", no_main)]
+
+#[cfg(target_os = "none")]
+mod app;
+#[cfg(target_os = "none")]
+mod log;
+#[cfg(target_os = "none")]
+mod meter;
+#[cfg(target_os = "none")]
+mod stack;
+#[cfg(target_os = "none")]
+mod uart;
+
+#[cfg(target_os = "none")]
+mod rt {
+    use cortex_m_rt::{entry, exception, ExceptionFrame};
+    use cortex_m_semihosting::{debug, hprintln};
+
+    #[entry]
+    fn main() -> ! {
+        cortex_m::interrupt::disable();
+        super::stack::paint();
+        super::app::run()
+    }
+
+    #[exception]
+    unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
+        hprintln!("fip-firmware: HardFault at pc={:#010x}", ef.pc());
+        debug::exit(debug::EXIT_FAILURE);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+
+    #[panic_handler]
+    fn panic(info: &core::panic::PanicInfo) -> ! {
+        hprintln!("fip-firmware: panic: {}", info);
+        debug::exit(debug::EXIT_FAILURE);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+}
+
+#[cfg(not(target_os = "none"))]
+fn main() {
+    eprintln!("fip-firmware is the Cortex-M4F image: build it for thumbv7em-none-eabihf");
+    std::process::exit(2);
+}
