@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod cli;
 pub mod design;
+pub mod firmware_image;
 pub mod hil;
 pub mod params;
 pub mod pil;

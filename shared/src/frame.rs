@@ -52,6 +52,9 @@ pub enum Message {
     Config {
         /// The controller configuration to run.
         mode: ControllerMode,
+        /// Instruction budget of one step; 0 keeps the target's own (period times its clock).
+        /// A test lowers it to provoke overruns.
+        budget_instructions: u32,
     },
     /// The target runs `mode` now.
     ConfigAck {
@@ -144,7 +147,11 @@ const CRC_TABLE: [u32; 16] = {
         let mut c = i as u32;
         let mut k = 0;
         while k < 4 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0xEDB8_8320
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         t[i] = c;
@@ -276,8 +283,7 @@ const STATS_LEN: usize = 7 * 4;
 
 fn payload_len(kind: u8) -> Result<usize, FrameError> {
     Ok(match kind {
-        kind::CONFIG => 4,
-        kind::CONFIG_ACK => 8,
+        kind::CONFIG | kind::CONFIG_ACK => 8,
         kind::SAMPLE => SAMPLE_LEN,
         kind::COMMAND => COMMAND_LEN,
         kind::STATS_REQUEST | kind::STOP => 0,
@@ -289,9 +295,13 @@ fn payload_len(kind: u8) -> Result<usize, FrameError> {
 
 fn write_payload(msg: &Message, w: &mut Writer<'_>) {
     match msg {
-        Message::Config { mode } => {
+        Message::Config {
+            mode,
+            budget_instructions,
+        } => {
             w.u8(kind::CONFIG);
             w.u32(*mode as u32);
+            w.u32(*budget_instructions);
         }
         Message::ConfigAck {
             mode,
@@ -363,7 +373,10 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
 
 fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
     Ok(match kind {
-        kind::CONFIG => Message::Config { mode: r.mode()? },
+        kind::CONFIG => Message::Config {
+            mode: r.mode()?,
+            budget_instructions: r.u32(),
+        },
         kind::CONFIG_ACK => Message::ConfigAck {
             mode: r.mode()?,
             budget_instructions: r.u32(),
@@ -560,6 +573,7 @@ mod tests {
         [
             Message::Config {
                 mode: ControllerMode::Integral,
+                budget_instructions: 0,
             },
             Message::ConfigAck {
                 mode: ControllerMode::Lqg,
@@ -701,9 +715,9 @@ mod tests {
         raw[1..].copy_from_slice(&crc.to_le_bytes());
         let n = cobs_encode(&raw, &mut enc);
         assert_eq!(decode(&mut enc[..n]), Err(FrameError::UnknownKind(99)));
-        let mut raw = [kind::CONFIG, 9, 0, 0, 0, 0, 0, 0, 0];
-        let crc = crc32(&raw[..5]);
-        raw[5..].copy_from_slice(&crc.to_le_bytes());
+        let mut raw = [kind::CONFIG, 9, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
+        let crc = crc32(&raw[..9]);
+        raw[9..].copy_from_slice(&crc.to_le_bytes());
         let n = cobs_encode(&raw, &mut enc);
         assert_eq!(decode(&mut enc[..n]), Err(FrameError::BadMode(9)));
     }

@@ -13,7 +13,9 @@ mod rt {
         hprintln!("fip-panic: start");
         // Not const-foldable: the panic happens at run time, in the image's panic path.
         let divisor = core::hint::black_box(0u32);
-        let q = 1u32.checked_div(divisor).expect("division by zero on the target");
+        let q = 1u32
+            .checked_div(divisor)
+            .expect("division by zero on the target");
         hprintln!("fip-panic: unreachable {}", q);
         debug::exit(debug::EXIT_SUCCESS);
         loop {

@@ -1,1 +1,134 @@
-//! (pil: to be written.)
+//! Processor-in-the-loop: the Cortex-M4F image under QEMU closes the loop over its UART.
+//!
+//! [`qemu`] starts the emulator, [`link`] speaks the frame protocol as a `ControllerLink`,
+//! [`defmt_log`] decodes the firmware's log; [`PilSession`] ties them together for one run.
+
+pub mod defmt_log;
+pub mod link;
+pub mod qemu;
+
+use anyhow::{bail, Context};
+use fip_shared::frame::FirmwareStats;
+use fip_shared::ControllerMode;
+use link::{LinkCounters, PilLink};
+use qemu::Qemu;
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::ExitStatus;
+use std::time::Duration;
+
+/// How long QEMU may take to start and connect the link.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
+/// How long one answer may take (wall clock) before the sample is sent again.
+pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long QEMU may take to exit after `Stop`.
+pub const EXIT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// One PIL run in progress: QEMU and the link to its firmware.
+pub struct PilSession {
+    /// The emulator (killed on drop).
+    pub qemu: Qemu,
+    /// The link, usable as a `ControllerLink`.
+    pub link: PilLink<TcpStream>,
+    /// The image.
+    pub elf: PathBuf,
+    /// The target's instruction budget per step.
+    pub budget_instructions: u32,
+}
+
+/// What a finished PIL run reports.
+#[derive(Debug)]
+pub struct PilReport {
+    /// The target's whole-run figures.
+    pub firmware: FirmwareStats,
+    /// The host side's counters.
+    pub counters: LinkCounters,
+    /// Instructions of each step.
+    pub instructions: Vec<u32>,
+    /// The target's instruction budget per step.
+    pub budget_instructions: u32,
+    /// QEMU's exit status.
+    pub exit: ExitStatus,
+    /// Semihosting output.
+    pub console: String,
+    /// The decoded defmt log.
+    pub log: Vec<defmt_log::LogLine>,
+    /// defmt frames that did not decode.
+    pub log_malformed: usize,
+}
+
+impl PilReport {
+    /// Mean and largest instructions per step (0 without steps).
+    pub fn instructions_mean_max(&self) -> (f64, u32) {
+        let n = self.instructions.len();
+        if n == 0 {
+            return (0.0, 0);
+        }
+        let sum: u64 = self.instructions.iter().map(|&i| i as u64).sum();
+        (
+            sum as f64 / n as f64,
+            self.instructions.iter().copied().max().unwrap_or(0),
+        )
+    }
+}
+
+impl PilSession {
+    /// Starts `elf` under QEMU (files in `files`), connects and configures `mode` with the
+    /// target's own step budget.
+    pub fn start(
+        elf: &Path,
+        files: &Path,
+        mode: ControllerMode,
+        expected_steps: usize,
+    ) -> anyhow::Result<Self> {
+        Self::start_with_budget(elf, files, mode, expected_steps, 0)
+    }
+
+    /// As [`PilSession::start`], with an instruction budget per step (0: the target's own).
+    pub fn start_with_budget(
+        elf: &Path,
+        files: &Path,
+        mode: ControllerMode,
+        expected_steps: usize,
+        budget_instructions: u32,
+    ) -> anyhow::Result<Self> {
+        let (qemu, stream) = Qemu::start_with_link(elf, files, CONNECT_TIMEOUT)?;
+        stream.set_read_timeout(Some(REPLY_TIMEOUT))?;
+        let mut link = PilLink::new(stream, expected_steps);
+        let budget_instructions = link
+            .configure(mode, budget_instructions)
+            .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
+        Ok(Self {
+            qemu,
+            link,
+            elf: elf.to_path_buf(),
+            budget_instructions,
+        })
+    }
+
+    /// Fetches the target's figures, stops it, waits for QEMU and decodes the log.
+    pub fn finish(mut self) -> anyhow::Result<PilReport> {
+        let firmware = self
+            .link
+            .stats()
+            .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", self.qemu.console()))?;
+        self.link.stop()?;
+        let exit = self.qemu.wait(EXIT_TIMEOUT)?;
+        let console = self.qemu.console();
+        if !exit.success() {
+            bail!("QEMU ended with {exit}; console:\n{console}");
+        }
+        let (log, log_malformed) = defmt_log::decode(&self.elf, &self.qemu.defmt_bytes())
+            .context("decoding the defmt log")?;
+        Ok(PilReport {
+            firmware,
+            counters: self.link.counters,
+            instructions: std::mem::take(&mut self.link.instructions),
+            budget_instructions: self.budget_instructions,
+            exit,
+            console,
+            log,
+            log_malformed,
+        })
+    }
+}

@@ -51,6 +51,7 @@ pub fn run() -> ! {
         ..Default::default()
     };
     let mut last: Option<(ActuatorCommand, StepStats)> = None;
+    let mut budget = BUDGET_INSTRUCTIONS;
     loop {
         let Some(result) = deframer.push(link.get()) else {
             continue;
@@ -74,39 +75,54 @@ pub fn run() -> ! {
             }
         };
         match msg {
-            Message::Config { mode } => {
+            Message::Config {
+                mode,
+                budget_instructions,
+            } => {
                 controller = Controller::new(mode);
                 last = None;
+                budget = if budget_instructions == 0 {
+                    BUDGET_INSTRUCTIONS
+                } else {
+                    budget_instructions
+                };
                 log_info!(
-                    "config: mode {=str}, faults so far {=u32}",
+                    "config: mode {=str}, budget {=u32} instructions, refused frames so far {=u32}",
                     mode.name(),
+                    budget,
                     stats.bad_frames
                 );
                 send(
                     &link,
                     &Message::ConfigAck {
                         mode,
-                        budget_instructions: BUDGET_INSTRUCTIONS,
+                        budget_instructions: budget,
                     },
                 );
             }
             Message::Sample(sample) => {
                 if let Some((command, step)) = last.filter(|(c, _)| c.seq == sample.seq) {
                     stats.repeats = stats.repeats.wrapping_add(1);
-                    send(&link, &Message::Command { command, stats: step });
+                    send(
+                        &link,
+                        &Message::Command {
+                            command,
+                            stats: step,
+                        },
+                    );
                     continue;
                 }
                 let mut command = ActuatorCommand::default();
                 let instructions = meter.measure(&mut || command = controller.step(&sample));
                 stats.steps = stats.steps.wrapping_add(1);
                 stats.max_step_instructions = stats.max_step_instructions.max(instructions);
-                if instructions > BUDGET_INSTRUCTIONS {
+                if instructions > budget {
                     stats.overruns = stats.overruns.wrapping_add(1);
                     log_warn!(
                         "overrun: step {=u32} took {=u32} instructions (budget {=u32})",
                         sample.seq,
                         instructions,
-                        BUDGET_INSTRUCTIONS
+                        budget
                     );
                 }
                 let faults = command.telemetry.faults.total();
@@ -118,7 +134,13 @@ pub fn run() -> ! {
                     overruns: stats.overruns,
                 };
                 last = Some((command, step));
-                send(&link, &Message::Command { command, stats: step });
+                send(
+                    &link,
+                    &Message::Command {
+                        command,
+                        stats: step,
+                    },
+                );
             }
             Message::StatsRequest => {
                 stats.stack_peak_bytes = stack::peak_bytes();

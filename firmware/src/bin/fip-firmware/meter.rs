@@ -6,7 +6,8 @@
 //! starting just after a tick edge (a 3-instruction polling loop) and counting the iterations
 //! of a 4-instruction polling loop until the next edge after the code; the fixed overhead of
 //! the measurement (calibrated by timing an empty call) is subtracted. Resolution: +-4
-//! instructions. On a real Cortex-M4 the same SysTick counts cycles instead.
+//! instructions, the same in every run (SysTick restarts for each measurement). On a real
+//! Cortex-M4 the same SysTick counts cycles instead.
 
 use core::arch::asm;
 use core::ptr::write_volatile;
@@ -70,12 +71,24 @@ fn spin_to_edge() -> (u32, u32) {
     (v, n)
 }
 
-/// Instructions from the edge before `f` to the edge after it, less the closing loop.
+/// Instructions from the first SysTick edge before `f` to the first one after it, less the
+/// closing loop.
 #[inline(never)]
 fn raw(f: &mut dyn FnMut()) -> u32 {
+    // Restart SysTick so that its edges fall at the same instructions in every run: a counter
+    // left running would drift against the code by the (wall-clock dependent) idle time QEMU
+    // skips while the core sleeps in WFI, and the +-4 residue would jitter between runs.
+    // SAFETY: SysTick registers; nothing else uses SysTick.
+    unsafe {
+        write_volatile(SYST_CSR, 0);
+        write_volatile(SYST_CVR, 0);
+        write_volatile(SYST_CSR, CSR_ENABLE_CPU_CLOCK);
+    }
     let start = after_edge();
     f();
     let (end, spins) = spin_to_edge();
+    // SAFETY: as above; stopped, SysTick sets no QEMU timer while the core sleeps.
+    unsafe { write_volatile(SYST_CSR, 0) };
     let ticks = start.wrapping_sub(end) & COUNTER_MASK;
     (ticks * INSTRUCTIONS_PER_TICK).wrapping_sub(spins * SPIN_LOOP_INSTRUCTIONS)
 }
@@ -86,14 +99,11 @@ pub struct Meter {
 }
 
 impl Meter {
-    /// Starts SysTick (free-running, 24-bit, processor clock) and calibrates the overhead.
+    /// Sets SysTick's reload (24 bits, processor clock; it runs only while measuring) and
+    /// calibrates the overhead.
     pub fn new() -> Self {
-        // SAFETY: SysTick registers; nothing else uses SysTick.
-        unsafe {
-            write_volatile(SYST_RVR, COUNTER_MASK);
-            write_volatile(SYST_CVR, 0);
-            write_volatile(SYST_CSR, CSR_ENABLE_CPU_CLOCK);
-        }
+        // SAFETY: SysTick's reload register; nothing else uses SysTick.
+        unsafe { write_volatile(SYST_RVR, COUNTER_MASK) };
         let mut m = Self { overhead: 0 };
         m.overhead = (0..8).map(|_| raw(&mut || {})).min().unwrap_or(0);
         m

@@ -1,0 +1,261 @@
+//! [`PilLink`]: the [`ControllerLink`] to the image under QEMU, over the UART0 byte stream.
+//!
+//! Lockstep: one `Sample` frame out, one `Command` frame back. A `Nack` (the target refused our
+//! frame) or a refused incoming frame makes the host send the sample again; the target answers a
+//! repeated seq from its last command without stepping, so resending never runs a step twice.
+//! A `Command` for an older seq (a duplicate answer) is skipped. Every refusal is counted.
+
+use crate::sim::link::{ControllerLink, LinkError};
+use fip_shared::frame::{self, Deframer, FirmwareStats, Message, MAX_FRAME};
+use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
+use std::io::{ErrorKind, Read, Write};
+
+/// Times a sample is sent again before the link gives up on it.
+pub const MAX_RESENDS: u32 = 4;
+
+/// Counters of the host side of the link.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounters {
+    /// Frames from the target refused by the host (COBS, CRC, length).
+    pub host_bad_frames: u32,
+    /// `Nack`s received (the target refused a frame).
+    pub nacks: u32,
+    /// Samples sent again.
+    pub resends: u32,
+    /// Duplicate or unexpected frames skipped.
+    pub skipped: u32,
+    /// Corrupted frames sent on purpose (fault injection).
+    pub injected: u32,
+}
+
+/// Corrupts one frame in `every` sample exchanges (host to target): a flipped byte, sent before
+/// the good frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Injection {
+    /// Period in exchanges (>= 1).
+    pub every: u32,
+}
+
+/// The link to the firmware over a byte stream (a `TcpStream` with a read timeout set).
+pub struct PilLink<S: Read + Write> {
+    stream: S,
+    deframer: Deframer,
+    rx: [u8; 512],
+    rx_len: usize,
+    rx_pos: usize,
+    /// Instructions of each step, in order (from the command frames).
+    pub instructions: Vec<u32>,
+    /// Host-side counters.
+    pub counters: LinkCounters,
+    /// Overruns reported by the target with the last command.
+    pub overruns: u32,
+    injection: Option<Injection>,
+    exchanges: u32,
+}
+
+/// Maps an I/O failure to the link's error.
+fn io_error(e: std::io::Error, seq: u32) -> LinkError {
+    match e.kind() {
+        ErrorKind::WouldBlock | ErrorKind::TimedOut => LinkError::Timeout { seq },
+        _ => LinkError::Disconnected(e.to_string()),
+    }
+}
+
+impl<S: Read + Write> PilLink<S> {
+    /// A link over `stream`; `expected_steps` sizes the per-step record up front.
+    pub fn new(stream: S, expected_steps: usize) -> Self {
+        Self {
+            stream,
+            deframer: Deframer::new(),
+            rx: [0; 512],
+            rx_len: 0,
+            rx_pos: 0,
+            instructions: Vec::with_capacity(expected_steps),
+            counters: LinkCounters::default(),
+            overruns: 0,
+            injection: None,
+            exchanges: 0,
+        }
+    }
+
+    /// The underlying stream.
+    pub fn stream(&self) -> &S {
+        &self.stream
+    }
+
+    /// Turns on fault injection towards the target.
+    pub fn inject(&mut self, injection: Injection) {
+        self.injection = Some(Injection {
+            every: injection.every.max(1),
+        });
+    }
+
+    /// Sends one message.
+    pub fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
+        let mut out = [0u8; MAX_FRAME];
+        let n = frame::encode(msg, &mut out);
+        self.send_raw(&out[..n])
+    }
+
+    /// Sends bytes as they are (for fault injection).
+    pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.stream
+            .write_all(bytes)
+            .and_then(|_| self.stream.flush())
+            .map_err(|e| LinkError::Disconnected(format!("writing to the link: {e}")))
+    }
+
+    /// The next well-formed message; refused frames are counted and returned as `Err(None)`.
+    fn recv(&mut self, seq: u32) -> Result<Result<Message, ()>, LinkError> {
+        loop {
+            while self.rx_pos < self.rx_len {
+                let b = self.rx[self.rx_pos];
+                self.rx_pos += 1;
+                match self.deframer.push(b) {
+                    None => {}
+                    Some(Ok(m)) => return Ok(Ok(m)),
+                    Some(Err(_)) => {
+                        self.counters.host_bad_frames += 1;
+                        return Ok(Err(()));
+                    }
+                }
+            }
+            let n = self
+                .stream
+                .read(&mut self.rx)
+                .map_err(|e| io_error(e, seq))?;
+            if n == 0 {
+                return Err(LinkError::Disconnected(
+                    "the firmware closed the link (QEMU exited?)".into(),
+                ));
+            }
+            self.rx_len = n;
+            self.rx_pos = 0;
+        }
+    }
+
+    /// Starts a fresh controller in `mode` on the target with the budget `budget_instructions`
+    /// per step (0: the target's own); returns the budget in force.
+    pub fn configure(
+        &mut self,
+        mode: ControllerMode,
+        budget_instructions: u32,
+    ) -> Result<u32, LinkError> {
+        for _ in 0..=MAX_RESENDS {
+            self.send(&Message::Config {
+                mode,
+                budget_instructions,
+            })?;
+            match self.recv(0)? {
+                Ok(Message::ConfigAck {
+                    mode: m,
+                    budget_instructions,
+                }) if m == mode => return Ok(budget_instructions),
+                Ok(Message::Nack { .. }) => self.counters.nacks += 1,
+                Ok(other) => {
+                    return Err(LinkError::Protocol(format!(
+                        "expected the configuration's acknowledgement, got {other:?}"
+                    )))
+                }
+                Err(()) => {}
+            }
+            self.counters.resends += 1;
+        }
+        Err(LinkError::Protocol(
+            "the target refused the configuration".into(),
+        ))
+    }
+
+    /// The target's whole-run figures.
+    pub fn stats(&mut self) -> Result<FirmwareStats, LinkError> {
+        for _ in 0..=MAX_RESENDS {
+            self.send(&Message::StatsRequest)?;
+            loop {
+                match self.recv(0)? {
+                    Ok(Message::Stats(s)) => return Ok(s),
+                    Ok(Message::Command { .. }) => self.counters.skipped += 1,
+                    Ok(Message::Nack { .. }) => {
+                        self.counters.nacks += 1;
+                        break;
+                    }
+                    Ok(other) => {
+                        return Err(LinkError::Protocol(format!(
+                            "expected stats, got {other:?}"
+                        )))
+                    }
+                    Err(()) => break,
+                }
+            }
+            self.counters.resends += 1;
+        }
+        Err(LinkError::Protocol("no stats from the target".into()))
+    }
+
+    /// Ends the run: the firmware exits QEMU with success.
+    pub fn stop(&mut self) -> Result<(), LinkError> {
+        self.send(&Message::Stop)
+    }
+
+    fn inject_now(&mut self, sample: &SensorSample) -> Result<(), LinkError> {
+        let mut out = [0u8; MAX_FRAME];
+        let n = frame::encode(&Message::Sample(*sample), &mut out);
+        // Flip a payload byte (never into a zero, which would only split the frame).
+        let i = 1 + (self.counters.injected as usize % (n - 2));
+        out[i] = if out[i] == 0x80 { 0x81 } else { out[i] ^ 0x80 };
+        self.counters.injected += 1;
+        self.send_raw(&out[..n])?;
+        // The target answers the refused frame with a Nack before the good one arrives.
+        match self.recv(sample.seq)? {
+            Ok(Message::Nack { .. }) => {
+                self.counters.nacks += 1;
+                Ok(())
+            }
+            // The answer (the Nack) itself arrived damaged: counted by `recv`.
+            Err(()) => Ok(()),
+            other => Err(LinkError::Protocol(format!(
+                "the corrupted frame was not refused: {other:?}"
+            ))),
+        }
+    }
+}
+
+impl<S: Read + Write> ControllerLink for PilLink<S> {
+    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        self.exchanges = self.exchanges.wrapping_add(1);
+        if let Some(inj) = self.injection {
+            if self.exchanges % inj.every == 0 {
+                self.inject_now(sample)?;
+            }
+        }
+        for attempt in 0..=MAX_RESENDS {
+            if attempt > 0 {
+                self.counters.resends += 1;
+            }
+            self.send(&Message::Sample(*sample))?;
+            loop {
+                match self.recv(sample.seq) {
+                    Ok(Ok(Message::Command { command, stats })) if command.seq == sample.seq => {
+                        self.instructions.push(stats.instructions);
+                        self.overruns = stats.overruns;
+                        return Ok(command);
+                    }
+                    Ok(Ok(Message::Command { .. })) => self.counters.skipped += 1,
+                    Ok(Ok(Message::Nack { .. })) => {
+                        self.counters.nacks += 1;
+                        break;
+                    }
+                    Ok(Ok(other)) => {
+                        return Err(LinkError::Protocol(format!(
+                            "expected the command for sample {}, got {other:?}",
+                            sample.seq
+                        )))
+                    }
+                    Ok(Err(())) => break,
+                    Err(LinkError::Timeout { .. }) if attempt < MAX_RESENDS => break,
+                    Err(e) => return Err(e),
+                }
+            }
+        }
+        Err(LinkError::Timeout { seq: sample.seq })
+    }
+}

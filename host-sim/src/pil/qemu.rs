@@ -1,0 +1,184 @@
+//! QEMU running the image: `qemu-system-arm -machine mps2-an386 -cpu cortex-m4` with
+//! `-icount shift=0,sleep=off` (virtual time counts instructions, 1 ns each; idle time is
+//! skipped), semihosting for start-up and exit, UART0 on a TCP socket to this process (the
+//! link) and UART1 into a file (the defmt log).
+//!
+//! The host listens on an ephemeral port of 127.0.0.1 and QEMU connects as a client at start-up,
+//! so there is no port race. The child is killed when [`Qemu`] is dropped unasked.
+
+use anyhow::{bail, Context};
+use std::fs::File;
+use std::io::Read;
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// The QEMU binary.
+pub const QEMU: &str = "qemu-system-arm";
+
+/// The machine options shared by every run of the image.
+pub fn machine_args() -> Vec<String> {
+    [
+        "-machine",
+        "mps2-an386",
+        "-cpu",
+        "cortex-m4",
+        "-semihosting-config",
+        "enable=on,target=native",
+        "-nographic",
+        "-monitor",
+        "none",
+        "-icount",
+        "shift=0,sleep=off",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// A QEMU process running an image.
+pub struct Qemu {
+    child: Option<Child>,
+    /// Semihosting output and QEMU's own messages (stdout and stderr).
+    pub console_path: PathBuf,
+    /// Raw defmt bytes from UART1.
+    pub defmt_path: PathBuf,
+}
+
+impl Qemu {
+    /// Starts `elf` with the link on a socket; returns QEMU and the connected link.
+    /// `files` is the directory for the console and defmt files.
+    pub fn start_with_link(
+        elf: &Path,
+        files: &Path,
+        connect_timeout: Duration,
+    ) -> anyhow::Result<(Self, TcpStream)> {
+        std::fs::create_dir_all(files).with_context(|| format!("creating {}", files.display()))?;
+        let listener = TcpListener::bind("127.0.0.1:0").context("binding the link socket")?;
+        let port = listener.local_addr()?.port();
+        let defmt_path = files.join("defmt.bin");
+        let mut args = machine_args();
+        args.extend([
+            "-chardev".into(),
+            format!("socket,id=link,host=127.0.0.1,port={port},nodelay=on"),
+            "-serial".into(),
+            "chardev:link".into(),
+            "-serial".into(),
+            format!("file:{}", defmt_path.display()),
+        ]);
+        let mut qemu = Self::spawn(elf, &args, files.join("qemu-console.txt"), defmt_path)?;
+        listener.set_nonblocking(true)?;
+        let deadline = Instant::now() + connect_timeout;
+        let stream = loop {
+            match listener.accept() {
+                Ok((s, _)) => break s,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if let Some(status) = qemu.try_status()? {
+                        bail!(
+                            "QEMU exited ({status}) before connecting the link:\n{}",
+                            qemu.console()
+                        );
+                    }
+                    if Instant::now() > deadline {
+                        bail!("QEMU did not connect the link within {connect_timeout:?}");
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => return Err(e).context("accepting the link"),
+            }
+        };
+        stream.set_nonblocking(false)?;
+        stream.set_nodelay(true)?;
+        Ok((qemu, stream))
+    }
+
+    /// Starts `elf` with no link (UARTs unconnected), e.g. for an image that exits by itself.
+    pub fn start_alone(elf: &Path, files: &Path) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(files)?;
+        let mut args = machine_args();
+        args.extend(["-serial".into(), "null".into()]);
+        Self::spawn(
+            elf,
+            &args,
+            files.join("qemu-console.txt"),
+            files.join("defmt.bin"),
+        )
+    }
+
+    fn spawn(
+        elf: &Path,
+        args: &[String],
+        console_path: PathBuf,
+        defmt_path: PathBuf,
+    ) -> anyhow::Result<Self> {
+        let console = File::create(&console_path)
+            .with_context(|| format!("creating {}", console_path.display()))?;
+        let child = Command::new(QEMU)
+            .args(args)
+            .arg("-kernel")
+            .arg(elf)
+            .stdin(Stdio::null())
+            .stdout(console.try_clone()?)
+            .stderr(console)
+            .spawn()
+            .with_context(|| {
+                format!("starting {QEMU} (install the Debian package qemu-system-arm)")
+            })?;
+        Ok(Self {
+            child: Some(child),
+            console_path,
+            defmt_path,
+        })
+    }
+
+    fn try_status(&mut self) -> anyhow::Result<Option<ExitStatus>> {
+        match self.child.as_mut() {
+            Some(c) => Ok(c.try_wait()?),
+            None => bail!("QEMU was already waited for"),
+        }
+    }
+
+    /// Waits for QEMU to exit by itself; kills it after `timeout` and says so.
+    pub fn wait(&mut self, timeout: Duration) -> anyhow::Result<ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.try_status()? {
+                self.child = None;
+                return Ok(status);
+            }
+            if Instant::now() > deadline {
+                self.kill();
+                bail!("QEMU did not exit within {timeout:?}: killed");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Kills QEMU (if it still runs) and reaps it.
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// What QEMU printed so far (semihosting and its own messages).
+    pub fn console(&self) -> String {
+        let mut s = String::new();
+        if let Ok(mut f) = File::open(&self.console_path) {
+            let _ = f.read_to_string(&mut s);
+        }
+        s
+    }
+
+    /// The defmt bytes written so far.
+    pub fn defmt_bytes(&self) -> Vec<u8> {
+        std::fs::read(&self.defmt_path).unwrap_or_default()
+    }
+}
+
+impl Drop for Qemu {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
