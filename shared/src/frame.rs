@@ -724,7 +724,7 @@ mod tests {
 
     #[test]
     fn the_longest_message_fits() {
-        assert!(COMMAND_LEN <= MAX_PAYLOAD);
+        const { assert!(COMMAND_LEN <= MAX_PAYLOAD) };
         assert_eq!(core::mem::size_of::<ActuatorCommand>(), 72);
         assert_eq!(core::mem::size_of::<SensorSample>(), SAMPLE_LEN);
     }

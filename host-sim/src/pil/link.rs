@@ -223,7 +223,7 @@ impl<S: Read + Write> ControllerLink for PilLink<S> {
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         self.exchanges = self.exchanges.wrapping_add(1);
         if let Some(inj) = self.injection {
-            if self.exchanges % inj.every == 0 {
+            if self.exchanges.is_multiple_of(inj.every) {
                 self.inject_now(sample)?;
             }
         }

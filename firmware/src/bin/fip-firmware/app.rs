@@ -148,6 +148,7 @@ pub fn run() -> ! {
             }
             Message::Stop => {
                 stats.stack_peak_bytes = stack::peak_bytes();
+                let uart_overruns = link.take_overruns();
                 log_info!(
                     "stop: {=u32} steps, {=u32} refused frames, {=u32} overruns, max {=u32} instructions, stack peak {=u32} B, uart overruns {=u32}",
                     stats.steps,
@@ -155,13 +156,14 @@ pub fn run() -> ! {
                     stats.overruns,
                     stats.max_step_instructions,
                     stats.stack_peak_bytes,
-                    link.take_overruns()
+                    uart_overruns
                 );
                 hprintln!(
-                    "fip-firmware: stop after {} steps, {} refused frames, stack peak {} bytes",
+                    "fip-firmware: stop after {} steps, {} refused frames, stack peak {} bytes, uart overruns {}",
                     stats.steps,
                     stats.bad_frames,
-                    stats.stack_peak_bytes
+                    stats.stack_peak_bytes,
+                    uart_overruns
                 );
                 debug::exit(debug::EXIT_SUCCESS);
             }
