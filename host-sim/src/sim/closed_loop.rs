@@ -272,28 +272,29 @@ impl RunResult {
     }
 }
 
-/// Runs the scenario of `args` behind `link`, writes its files, and prints one line; the exit
-/// code is non-zero when the link failed. The entry point of `run`, `hil` and `pil`.
+/// Exit code of a run whose link failed (controller died, protocol violation, timeout).
+pub const EXIT_LINK_FAULT: u8 = 2;
+
+/// Runs the scenario of `args` behind `link`, writes its files, and prints one line. The entry
+/// point of `run`, `hil` and `pil`: `extra_summary` is called once after the last period (also
+/// after a link failure) and its keys (HIL/PIL figures) are merged into summary.json. The exit
+/// code is [`EXIT_LINK_FAULT`] when the link failed (the files are still written).
 pub fn run_with_link(
     mode: ControllerMode,
     args: &ScenarioArgs,
     link: &mut dyn ControllerLink,
-    extra: serde_json::Map<String, serde_json::Value>,
+    extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
 ) -> anyhow::Result<ExitCode> {
     let scn = Scenario::from_args(mode, args)?;
     let result = run(&scn, link)?;
+    let extra = extra_summary();
     result.write(&args.out, &scn, &extra)?;
-    println!(
-        "{} on the {:?} plant: {}",
-        mode.name(),
-        scn.plant,
-        result.one_line()
-    );
+    println!("{} on the {:?} plant: {}", mode.name(), scn.plant, result.one_line());
     println!("wrote {}", args.out.display());
     match &result.link_error {
         Some(e) => {
             eprintln!("host-sim: link failed {e}; the plant held a safe zero input");
-            Ok(ExitCode::FAILURE)
+            Ok(ExitCode::from(EXIT_LINK_FAULT))
         }
         None => Ok(ExitCode::SUCCESS),
     }
@@ -303,5 +304,5 @@ pub fn run_with_link(
 pub fn run_cli(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<ExitCode> {
     let scn = Scenario::from_args(mode, args)?;
     let mut link = scn.in_process_link();
-    run_with_link(mode, args, &mut link, serde_json::Map::new())
+    run_with_link(mode, args, &mut link, &mut serde_json::Map::new)
 }
