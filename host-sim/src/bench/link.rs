@@ -3,7 +3,7 @@
 //! wake-up strategy), and the lockstep real-time factor.
 
 use super::Percentiles;
-use crate::hil::run::{run_link_only, synthetic_sample};
+use crate::hil::run::synthetic_sample;
 use crate::hil::spawn::{spawn_exe, NodeCommand};
 use crate::hil::udp::UdpLink;
 use crate::hil::{HilLink, LinkOptions, Wake, DEFAULT_WAKE};
@@ -69,22 +69,31 @@ pub fn udp_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percen
     Ok(Percentiles::of(&mut v))
 }
 
-/// Simulated time over wall time of a lockstep coordinated-mode run over iceoryx2.
+/// Simulated time over wall time of a lockstep coordinated-mode run over iceoryx2: the median
+/// (and the range) over `segments` consecutive stretches of `samples / segments` periods.
 ///
 /// Until the plant and the closed-loop runner are merged this is the link-only factor:
 /// synthetic samples, the real controller node (`Controller::step`), no plant integration.
-pub fn lockstep_realtime_factor(samples: u32) -> anyhow::Result<f64> {
+pub fn lockstep_realtime_factor(samples: u32, segments: u32) -> anyhow::Result<(f64, f64, f64)> {
     let service = format!("fip/bench/{}/lockstep", std::process::id());
     let prefix = bench_prefix();
     let node = NodeCommand::this_exe(&service, &prefix, ControllerMode::Coordinated)?;
     let mut opts = LinkOptions::lockstep(&service, &prefix, DEFAULT_WAKE);
     opts.expected_samples = samples as usize;
     let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
-    let r = run_link_only(&mut link, samples);
-    if let Some((k, e)) = r.error {
-        anyhow::bail!("lockstep bench failed at sample {k}: {e}");
+    let per = (samples / segments.max(1)).max(1);
+    let mut factors = Vec::with_capacity(segments as usize);
+    for seg in 0..segments.max(1) {
+        let t0 = Instant::now();
+        for k in seg * per..(seg + 1) * per {
+            link.exchange(&synthetic_sample(k))
+                .map_err(|e| anyhow::anyhow!("lockstep bench failed at sample {k}: {e}"))?;
+        }
+        let sim_s = f64::from(per) * fip_shared::SAMPLE_PERIOD_S;
+        factors.push(sim_s / t0.elapsed().as_secs_f64());
     }
-    Ok(r.realtime_factor())
+    let p = Percentiles::of(&mut factors);
+    Ok((p.p50, factors[0], p.max))
 }
 
 fn ns(p: &Percentiles) -> Value {
@@ -126,9 +135,11 @@ pub fn collect(quick: bool, out: &mut Map<String, Value>) -> anyhow::Result<()> 
     );
     out.insert("round_trip_ns_by_wake".into(), Value::Object(by_wake));
     let periods = if quick { 2_500 } else { 25_000 };
+    let (median, min, max) = lockstep_realtime_factor(periods, 5)?;
+    out.insert("lockstep_realtime_factor".into(), json!(median));
     out.insert(
-        "lockstep_realtime_factor".into(),
-        json!(lockstep_realtime_factor(periods)?),
+        "lockstep_realtime_factor_range".into(),
+        json!({ "min": min, "max": max, "segments": 5, "periods": periods }),
     );
     out.insert(
         "lockstep_realtime_factor_scope".into(),

@@ -12,20 +12,23 @@
 //! # Wake-up strategy, chosen by measurement
 //!
 //! `host-sim bench --json` (release build) measures both strategies over iceoryx2 and over the
-//! UDP twin, 100 000 round trips each after 5 000 warm-up, between two processes, on the 2-core
-//! build VM shared with other jobs (load average 4-8), keys `round_trip_ns_by_wake`:
+//! UDP twin (same frames, same checks, same strategy), 100 000 round trips each after 5 000
+//! warm-up, between two processes, key `round_trip_ns_by_wake`. Figures from seven runs on the
+//! 2-core build VM shared with four other agents' builds (load average 4-8):
 //!
-//! | wake      | iceoryx2 p50 / p99 / p99.9 (us) | UDP p50 / p99 / p99.9 (us) |
-//! |-----------|---------------------------------|----------------------------|
-//! | busy-poll | 1.51-1.58 / 1.9-2.2 / 5.8-6.6   | 3.3-3.6 / 4.3-6.8 / 31-41  |
-//! | event     | 8.3-8.7 / 12.7-14 / 41 (best)   | 3.8-3.9 / 5-9 / 41 (best)  |
+//! | wake      | iceoryx2 p50 / p99 (us) | UDP p50 / p99 (us) | UDP/iceoryx2 p50 |
+//! |-----------|-------------------------|--------------------|------------------|
+//! | busy-poll | 1.46-1.58 / 1.8-2.2     | 3.2-3.6 / 4.3-6.8  | 2.2-2.3          |
+//! | event     | 8.2-8.7 / 12.7-18       | 3.8-3.9 / 5-9      | 0.45-0.48        |
 //!
-//! (best runs; runs during heavy load from other jobs show ms tails for every strategy.)
+//! p99.9 is set by the machine's load, not the link: 5.8-10.8 us (iceoryx2) vs 31-41 us (UDP),
+//! ratio 4.6-7, in the quieter runs; milliseconds for both in runs with heavy compiles around.
 //! Busy-poll is 5.5x faster than iceoryx2's event wake-up at p50 (an event costs a
-//! unix-datagram send plus a scheduler wake-up on each side), so lockstep busy-polls
-//! ([`DEFAULT_WAKE`]). Realtime blocks on events ([`DEFAULT_WAKE_REALTIME`]): between periods a
-//! side has nothing to do, and two spinning processes on two cores delayed the pacer's own
-//! wake-ups (median release lateness 1.57 ms with busy-poll vs 0.1 us with events, 10 s runs).
+//! unix-datagram send plus a scheduler wake-up on each side; a blocking UDP `recv` is cheaper),
+//! so lockstep busy-polls ([`DEFAULT_WAKE`]). Realtime blocks on events
+//! ([`DEFAULT_WAKE_REALTIME`]): between periods a side has nothing to do, and two spinning
+//! processes on two cores delayed the pacer's own wake-ups (median release lateness 1.57 ms
+//! with busy-poll vs 0.1 us with events, 10 s runs).
 
 pub mod controller_node;
 pub mod pacer;
