@@ -342,3 +342,30 @@ fn plant_killed_mid_run_the_controller_notices_and_cleans_up() {
     );
     rig.assert_clean();
 }
+
+#[test]
+fn stalled_controller_times_out_and_nothing_hangs() {
+    let rig = Rig::new("stall");
+    let mut ctl = rig.controller(&[]);
+    let plant = rig.plant("lockstep", "3600", &["--command-timeout-ms", "300"]);
+    settle();
+    let pid = ctl.get().id().to_string();
+    let stop = Command::new("kill").args(["-STOP", &pid]).status().unwrap();
+    assert!(stop.success());
+    let t_stop = Instant::now();
+    let o = wait_output(plant, Duration::from_secs(10));
+    let reaction = t_stop.elapsed();
+    let err = stderr(&o);
+    assert_eq!(code(o.status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
+    assert!(err.contains("no command for sample"), "plant stderr: {err}");
+    assert!(
+        reaction < Duration::from_secs(2),
+        "plant took {reaction:?} to give up"
+    );
+    // Woken again, the node finds the session over and exits by itself.
+    let cont = Command::new("kill").args(["-CONT", &pid]).status().unwrap();
+    assert!(cont.success());
+    let o = wait_output(ctl, Duration::from_secs(10));
+    assert!(o.status.success(), "controller stderr: {}", stderr(&o));
+    rig.assert_clean();
+}

@@ -66,6 +66,7 @@ const IDLE_SLICE: Duration = Duration::from_millis(1);
 enum Stop {
     SessionEnded,
     PlantDied(i32),
+    PlantLeft,
     Terminated,
     Idle,
 }
@@ -140,6 +141,12 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
                     return Ok(ExitCode::FAILURE);
                 }
             }
+            Stop::PlantLeft => {
+                eprintln!("controller: the plant left without ending the session");
+                if opts.once {
+                    return Ok(ExitCode::FAILURE);
+                }
+            }
             Stop::Terminated => return Ok(ExitCode::SUCCESS),
             Stop::Idle => {
                 eprintln!("controller: no sample for {:?}; exiting", opts.idle_exit);
@@ -179,11 +186,13 @@ fn serve(
             if node.wait(Duration::ZERO).is_err() {
                 return Ok(Stop::Terminated);
             }
-            if let Peer::Dead { pid } = svc.peer(node) {
-                if session.is_some() {
-                    return Ok(Stop::PlantDied(pid));
+            match svc.peer(node) {
+                Peer::Dead { pid } if session.is_some() => return Ok(Stop::PlantDied(pid)),
+                Peer::Dead { .. } => {
+                    svc.cleanup_dead(node);
                 }
-                svc.cleanup_dead(node);
+                Peer::Absent if session.is_some() => return Ok(Stop::PlantLeft),
+                _ => {}
             }
             if opts.idle_exit.is_some_and(|t| last_sample.elapsed() > t) {
                 return Ok(Stop::Idle);
