@@ -1,7 +1,8 @@
 //! Hardware-in-the-loop: the controller and the plant in separate processes, exchanging every
 //! sample and command over iceoryx2 shared memory.
 //!
-//! - [`services`]: frames, service names, ports, wake-up strategies.
+//! - [`frame`]: the framed records; [`services`]: service names, ports, liveness, cleanup;
+//!   [`wake`]: busy-poll and event wake-ups.
 //! - [`plant_side`]: [`HilLink`], the plant's [`ControllerLink`](crate::sim::link::ControllerLink)
 //!   (lockstep or realtime), with liveness checks, resync and statistics ([`stats`], [`pacer`]).
 //! - [`controller_node`]: the controller behind the services (`host-sim controller`).
@@ -31,6 +32,7 @@
 //! with busy-poll vs 0.1 us with events, 10 s runs).
 
 pub mod controller_node;
+pub mod frame;
 pub mod pacer;
 pub mod plant_side;
 pub mod run;
@@ -38,6 +40,7 @@ pub mod services;
 pub mod spawn;
 pub mod stats;
 pub mod udp;
+pub mod wake;
 
 pub use plant_side::{HilLink, LinkOptions, PlantFault};
 pub use services::Wake;
