@@ -5,7 +5,6 @@
 
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::hil::run::{run_link_only, run_scenario, EXIT_LINK_FAULT};
-use crate::hil::spawn::NodeCommand;
 use crate::hil::{
     HilLink, LinkOptions, PlantFault, Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE,
     DEFAULT_WAKE_REALTIME,
@@ -120,16 +119,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         expected_samples: samples as usize,
         fault,
     };
-    let process = if args.attach {
-        None
+    let mut link = if args.attach {
+        HilLink::connect(opts, None)?
     } else {
-        let mut cmd = NodeCommand::this_exe(&args.service, &args.iox_prefix, mode)?;
-        if let Some(v) = args.u1_max_v {
-            cmd.extra = vec!["--u1-max-v".into(), v.to_string()];
-        }
-        Some(cmd.spawn()?)
+        HilLink::start(mode, opts, args.u1_max_v)?
     };
-    let mut link = HilLink::connect(opts, process)?;
     let stats = link.stats();
     let mut extra = move || crate::hil::plant_side::summary_of(&stats.borrow(), realtime, wake);
     if !args.link_only {

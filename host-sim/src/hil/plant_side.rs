@@ -191,6 +191,23 @@ impl HilLink {
         Ok(link)
     }
 
+    /// Starts a controller node in `mode` (this executable, `host-sim controller`, optionally
+    /// clipping |u1| at `u1_max_v`), then connects to it: the one call a scenario runner needs
+    /// for HIL (`LinkOptions::lockstep(..)` for the options). Only from the `host-sim` binary;
+    /// elsewhere (tests) spawn a [`NodeCommand`](super::spawn::NodeCommand) with its path.
+    pub fn start(
+        mode: fip_shared::ControllerMode,
+        opts: LinkOptions,
+        u1_max_v: Option<f32>,
+    ) -> anyhow::Result<Self> {
+        let mut cmd = super::spawn::NodeCommand::this_exe(&opts.service, &opts.iox_prefix, mode)?;
+        if let Some(v) = u1_max_v {
+            cmd.extra = vec!["--u1-max-v".into(), v.to_string()];
+        }
+        let process = cmd.spawn()?;
+        Self::connect(opts, Some(process))
+    }
+
     /// The statistics, shared (read them after the run, e.g. for summary.json).
     pub fn stats(&self) -> StatsHandle {
         self.stats.clone()
