@@ -369,3 +369,38 @@ fn stalled_controller_times_out_and_nothing_hangs() {
     assert!(o.status.success(), "controller stderr: {}", stderr(&o));
     rig.assert_clean();
 }
+
+#[test]
+fn lockstep_resynchronises_on_seq_after_a_restart() {
+    let rig = Rig::new("resync");
+    // The first node hangs at sample 50 (alive, silent), as a crashed board would.
+    let mut first = rig.controller(&["--fault-stall-at", "50"]);
+    let plant = rig.plant(
+        "lockstep",
+        "2",
+        &["--restart-wait-s", "10", "--command-timeout-ms", "20000"],
+    );
+    std::thread::sleep(Duration::from_millis(1500)); // the plant waits for command 50
+    first.get().kill().unwrap();
+    first.get().wait().unwrap();
+    let second = rig.controller(&[]);
+    let o = wait_output(plant, Duration::from_secs(30));
+    let err = stderr(&o);
+    assert!(o.status.success(), "plant stderr: {err}");
+    assert!(
+        err.contains("while sample 50 was in flight"),
+        "plant stderr: {err}"
+    );
+    assert!(
+        err.contains("resynchronising at sample 50"),
+        "plant stderr: {err}"
+    );
+    let s = rig.summary();
+    assert_eq!(s["link_reconnects"], 1);
+    assert_eq!(s["link_samples"], 1000);
+    assert_eq!(s["last_command_seq"], 999);
+    assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
+    let o2 = wait_output(second, Duration::from_secs(10));
+    assert!(o2.status.success(), "second controller: {}", stderr(&o2));
+    rig.assert_clean();
+}

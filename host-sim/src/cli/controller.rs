@@ -43,6 +43,9 @@ pub struct Args {
     /// Test fault: answer sample K with the previous command again.
     #[arg(long, hide = true)]
     pub fault_replay_command_at: Option<u32>,
+    /// Test fault: hang at sample K without answering.
+    #[arg(long, hide = true)]
+    pub fault_stall_at: Option<u32>,
 }
 
 /// Runs the command.
@@ -63,10 +66,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(s) => Some(Duration::from_secs_f64(s)),
         None => None,
     };
-    let fault = match (args.fault_corrupt_command_at, args.fault_replay_command_at) {
-        (Some(k), None) => NodeFault::CorruptCommandAt(k),
-        (None, Some(k)) => NodeFault::ReplayCommandAt(k),
-        (None, None) => NodeFault::None,
+    let fault = match (
+        args.fault_corrupt_command_at,
+        args.fault_replay_command_at,
+        args.fault_stall_at,
+    ) {
+        (Some(k), None, None) => NodeFault::CorruptCommandAt(k),
+        (None, Some(k), None) => NodeFault::ReplayCommandAt(k),
+        (None, None, Some(k)) => NodeFault::StallAt(k),
+        (None, None, None) => NodeFault::None,
         _ => anyhow::bail!("one fault at a time"),
     };
     controller_node::run(&NodeOptions {

@@ -29,6 +29,8 @@ pub enum NodeFault {
     CorruptCommandAt(u32),
     /// Answer sample k with the command of sample k - 1 again (the plant must refuse it).
     ReplayCommandAt(u32),
+    /// Hang at sample k without answering, until killed (a crashed-but-alive board).
+    StallAt(u32),
 }
 
 /// How the node runs.
@@ -240,6 +242,12 @@ fn serve(
             _ => {
                 // A new plant session: a fresh controller.
                 controller = Controller::new(opts.mode);
+            }
+        }
+        if opts.fault == NodeFault::StallAt(h.seq) {
+            eprintln!("controller: stalling at sample {} (test fault)", h.seq);
+            loop {
+                std::thread::sleep(Duration::from_secs(1));
             }
         }
         let cmd = step(opts, &mut controller, &frame.sample);
