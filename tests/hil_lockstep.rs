@@ -15,6 +15,7 @@ fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
         service: service.into(),
         iox_prefix: prefix.into(),
         mode,
+        cpu: None,
         echo: false,
         extra: Vec::new(),
     }

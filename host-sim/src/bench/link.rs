@@ -3,6 +3,7 @@
 //! wake-up strategy), and the lockstep real-time factor.
 
 use super::Percentiles;
+use crate::hil::affinity;
 use crate::hil::run::synthetic_sample;
 use crate::hil::spawn::{spawn_exe, NodeCommand};
 use crate::hil::udp::UdpLink;
@@ -46,7 +47,7 @@ pub fn iceoryx2_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<P
     node.echo = true;
     let mut opts = LinkOptions::lockstep(&service, &prefix, wake);
     opts.expected_samples = (warmup + n) as usize;
-    let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
+    let mut link = HilLink::spawn_and_connect(node, opts)?;
     let mut v = time_exchanges(&mut link, warmup, n)?;
     Ok(Percentiles::of(&mut v))
 }
@@ -55,13 +56,22 @@ pub fn iceoryx2_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<P
 pub fn udp_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percentiles> {
     let mut link = UdpLink::bind(wake)?;
     let exe = std::env::current_exe()?;
-    let args = vec![
+    let mut args = vec![
         "controller".to_string(),
         "--udp-peer".into(),
         link.local_addr()?.to_string(),
         "--wake".into(),
         wake.name().into(),
     ];
+    // Pinned like the iceoryx2 link (HilLink::spawn_and_connect) with the same strategy.
+    let pair = (wake == Wake::BusyPoll).then(affinity::pair).flatten();
+    let _pin = match pair {
+        Some((plant, node)) => {
+            args.extend(["--cpu".to_string(), node.to_string()]);
+            Some(affinity::Pin::to(plant)?)
+        }
+        None => None,
+    };
     let _child = spawn_exe(&exe, &args)?;
     link.accept(Duration::from_secs(10))?;
     let mut v = time_exchanges(&mut link, warmup, n)?;
@@ -80,7 +90,7 @@ pub fn lockstep_realtime_factor(samples: u32, segments: u32) -> anyhow::Result<(
     let node = NodeCommand::this_exe(&service, &prefix, ControllerMode::Coordinated)?;
     let mut opts = LinkOptions::lockstep(&service, &prefix, DEFAULT_WAKE);
     opts.expected_samples = samples as usize;
-    let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
+    let mut link = HilLink::spawn_and_connect(node, opts)?;
     let per = (samples / segments.max(1)).max(1);
     let mut factors = Vec::with_capacity(segments as usize);
     for seg in 0..segments.max(1) {

@@ -31,6 +31,9 @@ pub struct Args {
     /// Exit (non-zero) if no sample arrives for this long (s).
     #[arg(long = "idle-exit-s")]
     pub idle_exit_s: Option<f64>,
+    /// Run on this CPU only.
+    #[arg(long)]
+    pub cpu: Option<usize>,
     /// Answer with the sample's seq and time only (link benchmarks).
     #[arg(long)]
     pub echo: bool,
@@ -50,6 +53,9 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(cpu) = args.cpu {
+        crate::hil::affinity::pin_forever(cpu).map_err(|e| anyhow::anyhow!("--cpu {cpu}: {e}"))?;
+    }
     if let Some(peer) = &args.udp_peer {
         crate::hil::udp::serve_echo(peer, args.wake)?;
         return Ok(ExitCode::SUCCESS);

@@ -65,6 +65,9 @@ pub struct Args {
     /// Realtime: this many deadline misses in a row end the run (a silent controller).
     #[arg(long, default_value_t = crate::hil::plant_side::MAX_CONSECUTIVE_MISSES)]
     pub max_consecutive_misses: u32,
+    /// Do not pin plant and node to two CPUs (busy-polled lockstep pins them by default).
+    #[arg(long)]
+    pub no_pin: bool,
     /// No plant: feed synthetic samples through the link (soak and fault runs, benchmarks).
     #[arg(long)]
     pub link_only: bool,
@@ -117,6 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .transpose()?,
         max_consecutive_misses: args.max_consecutive_misses,
         expected_samples: samples as usize,
+        pin: !args.no_pin,
         fault,
     };
     let mut link = if args.attach {

@@ -31,6 +31,7 @@
 //! processes on two cores delayed the pacer's own wake-ups (median release lateness 1.57 ms
 //! with busy-poll vs 0.1 us with events, 10 s runs).
 
+pub mod affinity;
 pub mod controller_node;
 pub mod frame;
 pub mod pacer;

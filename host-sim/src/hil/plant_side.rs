@@ -13,13 +13,14 @@
 //! fails with [`LinkError::Disconnected`] or, with a restart window, waits for a new controller
 //! and resends the sample flagged [`FLAG_RESYNC`].
 
+use super::affinity::{self, Pin};
 use super::pacer::Pacer;
 use super::services::{
     self, reason, CommandFrame, Endpoint, Frame, FrameHeader, Ipc, Peer, SampleFrame, SendFailure,
     Services, Wake, FLAG_END, FLAG_REALTIME, FLAG_REJECT, FLAG_RESYNC, FLAG_WAKE_EVENT,
     LIVENESS_SLICE,
 };
-use super::spawn::NodeProcess;
+use super::spawn::{NodeCommand, NodeProcess};
 use super::stats::{LinkStats, StatsHandle};
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::{ActuatorCommand, SensorSample, SAMPLE_PERIOD_US};
@@ -69,6 +70,9 @@ pub struct LinkOptions {
     pub max_consecutive_misses: u32,
     /// Samples the run will exchange (statistics storage is allocated for them up front).
     pub expected_samples: usize,
+    /// Busy-polled lockstep started by [`HilLink::spawn_and_connect`]: pin plant and node to
+    /// two different CPUs (see [`super::affinity`]).
+    pub pin: bool,
     /// Fault injection (tests only).
     pub fault: PlantFault,
 }
@@ -86,6 +90,7 @@ impl LinkOptions {
             restart_wait: None,
             max_consecutive_misses: MAX_CONSECUTIVE_MISSES,
             expected_samples: 10_000,
+            pin: true,
             fault: PlantFault::None,
         }
     }
@@ -117,6 +122,8 @@ pub struct HilLink {
     pacer: Pacer,
     stats: StatsHandle,
     failed: bool,
+    // Last: the plant thread's CPU mask is restored after everything else is gone.
+    _pin: Option<Pin>,
 }
 
 fn map_taken(e: PublisherCreateError, service: &str) -> anyhow::Error {
@@ -182,6 +189,7 @@ impl HilLink {
             pacer: Pacer::new(Duration::from_micros(SAMPLE_PERIOD_US)),
             stats: Rc::new(RefCell::new(stats)),
             failed: false,
+            _pin: None,
             opts,
         };
         link.stats.borrow_mut().dead_nodes_cleaned += cleaned as u64;
@@ -200,12 +208,36 @@ impl HilLink {
         opts: LinkOptions,
         u1_max_v: Option<f32>,
     ) -> anyhow::Result<Self> {
-        let mut cmd = super::spawn::NodeCommand::this_exe(&opts.service, &opts.iox_prefix, mode)?;
+        let mut cmd = NodeCommand::this_exe(&opts.service, &opts.iox_prefix, mode)?;
         if let Some(v) = u1_max_v {
             cmd.extra = vec!["--u1-max-v".into(), v.to_string()];
         }
+        Self::spawn_and_connect(cmd, opts)
+    }
+
+    /// Starts the node `cmd`, then connects to it; with `opts.pin` and a busy-polled lockstep
+    /// link, plant (this thread) and node run on two different CPUs.
+    pub fn spawn_and_connect(mut cmd: NodeCommand, opts: LinkOptions) -> anyhow::Result<Self> {
+        let pinned = if opts.pin && !opts.realtime && opts.wake == Wake::BusyPoll {
+            affinity::pair()
+        } else {
+            None
+        };
+        let pin = match pinned {
+            Some((plant, node)) => {
+                cmd.cpu = Some(node);
+                Some(
+                    Pin::to(plant)
+                        .map_err(|e| anyhow::anyhow!("cannot pin to cpu {plant}: {e}"))?,
+                )
+            }
+            None => None,
+        };
         let process = cmd.spawn()?;
-        Self::connect(opts, Some(process))
+        let mut link = Self::connect(opts, Some(process))?;
+        link.stats.borrow_mut().pinned = pinned;
+        link._pin = pin;
+        Ok(link)
     }
 
     /// The statistics, shared (read them after the run, e.g. for summary.json).

@@ -16,6 +16,8 @@ pub struct NodeCommand {
     pub iox_prefix: String,
     /// Controller mode.
     pub mode: ControllerMode,
+    /// Pin the node to this CPU (`--cpu`).
+    pub cpu: Option<usize>,
     /// Echo the sample's seq/time back instead of running the controller (link benchmarks).
     pub echo: bool,
     /// Further arguments (e.g. `--u1-max-v 5`, fault injection).
@@ -31,6 +33,7 @@ impl NodeCommand {
             service: service.into(),
             iox_prefix: iox_prefix.into(),
             mode,
+            cpu: None,
             echo: false,
             extra: Vec::new(),
         })
@@ -50,6 +53,10 @@ impl NodeCommand {
         ];
         if self.echo {
             a.push("--echo".into());
+        }
+        if let Some(cpu) = self.cpu {
+            a.push("--cpu".into());
+            a.push(cpu.to_string());
         }
         a.extend(self.extra.iter().cloned());
         a

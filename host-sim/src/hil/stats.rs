@@ -80,6 +80,8 @@ pub struct LinkStats {
     pub reconnects: u64,
     /// Dead nodes whose stale resources were removed.
     pub dead_nodes_cleaned: u64,
+    /// CPUs the plant and the controller node were pinned to (busy-polled lockstep).
+    pub pinned: Option<(usize, usize)>,
 }
 
 impl LinkStats {
@@ -104,6 +106,11 @@ impl LinkStats {
             json!(self.dead_nodes_cleaned),
         );
         m.insert("round_trip_us".into(), self.round_trip.summary_us());
+        m.insert(
+            "hil_cpus".into(),
+            self.pinned
+                .map_or(Value::Null, |(p, c)| json!({"plant": p, "controller": c})),
+        );
         if realtime {
             m.insert("period_jitter_us".into(), self.jitter.summary_us());
             m.insert("deadline_misses".into(), json!(self.deadline_misses));
