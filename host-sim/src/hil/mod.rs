@@ -6,30 +6,37 @@
 //! - [`plant_side`]: [`HilLink`], the plant's [`ControllerLink`](crate::sim::link::ControllerLink)
 //!   (lockstep or realtime), with liveness checks, resync and statistics ([`stats`], [`pacer`]).
 //! - [`controller_node`]: the controller behind the services (`host-sim controller`).
-//! - [`spawn`]: starting and stopping the node process.
+//! - [`spawn`]: starting and stopping the node process; [`affinity`]: CPU pinning.
 //! - [`udp`]: the UDP loopback twin, for the benchmark.
 //! - [`run`]: the call into the closed-loop runner and a link-only driver.
 //!
 //! # Wake-up strategy, chosen by measurement
 //!
 //! `host-sim bench --json` (release build) measures both strategies over iceoryx2 and over the
-//! UDP twin (same frames, same checks, same strategy), 100 000 round trips each after 5 000
-//! warm-up, between two processes, key `round_trip_ns_by_wake`. Figures from seven runs on the
-//! 2-core build VM shared with four other agents' builds (load average 4-8):
+//! UDP twin (same frames, same checks, same strategy, same CPU pinning), 100 000 round trips
+//! each after 5 000 warm-up, between two processes, key `round_trip_ns_by_wake`. Three runs on
+//! the 2-core build VM shared with four other agents' builds (load average 5-6), busy-poll
+//! pinned to two CPUs (see [`affinity`]):
 //!
-//! | wake      | iceoryx2 p50 / p99 (us) | UDP p50 / p99 (us) | UDP/iceoryx2 p50 |
-//! |-----------|-------------------------|--------------------|------------------|
-//! | busy-poll | 1.46-1.58 / 1.8-2.2     | 3.2-3.6 / 4.3-6.8  | 2.2-2.3          |
-//! | event     | 8.2-8.7 / 12.7-18       | 3.8-3.9 / 5-9      | 0.45-0.48        |
+//! | wake      | iceoryx2 p50 / p99 / p99.9 (us) | UDP p50 / p99 / p99.9 (us) |
+//! |-----------|---------------------------------|----------------------------|
+//! | busy-poll | 1.49-1.54 / 1.95-2.06 / 6.7-11  | 3.32-3.45 / 4.6-4.7 / 132-2536 |
+//! | event     | 8.36-8.43 / 10.9-53 / 38-1893   | 3.91-3.98 / 4.9-5.5 / 27-94    |
 //!
-//! p99.9 is set by the machine's load, not the link: 5.8-10.8 us (iceoryx2) vs 31-41 us (UDP),
-//! ratio 4.6-7, in the quieter runs; milliseconds for both in runs with heavy compiles around.
+//! UDP/iceoryx2 with busy-poll: 2.23-2.26 at p50, 12-278 at p99.9. The floor of this machine
+//! is a cross-core cache-line ping-pong of 0.26-0.28 us per round trip, and one iceoryx2
+//! send + receive + checks costs 0.2 us of CPU in one thread (`send_receive_cost`): the rest
+//! of the 1.5 us is the cache lines an iceoryx2 message crosses (queue, chunk, return queue).
 //! Busy-poll is 5.5x faster than iceoryx2's event wake-up at p50 (an event costs a
 //! unix-datagram send plus a scheduler wake-up on each side; a blocking UDP `recv` is cheaper),
 //! so lockstep busy-polls ([`DEFAULT_WAKE`]). Realtime blocks on events
 //! ([`DEFAULT_WAKE_REALTIME`]): between periods a side has nothing to do, and two spinning
 //! processes on two cores delayed the pacer's own wake-ups (median release lateness 1.57 ms
 //! with busy-poll vs 0.1 us with events, 10 s runs).
+//!
+//! Lockstep real-time factor, link only (synthetic samples, controller node stepping the
+//! coordinated controller, no plant yet), `lockstep_realtime_factor`: median 483-501x over
+//! 5 x 5 000 periods (worst segment 389-415x), pinned; unpinned 12-342x.
 
 pub mod affinity;
 pub mod controller_node;
