@@ -202,7 +202,7 @@ impl HilLink {
     /// Starts a controller node in `mode` (this executable, `host-sim controller`, optionally
     /// clipping |u1| at `u1_max_v`), then connects to it: the one call a scenario runner needs
     /// for HIL (`LinkOptions::lockstep(..)` for the options). Only from the `host-sim` binary;
-    /// elsewhere (tests) spawn a [`NodeCommand`](super::spawn::NodeCommand) with its path.
+    /// elsewhere (tests) spawn a [`NodeCommand`] with its path.
     pub fn start(
         mode: fip_shared::ControllerMode,
         opts: LinkOptions,
