@@ -16,6 +16,7 @@ fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
         iox_prefix: prefix.into(),
         mode,
         cpu: None,
+        rt_priority: None,
         echo: false,
         extra: Vec::new(),
     }

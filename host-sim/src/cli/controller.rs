@@ -34,6 +34,10 @@ pub struct Args {
     /// Run on this CPU only.
     #[arg(long)]
     pub cpu: Option<usize>,
+    /// Run under SCHED_FIFO at this priority (1-99, needs CAP_SYS_NICE). The node blocks on
+    /// events while the plant does; a busy-polling plant with this is refused by `hil`.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
     /// Answer with the sample's seq and time only (link benchmarks).
     #[arg(long)]
     pub echo: bool,
@@ -55,6 +59,9 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(cpu) = args.cpu {
         crate::hil::affinity::pin_forever(cpu).map_err(|e| anyhow::anyhow!("--cpu {cpu}: {e}"))?;
+    }
+    if let Some(p) = args.rt_priority {
+        crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
     }
     if let Some(peer) = &args.udp_peer {
         crate::hil::udp::serve_echo(peer, args.wake)?;

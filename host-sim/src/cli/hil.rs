@@ -65,6 +65,10 @@ pub struct Args {
     /// Realtime: this many deadline misses in a row end the run (a silent controller).
     #[arg(long, default_value_t = crate::hil::plant_side::MAX_CONSECUTIVE_MISSES)]
     pub max_consecutive_misses: u32,
+    /// Run plant and started node under SCHED_FIFO at this priority (1-99, needs
+    /// CAP_SYS_NICE; event wake-ups only: a spinning FIFO process would starve a core).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
     /// Do not pin plant and node to two CPUs (busy-polled lockstep pins them by default).
     #[arg(long)]
     pub no_pin: bool,
@@ -123,10 +127,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         pin: !args.no_pin,
         fault,
     };
+    if let Some(p) = args.rt_priority {
+        if wake != Wake::Event {
+            anyhow::bail!(
+                "--rt-priority needs --wake event (a spinning FIFO process starves a core)"
+            );
+        }
+        crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+    }
     let mut link = if args.attach {
         HilLink::connect(opts, None)?
     } else {
-        HilLink::start(mode, opts, args.u1_max_v)?
+        HilLink::start(mode, opts, args.u1_max_v, args.rt_priority)?
     };
     let stats = link.stats();
     let mut extra = move || crate::hil::plant_side::summary_of(&stats.borrow(), realtime, wake);

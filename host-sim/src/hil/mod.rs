@@ -32,7 +32,10 @@
 //! so lockstep busy-polls ([`DEFAULT_WAKE`]). Realtime blocks on events
 //! ([`DEFAULT_WAKE_REALTIME`]): between periods a side has nothing to do, and two spinning
 //! processes on two cores delayed the pacer's own wake-ups (median release lateness 1.57 ms
-//! with busy-poll vs 0.1 us with events, 10 s runs).
+//! with busy-poll vs 0.1 us with events, 10 s runs). Realtime, link-only 10 s at 500 Hz, events:
+//! 179 deadline misses of 5 000, release lateness p99 3.4 ms, round trip p50 33 us at normal
+//! priority; with `--rt-priority 20` (SCHED_FIFO, both sides) 3-11 misses, lateness p99
+//! 0.1-0.4 us, round trip p50 99-104 us (an idle vCPU's wake-up).
 //!
 //! Lockstep real-time factor, link only (synthetic samples, controller node stepping the
 //! coordinated controller, no plant yet), `lockstep_realtime_factor`: median 483-501x over

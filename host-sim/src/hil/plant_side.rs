@@ -200,18 +200,20 @@ impl HilLink {
     }
 
     /// Starts a controller node in `mode` (this executable, `host-sim controller`, optionally
-    /// clipping |u1| at `u1_max_v`), then connects to it: the one call a scenario runner needs
+    /// clipping |u1| at `u1_max_v`, under SCHED_FIFO at `rt_priority`), then connects to it: the one call a scenario runner needs
     /// for HIL (`LinkOptions::lockstep(..)` for the options). Only from the `host-sim` binary;
     /// elsewhere (tests) spawn a [`NodeCommand`] with its path.
     pub fn start(
         mode: fip_shared::ControllerMode,
         opts: LinkOptions,
         u1_max_v: Option<f32>,
+        rt_priority: Option<i32>,
     ) -> anyhow::Result<Self> {
         let mut cmd = NodeCommand::this_exe(&opts.service, &opts.iox_prefix, mode)?;
         if let Some(v) = u1_max_v {
             cmd.extra = vec!["--u1-max-v".into(), v.to_string()];
         }
+        cmd.rt_priority = rt_priority;
         Self::spawn_and_connect(cmd, opts)
     }
 

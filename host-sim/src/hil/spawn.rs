@@ -18,6 +18,8 @@ pub struct NodeCommand {
     pub mode: ControllerMode,
     /// Pin the node to this CPU (`--cpu`).
     pub cpu: Option<usize>,
+    /// Run the node under SCHED_FIFO at this priority (`--rt-priority`).
+    pub rt_priority: Option<i32>,
     /// Echo the sample's seq/time back instead of running the controller (link benchmarks).
     pub echo: bool,
     /// Further arguments (e.g. `--u1-max-v 5`, fault injection).
@@ -34,6 +36,7 @@ impl NodeCommand {
             iox_prefix: iox_prefix.into(),
             mode,
             cpu: None,
+            rt_priority: None,
             echo: false,
             extra: Vec::new(),
         })
@@ -57,6 +60,10 @@ impl NodeCommand {
         if let Some(cpu) = self.cpu {
             a.push("--cpu".into());
             a.push(cpu.to_string());
+        }
+        if let Some(p) = self.rt_priority {
+            a.push("--rt-priority".into());
+            a.push(p.to_string());
         }
         a.extend(self.extra.iter().cloned());
         a
