@@ -86,6 +86,15 @@ impl Rig {
     }
 }
 
+impl Drop for Rig {
+    fn drop(&mut self) {
+        // Kept when the test failed, for the post-mortem.
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.out);
+        }
+    }
+}
+
 /// A child process killed (and reaped) if the test fails before waiting for it.
 struct Proc(Option<Child>);
 
@@ -243,6 +252,7 @@ fn second_controller_and_second_plant_are_refused() {
             .unwrap(),
     ));
     let o = wait_output(second_plant, Duration::from_secs(10));
+    let _ = std::fs::remove_dir_all(&other_out);
     let err = stderr(&o);
     assert!(!o.status.success());
     assert!(

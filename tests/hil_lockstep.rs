@@ -102,6 +102,7 @@ fn cli_lockstep_link_only_starts_its_node_and_cleans_up() {
         "{:?}",
         iox_leftovers(&prefix)
     );
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
@@ -149,4 +150,5 @@ fn cli_realtime_reports_jitter_round_trip_and_misses() {
         "{:?}",
         iox_leftovers(&prefix)
     );
+    let _ = std::fs::remove_dir_all(&out);
 }
