@@ -86,6 +86,15 @@ impl Rig {
     }
 }
 
+impl Drop for Rig {
+    fn drop(&mut self) {
+        // Kept when the test failed, for the post-mortem.
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.out);
+        }
+    }
+}
+
 /// A child process killed (and reaped) if the test fails before waiting for it.
 struct Proc(Option<Child>);
 
@@ -243,6 +252,7 @@ fn second_controller_and_second_plant_are_refused() {
             .unwrap(),
     ));
     let o = wait_output(second_plant, Duration::from_secs(10));
+    let _ = std::fs::remove_dir_all(&other_out);
     let err = stderr(&o);
     assert!(!o.status.success());
     assert!(
@@ -340,5 +350,67 @@ fn plant_killed_mid_run_the_controller_notices_and_cleans_up() {
         reaction < Duration::from_secs(1),
         "controller took {reaction:?} to stop"
     );
+    rig.assert_clean();
+}
+
+#[test]
+fn stalled_controller_times_out_and_nothing_hangs() {
+    let rig = Rig::new("stall");
+    let mut ctl = rig.controller(&[]);
+    let plant = rig.plant("lockstep", "3600", &["--command-timeout-ms", "300"]);
+    settle();
+    let pid = ctl.get().id().to_string();
+    let stop = Command::new("kill").args(["-STOP", &pid]).status().unwrap();
+    assert!(stop.success());
+    let t_stop = Instant::now();
+    let o = wait_output(plant, Duration::from_secs(10));
+    let reaction = t_stop.elapsed();
+    let err = stderr(&o);
+    assert_eq!(code(o.status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
+    assert!(err.contains("no command for sample"), "plant stderr: {err}");
+    assert!(
+        reaction < Duration::from_secs(2),
+        "plant took {reaction:?} to give up"
+    );
+    // Woken again, the node finds the session over and exits by itself.
+    let cont = Command::new("kill").args(["-CONT", &pid]).status().unwrap();
+    assert!(cont.success());
+    let o = wait_output(ctl, Duration::from_secs(10));
+    assert!(o.status.success(), "controller stderr: {}", stderr(&o));
+    rig.assert_clean();
+}
+
+#[test]
+fn lockstep_resynchronises_on_seq_after_a_restart() {
+    let rig = Rig::new("resync");
+    // The first node hangs at sample 50 (alive, silent), as a crashed board would.
+    let mut first = rig.controller(&["--fault-stall-at", "50"]);
+    let plant = rig.plant(
+        "lockstep",
+        "2",
+        &["--restart-wait-s", "10", "--command-timeout-ms", "20000"],
+    );
+    std::thread::sleep(Duration::from_millis(1500)); // the plant waits for command 50
+    first.get().kill().unwrap();
+    first.get().wait().unwrap();
+    let second = rig.controller(&[]);
+    let o = wait_output(plant, Duration::from_secs(30));
+    let err = stderr(&o);
+    assert!(o.status.success(), "plant stderr: {err}");
+    assert!(
+        err.contains("while sample 50 was in flight"),
+        "plant stderr: {err}"
+    );
+    assert!(
+        err.contains("resynchronising at sample 50"),
+        "plant stderr: {err}"
+    );
+    let s = rig.summary();
+    assert_eq!(s["link_reconnects"], 1);
+    assert_eq!(s["link_samples"], 1000);
+    assert_eq!(s["last_command_seq"], 999);
+    assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
+    let o2 = wait_output(second, Duration::from_secs(10));
+    assert!(o2.status.success(), "second controller: {}", stderr(&o2));
     rig.assert_clean();
 }

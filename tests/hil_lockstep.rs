@@ -15,6 +15,8 @@ fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
         service: service.into(),
         iox_prefix: prefix.into(),
         mode,
+        cpu: None,
+        rt_priority: None,
         echo: false,
         extra: Vec::new(),
     }
@@ -100,6 +102,7 @@ fn cli_lockstep_link_only_starts_its_node_and_cleans_up() {
         "{:?}",
         iox_leftovers(&prefix)
     );
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
@@ -147,4 +150,41 @@ fn cli_realtime_reports_jitter_round_trip_and_misses() {
         "{:?}",
         iox_leftovers(&prefix)
     );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The paper's coordinated run from 10 degrees on the flexible plant, over HIL in lockstep and
+/// in-process: every row of the run (plant state, sensors, applied inputs, the controller's
+/// reference model and adaptive signals) is the same to the bit.
+#[test]
+fn lockstep_paper_coordinated_run_is_bit_identical_to_in_process() {
+    use fip_host_sim::params::Params;
+    use fip_host_sim::plant::PlantKind;
+    use fip_host_sim::sim::closed_loop::{run, Scenario};
+    let scn = Scenario {
+        mode: ControllerMode::Coordinated,
+        plant: PlantKind::Flexible,
+        params: Params::nominal(),
+        theta0_rad: 10f64.to_radians(),
+        duration_s: 10.0,
+        stop_on_divergence: true,
+    };
+    let (service, prefix) = unique_rig("paperrun");
+    let over_hil = {
+        let mut opts = LinkOptions::lockstep(&service, &prefix, Wake::BusyPoll);
+        opts.expected_samples = scn.periods() as usize + 1;
+        let mut cmd = node(&service, &prefix, scn.mode);
+        cmd.extra = vec!["--u1-max-v".into(), scn.params.limits.u1_max_v.to_string()];
+        let mut hil = HilLink::connect(opts, Some(cmd.spawn().unwrap())).unwrap();
+        run(&scn, &mut hil).unwrap()
+    };
+    let in_process = run(&scn, &mut scn.in_process_link()).unwrap();
+    assert!(over_hil.link_error.is_none(), "{:?}", over_hil.link_error);
+    assert_eq!(over_hil.rows.len(), scn.periods() as usize + 1);
+    assert_eq!(over_hil.rows.len(), in_process.rows.len());
+    for (k, (a, b)) in over_hil.rows.iter().zip(&in_process.rows).enumerate() {
+        assert_eq!(format!("{a:?}"), format!("{b:?}"), "row {k} differs");
+    }
+    let left = iox_leftovers(&prefix);
+    assert!(left.is_empty(), "iceoryx2 resources left behind: {left:?}");
 }

@@ -3,7 +3,8 @@
 //! wake-up strategy), and the lockstep real-time factor.
 
 use super::Percentiles;
-use crate::hil::run::{run_link_only, synthetic_sample};
+use crate::hil::affinity;
+use crate::hil::run::synthetic_sample;
 use crate::hil::spawn::{spawn_exe, NodeCommand};
 use crate::hil::udp::UdpLink;
 use crate::hil::{HilLink, LinkOptions, Wake, DEFAULT_WAKE};
@@ -46,7 +47,7 @@ pub fn iceoryx2_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<P
     node.echo = true;
     let mut opts = LinkOptions::lockstep(&service, &prefix, wake);
     opts.expected_samples = (warmup + n) as usize;
-    let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
+    let mut link = HilLink::spawn_and_connect(node, opts)?;
     let mut v = time_exchanges(&mut link, warmup, n)?;
     Ok(Percentiles::of(&mut v))
 }
@@ -55,13 +56,22 @@ pub fn iceoryx2_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<P
 pub fn udp_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percentiles> {
     let mut link = UdpLink::bind(wake)?;
     let exe = std::env::current_exe()?;
-    let args = vec![
+    let mut args = vec![
         "controller".to_string(),
         "--udp-peer".into(),
         link.local_addr()?.to_string(),
         "--wake".into(),
         wake.name().into(),
     ];
+    // Pinned like the iceoryx2 link (HilLink::spawn_and_connect) with the same strategy.
+    let pair = (wake == Wake::BusyPoll).then(affinity::pair).flatten();
+    let _pin = match pair {
+        Some((plant, node)) => {
+            args.extend(["--cpu".to_string(), node.to_string()]);
+            Some(affinity::Pin::to(plant)?)
+        }
+        None => None,
+    };
     let _child = spawn_exe(&exe, &args)?;
     link.accept(Duration::from_secs(10))?;
     let mut v = time_exchanges(&mut link, warmup, n)?;
@@ -69,22 +79,31 @@ pub fn udp_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percen
     Ok(Percentiles::of(&mut v))
 }
 
-/// Simulated time over wall time of a lockstep coordinated-mode run over iceoryx2.
+/// Simulated time over wall time of a lockstep coordinated-mode run over iceoryx2: the median
+/// (and the range) over `segments` consecutive stretches of `samples / segments` periods.
 ///
 /// Until the plant and the closed-loop runner are merged this is the link-only factor:
 /// synthetic samples, the real controller node (`Controller::step`), no plant integration.
-pub fn lockstep_realtime_factor(samples: u32) -> anyhow::Result<f64> {
+pub fn lockstep_realtime_factor(samples: u32, segments: u32) -> anyhow::Result<(f64, f64, f64)> {
     let service = format!("fip/bench/{}/lockstep", std::process::id());
     let prefix = bench_prefix();
     let node = NodeCommand::this_exe(&service, &prefix, ControllerMode::Coordinated)?;
     let mut opts = LinkOptions::lockstep(&service, &prefix, DEFAULT_WAKE);
     opts.expected_samples = samples as usize;
-    let mut link = HilLink::connect(opts, Some(node.spawn()?))?;
-    let r = run_link_only(&mut link, samples);
-    if let Some((k, e)) = r.error {
-        anyhow::bail!("lockstep bench failed at sample {k}: {e}");
+    let mut link = HilLink::spawn_and_connect(node, opts)?;
+    let per = (samples / segments.max(1)).max(1);
+    let mut factors = Vec::with_capacity(segments as usize);
+    for seg in 0..segments.max(1) {
+        let t0 = Instant::now();
+        for k in seg * per..(seg + 1) * per {
+            link.exchange(&synthetic_sample(k))
+                .map_err(|e| anyhow::anyhow!("lockstep bench failed at sample {k}: {e}"))?;
+        }
+        let sim_s = f64::from(per) * fip_shared::SAMPLE_PERIOD_S;
+        factors.push(sim_s / t0.elapsed().as_secs_f64());
     }
-    Ok(r.realtime_factor())
+    let p = Percentiles::of(&mut factors);
+    Ok((p.p50, factors[0], p.max))
 }
 
 fn ns(p: &Percentiles) -> Value {
@@ -126,9 +145,11 @@ pub fn collect(quick: bool, out: &mut Map<String, Value>) -> anyhow::Result<()> 
     );
     out.insert("round_trip_ns_by_wake".into(), Value::Object(by_wake));
     let periods = if quick { 2_500 } else { 25_000 };
+    let (median, min, max) = lockstep_realtime_factor(periods, 5)?;
+    out.insert("lockstep_realtime_factor".into(), json!(median));
     out.insert(
-        "lockstep_realtime_factor".into(),
-        json!(lockstep_realtime_factor(periods)?),
+        "lockstep_realtime_factor_range".into(),
+        json!({ "min": min, "max": max, "segments": 5, "periods": periods }),
     );
     out.insert(
         "lockstep_realtime_factor_scope".into(),

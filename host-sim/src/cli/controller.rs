@@ -31,6 +31,13 @@ pub struct Args {
     /// Exit (non-zero) if no sample arrives for this long (s).
     #[arg(long = "idle-exit-s")]
     pub idle_exit_s: Option<f64>,
+    /// Run on this CPU only.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Run under SCHED_FIFO at this priority (1-99, needs CAP_SYS_NICE). The node blocks on
+    /// events while the plant does; a busy-polling plant with this is refused by `hil`.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
     /// Answer with the sample's seq and time only (link benchmarks).
     #[arg(long)]
     pub echo: bool,
@@ -43,10 +50,19 @@ pub struct Args {
     /// Test fault: answer sample K with the previous command again.
     #[arg(long, hide = true)]
     pub fault_replay_command_at: Option<u32>,
+    /// Test fault: hang at sample K without answering.
+    #[arg(long, hide = true)]
+    pub fault_stall_at: Option<u32>,
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(cpu) = args.cpu {
+        crate::hil::affinity::pin_forever(cpu).map_err(|e| anyhow::anyhow!("--cpu {cpu}: {e}"))?;
+    }
+    if let Some(p) = args.rt_priority {
+        crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+    }
     if let Some(peer) = &args.udp_peer {
         crate::hil::udp::serve_echo(peer, args.wake)?;
         return Ok(ExitCode::SUCCESS);
@@ -63,10 +79,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(s) => Some(Duration::from_secs_f64(s)),
         None => None,
     };
-    let fault = match (args.fault_corrupt_command_at, args.fault_replay_command_at) {
-        (Some(k), None) => NodeFault::CorruptCommandAt(k),
-        (None, Some(k)) => NodeFault::ReplayCommandAt(k),
-        (None, None) => NodeFault::None,
+    let fault = match (
+        args.fault_corrupt_command_at,
+        args.fault_replay_command_at,
+        args.fault_stall_at,
+    ) {
+        (Some(k), None, None) => NodeFault::CorruptCommandAt(k),
+        (None, Some(k), None) => NodeFault::ReplayCommandAt(k),
+        (None, None, Some(k)) => NodeFault::StallAt(k),
+        (None, None, None) => NodeFault::None,
         _ => anyhow::bail!("one fault at a time"),
     };
     controller_node::run(&NodeOptions {

@@ -5,7 +5,6 @@
 
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::hil::run::{run_link_only, run_scenario, EXIT_LINK_FAULT};
-use crate::hil::spawn::NodeCommand;
 use crate::hil::{
     HilLink, LinkOptions, PlantFault, Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE,
     DEFAULT_WAKE_REALTIME,
@@ -66,6 +65,13 @@ pub struct Args {
     /// Realtime: this many deadline misses in a row end the run (a silent controller).
     #[arg(long, default_value_t = crate::hil::plant_side::MAX_CONSECUTIVE_MISSES)]
     pub max_consecutive_misses: u32,
+    /// Run plant and started node under SCHED_FIFO at this priority (1-99, needs
+    /// CAP_SYS_NICE; event wake-ups only: a spinning FIFO process would starve a core).
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
+    /// Do not pin plant and node to two CPUs (busy-polled lockstep pins them by default).
+    #[arg(long)]
+    pub no_pin: bool,
     /// No plant: feed synthetic samples through the link (soak and fault runs, benchmarks).
     #[arg(long)]
     pub link_only: bool,
@@ -118,18 +124,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .transpose()?,
         max_consecutive_misses: args.max_consecutive_misses,
         expected_samples: samples as usize,
+        pin: !args.no_pin,
         fault,
     };
-    let process = if args.attach {
-        None
-    } else {
-        let mut cmd = NodeCommand::this_exe(&args.service, &args.iox_prefix, mode)?;
-        if let Some(v) = args.u1_max_v {
-            cmd.extra = vec!["--u1-max-v".into(), v.to_string()];
+    if let Some(p) = args.rt_priority {
+        if wake != Wake::Event {
+            anyhow::bail!(
+                "--rt-priority needs --wake event (a spinning FIFO process starves a core)"
+            );
         }
-        Some(cmd.spawn()?)
+        crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+    }
+    let mut link = if args.attach {
+        HilLink::connect(opts, None)?
+    } else {
+        // The controller's output limit is the rig's amplifier limit unless given.
+        let params = crate::params::Params::load_or_nominal(sa.params.as_deref())?;
+        let u1_max_v = args.u1_max_v.or(Some(params.limits.u1_max_v as f32));
+        HilLink::start(mode, opts, u1_max_v, args.rt_priority)?
     };
-    let mut link = HilLink::connect(opts, process)?;
     let stats = link.stats();
     let mut extra = move || crate::hil::plant_side::summary_of(&stats.borrow(), realtime, wake);
     if !args.link_only {

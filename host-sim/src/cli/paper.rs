@@ -1,6 +1,7 @@
 //! `host-sim paper`: the main job. Runs the paper's cases, prints the table, writes every run's
 //! CSV, one summary.json and the figures.
 
+use crate::hil::{HilLink, LinkOptions, DEFAULT_IOX_PREFIX, DEFAULT_WAKE};
 use crate::params::Params;
 use crate::report::paper as report;
 use crate::sim::closed_loop::{RunResult, Scenario};
@@ -130,6 +131,15 @@ fn link_factory(link: LinkArg) -> anyhow::Result<LinkFactory> {
         LinkArg::InProcess => Ok(Box::new(|scn: &Scenario| {
             Ok(Box::new(scn.in_process_link()) as Box<dyn ControllerLink>)
         })),
-        LinkArg::Hil => anyhow::bail!("the HIL link is not merged yet: use --link in-process"),
+        LinkArg::Hil => {
+            let service = format!("fip/paper/{}", std::process::id());
+            Ok(Box::new(move |scn: &Scenario| {
+                let mut opts = LinkOptions::lockstep(&service, DEFAULT_IOX_PREFIX, DEFAULT_WAKE);
+                opts.expected_samples = scn.periods() as usize + 1;
+                let u1_max_v = Some(scn.params.limits.u1_max_v as f32);
+                let link = HilLink::start(scn.mode, opts, u1_max_v, None)?;
+                Ok(Box::new(link) as Box<dyn ControllerLink>)
+            }))
+        }
     }
 }

@@ -29,6 +29,8 @@ pub enum NodeFault {
     CorruptCommandAt(u32),
     /// Answer sample k with the command of sample k - 1 again (the plant must refuse it).
     ReplayCommandAt(u32),
+    /// Hang at sample k without answering, until killed (a crashed-but-alive board).
+    StallAt(u32),
 }
 
 /// How the node runs.
@@ -66,6 +68,7 @@ const IDLE_SLICE: Duration = Duration::from_millis(1);
 enum Stop {
     SessionEnded,
     PlantDied(i32),
+    PlantLeft,
     Terminated,
     Idle,
 }
@@ -140,6 +143,12 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
                     return Ok(ExitCode::FAILURE);
                 }
             }
+            Stop::PlantLeft => {
+                eprintln!("controller: the plant left without ending the session");
+                if opts.once {
+                    return Ok(ExitCode::FAILURE);
+                }
+            }
             Stop::Terminated => return Ok(ExitCode::SUCCESS),
             Stop::Idle => {
                 eprintln!("controller: no sample for {:?}; exiting", opts.idle_exit);
@@ -156,7 +165,7 @@ fn serve(
     svc: &Services,
     ep: &mut Endpoint<CommandFrame, SampleFrame>,
 ) -> anyhow::Result<Stop> {
-    let mut controller = Controller::new(opts.mode);
+    let mut controller = new_controller(opts);
     let mut session: Option<Session> = None;
     let mut last_sample = Instant::now();
     // Realtime samples overwritten in the queue before this node took them.
@@ -179,11 +188,13 @@ fn serve(
             if node.wait(Duration::ZERO).is_err() {
                 return Ok(Stop::Terminated);
             }
-            if let Peer::Dead { pid } = svc.peer(node) {
-                if session.is_some() {
-                    return Ok(Stop::PlantDied(pid));
+            match svc.peer(node) {
+                Peer::Dead { pid } if session.is_some() => return Ok(Stop::PlantDied(pid)),
+                Peer::Dead { .. } => {
+                    svc.cleanup_dead(node);
                 }
-                svc.cleanup_dead(node);
+                Peer::Absent if session.is_some() => return Ok(Stop::PlantLeft),
+                _ => {}
             }
             if opts.idle_exit.is_some_and(|t| last_sample.elapsed() > t) {
                 return Ok(Stop::Idle);
@@ -230,7 +241,13 @@ fn serve(
             Some(s) if s.id == h.session => {} // same plant, new controller state is kept
             _ => {
                 // A new plant session: a fresh controller.
-                controller = Controller::new(opts.mode);
+                controller = new_controller(opts);
+            }
+        }
+        if opts.fault == NodeFault::StallAt(h.seq) {
+            eprintln!("controller: stalling at sample {} (test fault)", h.seq);
+            loop {
+                std::thread::sleep(Duration::from_secs(1));
             }
         }
         let cmd = step(opts, &mut controller, &frame.sample);
@@ -269,7 +286,7 @@ fn serve(
 
 /// One controller period (or the echo), then the optional output clip.
 fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) -> ActuatorCommand {
-    let mut cmd = if opts.echo {
+    let cmd = if opts.echo {
         ActuatorCommand {
             seq: sample.seq,
             t_us: sample.t_us,
@@ -278,18 +295,17 @@ fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) 
     } else {
         controller.step(sample)
     };
-    if let Some(max) = opts.u1_max_v {
-        clip_u1(&mut cmd, max);
-    }
     cmd
 }
 
-/// Clips |u1| at `max_v` (V), flagging `status::SATURATED` when it did.
-pub fn clip_u1(cmd: &mut ActuatorCommand, max_v: f32) {
-    if cmd.u1_v.abs() > max_v {
-        cmd.u1_v = cmd.u1_v.clamp(-max_v, max_v);
-        cmd.status |= status::SATURATED;
+/// A fresh controller in the node's mode; `--u1-max-v` sets its own output limit, so the
+/// controller saturates (and its estimator sees) exactly what an in-process run's does.
+fn new_controller(opts: &NodeOptions) -> Controller {
+    let mut config = fip_firmware::Config::default();
+    if let Some(max) = opts.u1_max_v {
+        config.u1_max_v = max;
     }
+    Controller::with_config(opts.mode, config)
 }
 
 /// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`).

@@ -8,37 +8,18 @@ use serde_json::{Map, Value};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// Exit code of a run the link ended early (controller died, protocol violation, timeout).
-pub const EXIT_LINK_FAULT: u8 = 2;
+pub use crate::sim::closed_loop::EXIT_LINK_FAULT;
 
-/// The closed-loop scenario over `link`; `extra_summary` is called once after the last period
-/// (also after a link failure) and its keys are merged into summary.json.
-///
-/// The runner this calls is expected with exactly this signature (branch `loop`):
-///
-/// ```text
-/// pub fn crate::sim::closed_loop::run_with_link(
-///     mode: ControllerMode,
-///     args: &ScenarioArgs,
-///     link: &mut dyn ControllerLink,
-///     extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
-/// ) -> anyhow::Result<ExitCode>
-/// ```
-///
-/// and on `Err(LinkError)` from `link.exchange` it applies [`safe_command`], writes run.csv and
-/// summary.json so far (with `"link_error"`), and returns `ExitCode::from(EXIT_LINK_FAULT)`.
+/// The closed-loop scenario over `link` (see [`crate::sim::closed_loop::run_with_link`]):
+/// `extra_summary` is called once after the last period, also after a link failure, and its keys
+/// are merged into summary.json; a link failure exits with [`EXIT_LINK_FAULT`].
 pub fn run_scenario(
     mode: ControllerMode,
     args: &ScenarioArgs,
     link: &mut dyn ControllerLink,
     extra_summary: &mut dyn FnMut() -> Map<String, Value>,
 ) -> anyhow::Result<ExitCode> {
-    // Wire here: crate::sim::closed_loop::run_with_link(mode, args, link, extra_summary)
-    let _ = (mode, args, link, extra_summary);
-    anyhow::bail!(
-        "closed-loop runner not merged yet (use --link-only to exercise the HIL link with \
-         synthetic samples)"
-    )
+    crate::sim::closed_loop::run_with_link(mode, args, link, extra_summary)
 }
 
 /// What the plant applies when the link fails: both outputs zero, flagged `SAFE_HOLD`.

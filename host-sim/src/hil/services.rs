@@ -6,12 +6,11 @@
 //! - `NAME/sample_ready`, `NAME/command_ready`: events, used only with [`Wake::Event`].
 //!
 //! Every service allows one publisher and one subscriber: a second plant or a second controller
-//! is refused by iceoryx2 itself when it creates its first port ([`ROLE_TAKEN`]). Each frame
-//! carries a magic word, the plant's session number, the sequence number and a checksum over
-//! header and record, so a corrupted, foreign, lost, duplicated or reordered frame is detected
-//! on the receiving side.
+//! is refused by iceoryx2 itself when it creates its first port ([`ROLE_TAKEN`]). The frames
+//! are in [`super::frame`], the wake-up strategies in [`super::wake`].
 
-use fip_shared::{ActuatorCommand, SensorSample};
+pub use super::frame::*;
+pub use super::wake::*;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -23,183 +22,8 @@ use std::time::{Duration, Instant};
 
 /// The iceoryx2 service flavour: inter-process, single-threaded ports.
 pub type Ipc = ipc::Service;
-
-/// Magic word of every frame ("FIP1").
-pub const FRAME_MAGIC: u32 = 0x3150_4946;
-
-/// Header flag: the sender waits on the event service for the answer (notify it).
-pub const FLAG_WAKE_EVENT: u32 = 1 << 0;
-/// Header flag (sample): first sample after a (re)connection; the controller accepts its seq.
-pub const FLAG_RESYNC: u32 = 1 << 1;
-/// Header flag (sample): the session is over; the controller answers nothing.
-pub const FLAG_END: u32 = 1 << 2;
-/// Header flag (command): the controller refused the sample; `reason` says why.
-pub const FLAG_REJECT: u32 = 1 << 3;
-/// Header flag (sample): the plant runs in real time; samples the controller did not take in
-/// time may be overwritten in its queue, so a forward gap in seq is a counted loss, not an error.
-pub const FLAG_REALTIME: u32 = 1 << 4;
-
-/// Reject reasons carried in [`FrameHeader::reason`].
-pub mod reason {
-    /// Bad magic word or checksum.
-    pub const CORRUPT: u32 = 1;
-    /// Sequence number other than the one expected (lost or reordered sample).
-    pub const OUT_OF_ORDER: u32 = 2;
-    /// Sequence number repeated or older than the last one (duplicate, replay).
-    pub const DUPLICATE: u32 = 3;
-
-    /// The reason in words.
-    pub fn describe(code: u32) -> &'static str {
-        match code {
-            CORRUPT => "corrupt frame (magic or checksum)",
-            OUT_OF_ORDER => "out-of-order sequence number (sample lost or reordered)",
-            DUPLICATE => "duplicated or replayed sequence number",
-            _ => "unknown reason",
-        }
-    }
-}
-
 /// Prefix of the message a refused second plant or controller gets.
 pub const ROLE_TAKEN: &str = "refused: another";
-
-/// Frame header, in front of each record (24 bytes, no padding).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("fip::hil::FrameHeader/v1")]
-pub struct FrameHeader {
-    /// [`FRAME_MAGIC`].
-    pub magic: u32,
-    /// The plant's run number: frames of another session are foreign.
-    pub session: u32,
-    /// Sample number k (a command answers the sample with the same number).
-    pub seq: u32,
-    /// `FLAG_*` bits.
-    pub flags: u32,
-    /// With [`FLAG_REJECT`]: a [`reason`] code.
-    pub reason: u32,
-    /// Checksum over the other header fields and the record (see [`checksum`]).
-    pub checksum: u32,
-}
-
-/// A sensor sample on the wire.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("fip::hil::SampleFrame/v1")]
-pub struct SampleFrame {
-    /// Framing.
-    pub header: FrameHeader,
-    /// The record.
-    pub sample: SensorSample,
-}
-
-/// An actuator command on the wire.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("fip::hil::CommandFrame/v1")]
-pub struct CommandFrame {
-    /// Framing.
-    pub header: FrameHeader,
-    /// The record.
-    pub command: ActuatorCommand,
-}
-
-/// A frame type: plain data with a header, checkable and viewable as bytes.
-///
-/// # Safety
-/// Implementors are `#[repr(C)]`, contain only integers and `f32` (every bit pattern is a valid
-/// value) and have no padding bytes (asserted in the tests below).
-pub unsafe trait Frame: Copy + Default {
-    /// The header.
-    fn header(&self) -> &FrameHeader;
-    /// The header, to fill in.
-    fn header_mut(&mut self) -> &mut FrameHeader;
-
-    /// The frame's bytes (for the checksum and the UDP twin).
-    fn as_bytes(&self) -> &[u8] {
-        // SAFETY: no padding (trait contract), so every byte is initialised.
-        unsafe {
-            core::slice::from_raw_parts((self as *const Self).cast::<u8>(), size_of::<Self>())
-        }
-    }
-
-    /// The frame in `bytes`, if the length fits (values are not checked: see [`Frame::verify`]).
-    fn from_bytes(bytes: &[u8]) -> Option<Self> {
-        if bytes.len() != size_of::<Self>() {
-            return None;
-        }
-        // SAFETY: length checked; every bit pattern is a valid value (trait contract).
-        Some(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<Self>()) })
-    }
-
-    /// Fills in magic and checksum (call last, after every other field is set).
-    fn seal(&mut self) {
-        self.header_mut().magic = FRAME_MAGIC;
-        self.header_mut().checksum = 0;
-        let sum = checksum(self.as_bytes());
-        self.header_mut().checksum = sum;
-    }
-
-    /// Whether magic and checksum hold.
-    fn verify(&self) -> bool {
-        let mut copy = *self;
-        copy.header_mut().checksum = 0;
-        self.header().magic == FRAME_MAGIC && checksum(copy.as_bytes()) == self.header().checksum
-    }
-}
-
-// SAFETY: repr(C), u32/u64/f32 fields only, no padding (test `frames_have_no_padding`).
-unsafe impl Frame for SampleFrame {
-    fn header(&self) -> &FrameHeader {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut FrameHeader {
-        &mut self.header
-    }
-}
-
-// SAFETY: as above.
-unsafe impl Frame for CommandFrame {
-    fn header(&self) -> &FrameHeader {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut FrameHeader {
-        &mut self.header
-    }
-}
-
-/// FNV-1a over 32-bit little-endian words (frames are multiples of 4 bytes). Each step is a
-/// bijection of the state, so any change confined to one word always changes the sum.
-pub fn checksum(bytes: &[u8]) -> u32 {
-    const OFFSET: u32 = 0x811c_9dc5;
-    const PRIME: u32 = 0x0100_0193;
-    let mut h = OFFSET;
-    for w in bytes.chunks_exact(4) {
-        h = (h ^ u32::from_le_bytes([w[0], w[1], w[2], w[3]])).wrapping_mul(PRIME);
-    }
-    h
-}
-
-/// How a side waits for the other's frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
-pub enum Wake {
-    /// Spin on the subscriber (one core per side stays busy), sleep-polling after
-    /// [`SPIN_BUDGET`].
-    #[default]
-    BusyPoll,
-    /// Block on an iceoryx2 event the sender notifies after each frame.
-    Event,
-}
-
-impl Wake {
-    /// The name as the CLI spells it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Wake::BusyPoll => "busy-poll",
-            Wake::Event => "event",
-        }
-    }
-}
-
 /// How the iceoryx2 resources are named: only the file prefix is ours to choose (tests give
 /// each run its own prefix and check that nothing with it is left in /dev/shm or /tmp/iceoryx2).
 pub fn iox_config(prefix: &str) -> anyhow::Result<Config> {
@@ -489,106 +313,41 @@ where
     }
 }
 
-/// Busy-poll: spin this long on the subscriber, then poll with short sleeps. Half a control
-/// period: far longer than any compute step of plant or controller, so a healthy lockstep
-/// exchange never gets there; a side that has waited this long waits for a peer that lost its
-/// core, or (realtime) for the next period, and spinning on would only keep the core from others.
-/// (Measured on the 2-core build machine under load: a 200 us budget gave no better lockstep
-/// factor than pure spinning, 10-82x vs 58-87x, and a worse p99.)
-pub const SPIN_BUDGET: Duration = Duration::from_millis(1);
-/// Busy-poll after [`SPIN_BUDGET`]: sleep between polls (plus the kernel's timer slack, 50 us).
-pub const POLL_SLEEP: Duration = Duration::from_micros(20);
-
-/// The idle steps of a busy-poll wait: spin, then sleep-poll (see [`SPIN_BUDGET`]).
-#[derive(Debug)]
-pub struct Poller {
-    start: Instant,
-    spins: u32,
-    sleeping: bool,
-}
-
-impl Poller {
-    /// A wait starting now.
-    pub fn new() -> Self {
-        Self {
-            start: Instant::now(),
-            spins: 0,
-            sleeping: false,
-        }
-    }
-
-    /// One idle step between two polls; `false` once `until` has passed.
-    #[inline]
-    pub fn idle(&mut self, until: Instant) -> bool {
-        if self.sleeping {
-            if Instant::now() >= until {
-                return false;
-            }
-            std::thread::sleep(POLL_SLEEP);
-            return true;
-        }
-        self.spins = self.spins.wrapping_add(1);
-        if self.spins & 31 == 0 {
-            let now = Instant::now();
-            if now >= until {
-                return false;
-            }
-            self.sleeping = now.duration_since(self.start) >= SPIN_BUDGET;
-        }
-        core::hint::spin_loop();
-        true
-    }
-}
-
-impl Default for Poller {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
 /// Upper bound of one blocking slice while waiting, so liveness is checked this often.
 pub const LIVENESS_SLICE: Duration = Duration::from_millis(2);
 
 #[cfg(test)]
-mod tests {
+mod cost {
     use super::*;
 
+    /// CPU cost of one send + receive of a sample frame in one thread (no core-to-core
+    /// transfer): `cargo test -p fip-host-sim --release -- --ignored --nocapture send_receive_cost`
     #[test]
-    fn frames_have_no_padding() {
-        assert_eq!(size_of::<FrameHeader>(), 24);
-        assert_eq!(size_of::<SampleFrame>(), 24 + size_of::<SensorSample>());
-        assert_eq!(size_of::<CommandFrame>(), 24 + size_of::<ActuatorCommand>());
-        assert_eq!(size_of::<SampleFrame>() % 4, 0);
-        assert_eq!(size_of::<CommandFrame>() % 4, 0);
-    }
-
-    #[test]
-    fn checksum_detects_every_single_bit_flip() {
-        let mut f = SampleFrame::default();
-        f.header.seq = 7;
-        f.sample.seq = 7;
-        f.sample.y2_rad = 0.1;
-        f.seal();
-        assert!(f.verify());
-        let bytes = f.as_bytes().to_vec();
-        for i in 0..bytes.len() {
-            for bit in 0..8 {
-                let mut b = bytes.clone();
-                b[i] ^= 1 << bit;
-                let g = SampleFrame::from_bytes(&b).unwrap();
-                assert!(!g.verify(), "flip of byte {i} bit {bit} not detected");
-            }
-        }
-    }
-
-    #[test]
-    fn bytes_round_trip() {
-        let mut f = CommandFrame::default();
-        f.command.u1_v = -1.5;
-        f.header.seq = 3;
-        f.seal();
-        let g = CommandFrame::from_bytes(f.as_bytes()).unwrap();
-        assert_eq!(f, g);
-        assert!(CommandFrame::from_bytes(&f.as_bytes()[1..]).is_none());
+    #[ignore = "timing, run by hand"]
+    fn send_receive_cost() {
+        let config = iox_config(&format!("fipcost{}_", std::process::id())).unwrap();
+        let _domain = DomainGuard::new(&config);
+        let node = create_node(&config, "cost").unwrap();
+        let svc = Services::open(&node, "fip/cost").unwrap();
+        let publisher = svc.sample.publisher_builder().create().unwrap();
+        let subscriber = svc.sample.subscriber_builder().create().unwrap();
+        let mut frame = SampleFrame::default();
+        frame.seal();
+        let n = 200_000;
+        let mut v: Vec<f64> = crate::bench::time_each(1_000, n, || {
+            publisher
+                .loan_uninit()
+                .unwrap()
+                .write_payload(frame)
+                .send()
+                .unwrap();
+            let s = subscriber.receive().unwrap().unwrap();
+            assert!(s.payload().verify());
+        });
+        let p = crate::bench::Percentiles::of(&mut v);
+        eprintln!(
+            "send+receive+verify in one thread: p50 {} ns, p99 {} ns",
+            p.p50, p.p99
+        );
     }
 }

@@ -16,6 +16,10 @@ pub struct NodeCommand {
     pub iox_prefix: String,
     /// Controller mode.
     pub mode: ControllerMode,
+    /// Pin the node to this CPU (`--cpu`).
+    pub cpu: Option<usize>,
+    /// Run the node under SCHED_FIFO at this priority (`--rt-priority`).
+    pub rt_priority: Option<i32>,
     /// Echo the sample's seq/time back instead of running the controller (link benchmarks).
     pub echo: bool,
     /// Further arguments (e.g. `--u1-max-v 5`, fault injection).
@@ -31,6 +35,8 @@ impl NodeCommand {
             service: service.into(),
             iox_prefix: iox_prefix.into(),
             mode,
+            cpu: None,
+            rt_priority: None,
             echo: false,
             extra: Vec::new(),
         })
@@ -50,6 +56,14 @@ impl NodeCommand {
         ];
         if self.echo {
             a.push("--echo".into());
+        }
+        if let Some(cpu) = self.cpu {
+            a.push("--cpu".into());
+            a.push(cpu.to_string());
+        }
+        if let Some(p) = self.rt_priority {
+            a.push("--rt-priority".into());
+            a.push(p.to_string());
         }
         a.extend(self.extra.iter().cloned());
         a

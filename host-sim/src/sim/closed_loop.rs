@@ -289,7 +289,12 @@ pub fn run_with_link(
     let result = run(&scn, link)?;
     let extra = extra_summary();
     result.write(&args.out, &scn, &extra)?;
-    println!("{} on the {:?} plant: {}", mode.name(), scn.plant, result.one_line());
+    println!(
+        "{} on the {:?} plant: {}",
+        mode.name(),
+        scn.plant,
+        result.one_line()
+    );
     println!("wrote {}", args.out.display());
     match &result.link_error {
         Some(e) => {
