@@ -1,6 +1,6 @@
 //! The cross-built image runs under QEMU (mps2-an386, Cortex-M4): it starts, answers, exits with
-//! success on request; a panic on the target ends the run with a failure status; the
-//! instruction meter reads a known block right.
+//! success on request; a panic or a HardFault on the target ends the run with a failure status;
+//! the instruction meter reads a known block right.
 
 use fip_host_sim::firmware_image::{self, Sizes};
 use fip_host_sim::pil::qemu::Qemu;
@@ -52,6 +52,17 @@ fn a_panic_on_the_target_fails_the_run() {
         console.contains("panic") && console.contains("division by zero on the target"),
         "{console}"
     );
+    assert!(!console.contains("unreachable"), "{console}");
+}
+
+#[test]
+fn a_hardfault_on_the_target_fails_the_run() {
+    let elf = firmware_image::build("fip-fault").unwrap();
+    let mut qemu = Qemu::start_alone(&elf, &scratch("fault")).unwrap();
+    let status = qemu.wait(Duration::from_secs(30)).unwrap();
+    let console = qemu.console();
+    assert_eq!(status.code(), Some(1), "{status}: {console}");
+    assert!(console.contains("fip-fault: HardFault at pc="), "{console}");
     assert!(!console.contains("unreachable"), "{console}");
 }
 
