@@ -4,7 +4,7 @@
 
 use fip_host_sim::pil::link::{Injection, PilLink};
 use fip_host_sim::pil::qemu::Qemu;
-use fip_host_sim::pil::{PilReport, PilSession, CONNECT_TIMEOUT, REPLY_TIMEOUT};
+use fip_host_sim::pil::{default_settings, PilReport, PilSession, CONNECT_TIMEOUT, REPLY_TIMEOUT};
 use fip_host_sim::sim::link::{ControllerLink, InProcess};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use fip_tests::pil::{bits, firmware_elf, samples, scratch};
@@ -26,9 +26,15 @@ fn on_target(
     samples: &[SensorSample],
     budget: u32,
 ) -> (Vec<ActuatorCommand>, PilReport) {
-    let mut pil =
-        PilSession::start_with_budget(&firmware_elf(), &scratch(name), mode, samples.len(), budget)
-            .unwrap();
+    let mut pil = PilSession::start_with_budget(
+        &firmware_elf(),
+        &scratch(name),
+        mode,
+        default_settings(),
+        samples.len(),
+        budget,
+    )
+    .unwrap();
     let commands = samples
         .iter()
         .map(|s| pil.link.exchange(s).unwrap())
@@ -179,7 +185,7 @@ fn corrupted_frames_both_ways_are_counted_and_survived() {
         done_this_frame: false,
     };
     let mut link = PilLink::new(stream, samples.len());
-    link.configure(mode, 0).unwrap();
+    link.configure(mode, default_settings(), 0).unwrap();
     link.inject(Injection { every: 7 });
     // Line noise with no frame in it, and an overlong run, before the first sample.
     link.send_raw(&[0x00, 0x13, 0x37, 0x00]).unwrap();

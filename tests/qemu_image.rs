@@ -4,7 +4,7 @@
 
 use fip_host_sim::firmware_image::{self, Sizes};
 use fip_host_sim::pil::qemu::Qemu;
-use fip_host_sim::pil::PilSession;
+use fip_host_sim::pil::{default_settings, PilSession};
 use fip_host_sim::sim::link::ControllerLink;
 use fip_shared::ControllerMode;
 use fip_tests::pil::{firmware_elf, samples, scratch};
@@ -17,7 +17,14 @@ fn image_starts_answers_and_exits_with_success() {
     println!("{}: {sizes}", elf.display());
     assert!(sizes.text > 0 && sizes.flash_bytes() < 64 * 1024, "{sizes}");
 
-    let mut pil = PilSession::start(&elf, &scratch("image"), ControllerMode::Lqg, 3).unwrap();
+    let mut pil = PilSession::start(
+        &elf,
+        &scratch("image"),
+        ControllerMode::Lqg,
+        default_settings(),
+        3,
+    )
+    .unwrap();
     for s in samples(3) {
         let c = pil.link.exchange(&s).unwrap();
         assert_eq!((c.seq, c.t_us), (s.seq, s.t_us));
@@ -68,8 +75,14 @@ fn a_hardfault_on_the_target_fails_the_run() {
 
 #[test]
 fn the_instruction_meter_reads_a_known_block_within_4() {
-    let mut pil =
-        PilSession::start(&firmware_elf(), &scratch("meter"), ControllerMode::Lqg, 0).unwrap();
+    let mut pil = PilSession::start(
+        &firmware_elf(),
+        &scratch("meter"),
+        ControllerMode::Lqg,
+        default_settings(),
+        0,
+    )
+    .unwrap();
     pil.link.stop().unwrap();
     pil.qemu.wait(Duration::from_secs(10)).unwrap();
     let console = pil.qemu.console();

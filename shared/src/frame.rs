@@ -16,6 +16,28 @@ pub const MAX_RAW: usize = 1 + MAX_PAYLOAD + 4;
 /// Longest encoded frame on the wire, with COBS overhead and the closing zero.
 pub const MAX_FRAME: usize = MAX_RAW + MAX_RAW / 254 + 2;
 
+/// The controller's runtime configuration as the link carries it (mirrors
+/// `fip_firmware::Config`; the firmware and the host convert to and from it).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControllerSettings {
+    /// |u1| limit (V).
+    pub u1_max_v: f32,
+    /// |u2| limit (N).
+    pub u2_max_n: f32,
+    /// Error observer variant: 0 fixed, 1 as printed.
+    pub observer: u32,
+    /// Input guard: |y1| limit (m).
+    pub y1_max_m: f32,
+    /// Input guard: |y2| limit (rad).
+    pub y2_max_rad: f32,
+    /// Input guard: |y3| limit (m/s^2).
+    pub y3_max_m_s2: f32,
+    /// Input guard: allowed deviation of the sample spacing from the period (us).
+    pub time_tolerance_us: u64,
+    /// Input guard: refused samples during which the last good command is held.
+    pub hold_limit: u32,
+}
+
 /// Per-step figures measured on the target, sent with each command.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct StepStats {
@@ -55,6 +77,8 @@ pub enum Message {
         /// Instruction budget of one step; 0 keeps the target's own (period times its clock).
         /// A test lowers it to provoke overruns.
         budget_instructions: u32,
+        /// The controller's configuration.
+        settings: ControllerSettings,
     },
     /// The target runs `mode` now.
     ConfigAck {
@@ -278,12 +302,14 @@ impl Reader<'_> {
 }
 
 const SAMPLE_LEN: usize = 32;
+const CONFIG_LEN: usize = 8 + 9 * 4;
 const COMMAND_LEN: usize = 72 + 8;
 const STATS_LEN: usize = 7 * 4;
 
 fn payload_len(kind: u8) -> Result<usize, FrameError> {
     Ok(match kind {
-        kind::CONFIG | kind::CONFIG_ACK => 8,
+        kind::CONFIG => CONFIG_LEN,
+        kind::CONFIG_ACK => 8,
         kind::SAMPLE => SAMPLE_LEN,
         kind::COMMAND => COMMAND_LEN,
         kind::STATS_REQUEST | kind::STOP => 0,
@@ -298,10 +324,19 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
         Message::Config {
             mode,
             budget_instructions,
+            settings: c,
         } => {
             w.u8(kind::CONFIG);
             w.u32(*mode as u32);
             w.u32(*budget_instructions);
+            w.f32(c.u1_max_v);
+            w.f32(c.u2_max_n);
+            w.u32(c.observer);
+            w.f32(c.y1_max_m);
+            w.f32(c.y2_max_rad);
+            w.f32(c.y3_max_m_s2);
+            w.u64(c.time_tolerance_us);
+            w.u32(c.hold_limit);
         }
         Message::ConfigAck {
             mode,
@@ -376,6 +411,16 @@ fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
         kind::CONFIG => Message::Config {
             mode: r.mode()?,
             budget_instructions: r.u32(),
+            settings: ControllerSettings {
+                u1_max_v: r.f32(),
+                u2_max_n: r.f32(),
+                observer: r.u32(),
+                y1_max_m: r.f32(),
+                y2_max_rad: r.f32(),
+                y3_max_m_s2: r.f32(),
+                time_tolerance_us: r.u64(),
+                hold_limit: r.u32(),
+            },
         },
         kind::CONFIG_ACK => Message::ConfigAck {
             mode: r.mode()?,
@@ -574,6 +619,16 @@ mod tests {
             Message::Config {
                 mode: ControllerMode::Integral,
                 budget_instructions: 0,
+                settings: ControllerSettings {
+                    u1_max_v: 10.0,
+                    u2_max_n: 2.5,
+                    observer: 1,
+                    y1_max_m: 1.0,
+                    y2_max_rad: 1.6,
+                    y3_max_m_s2: 5000.0,
+                    time_tolerance_us: 500,
+                    hold_limit: 3,
+                },
             },
             Message::ConfigAck {
                 mode: ControllerMode::Lqg,
@@ -715,9 +770,12 @@ mod tests {
         raw[1..].copy_from_slice(&crc.to_le_bytes());
         let n = cobs_encode(&raw, &mut enc);
         assert_eq!(decode(&mut enc[..n]), Err(FrameError::UnknownKind(99)));
-        let mut raw = [kind::CONFIG, 9, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
-        let crc = crc32(&raw[..9]);
-        raw[9..].copy_from_slice(&crc.to_le_bytes());
+        let mut raw = [0u8; 1 + CONFIG_LEN + 4];
+        raw[0] = kind::CONFIG;
+        raw[1] = 9;
+        let crc = crc32(&raw[..1 + CONFIG_LEN]);
+        raw[1 + CONFIG_LEN..].copy_from_slice(&crc.to_le_bytes());
+        let mut enc = [0u8; 64];
         let n = cobs_encode(&raw, &mut enc);
         assert_eq!(decode(&mut enc[..n]), Err(FrameError::BadMode(9)));
     }

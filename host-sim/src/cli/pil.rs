@@ -116,7 +116,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
 
     let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
     let files = args.scenario.out.join("pil");
-    let mut pil = PilSession::start(&elf, &files, mode, steps)?;
+    let mut pil = PilSession::start(&elf, &files, mode, crate::pil::default_settings(), steps)?;
     let mut before = Map::new();
     before.insert("firmware_elf".into(), json!(elf.display().to_string()));
     let code = runner(mode, &args.scenario, &mut pil.link, before)?;

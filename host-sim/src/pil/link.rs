@@ -6,7 +6,7 @@
 //! A `Command` for an older seq (a duplicate answer) is skipped. Every refusal is counted.
 
 use crate::sim::link::{ControllerLink, LinkError};
-use fip_shared::frame::{self, Deframer, FirmwareStats, Message, MAX_FRAME};
+use fip_shared::frame::{self, ControllerSettings, Deframer, FirmwareStats, Message, MAX_FRAME};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use std::io::{ErrorKind, Read, Write};
 
@@ -134,17 +134,19 @@ impl<S: Read + Write> PilLink<S> {
         }
     }
 
-    /// Starts a fresh controller in `mode` on the target with the budget `budget_instructions`
-    /// per step (0: the target's own); returns the budget in force.
+    /// Starts a fresh controller in `mode` with `settings` on the target, with the budget
+    /// `budget_instructions` per step (0: the target's own); returns the budget in force.
     pub fn configure(
         &mut self,
         mode: ControllerMode,
+        settings: ControllerSettings,
         budget_instructions: u32,
     ) -> Result<u32, LinkError> {
         for _ in 0..=MAX_RESENDS {
             self.send(&Message::Config {
                 mode,
                 budget_instructions,
+                settings,
             })?;
             match self.recv(0)? {
                 Ok(Message::ConfigAck {

@@ -8,7 +8,7 @@ pub mod link;
 pub mod qemu;
 
 use anyhow::{bail, Context};
-use fip_shared::frame::FirmwareStats;
+use fip_shared::frame::{ControllerSettings, FirmwareStats};
 use fip_shared::ControllerMode;
 use link::{LinkCounters, PilLink};
 use qemu::Qemu;
@@ -23,6 +23,11 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long QEMU may take to exit after `Stop`.
 pub const EXIT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The settings of a default-configured controller (as `Controller::new` makes it).
+pub fn default_settings() -> ControllerSettings {
+    ControllerSettings::default()
+}
 
 /// One PIL run in progress: QEMU and the link to its firmware.
 pub struct PilSession {
@@ -73,15 +78,16 @@ impl PilReport {
 }
 
 impl PilSession {
-    /// Starts `elf` under QEMU (files in `files`), connects and configures `mode` with the
-    /// target's own step budget.
+    /// Starts `elf` under QEMU (files in `files`), connects and configures `mode` with
+    /// `settings` and the target's own step budget.
     pub fn start(
         elf: &Path,
         files: &Path,
         mode: ControllerMode,
+        settings: ControllerSettings,
         expected_steps: usize,
     ) -> anyhow::Result<Self> {
-        Self::start_with_budget(elf, files, mode, expected_steps, 0)
+        Self::start_with_budget(elf, files, mode, settings, expected_steps, 0)
     }
 
     /// As [`PilSession::start`], with an instruction budget per step (0: the target's own).
@@ -89,6 +95,7 @@ impl PilSession {
         elf: &Path,
         files: &Path,
         mode: ControllerMode,
+        settings: ControllerSettings,
         expected_steps: usize,
         budget_instructions: u32,
     ) -> anyhow::Result<Self> {
@@ -96,7 +103,7 @@ impl PilSession {
         stream.set_read_timeout(Some(REPLY_TIMEOUT))?;
         let mut link = PilLink::new(stream, expected_steps);
         let budget_instructions = link
-            .configure(mode, budget_instructions)
+            .configure(mode, settings, budget_instructions)
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
         Ok(Self {
             qemu,

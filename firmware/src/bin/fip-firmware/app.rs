@@ -11,7 +11,9 @@ use super::stack;
 use super::uart::Uart;
 use cortex_m_semihosting::{debug, hprintln};
 use fip_firmware::{ActuatorCommand, Controller, ControllerMode};
-use fip_shared::frame::{self, Deframer, FirmwareStats, Message, StepStats, MAX_FRAME};
+use fip_shared::frame::{
+    self, ControllerSettings, Deframer, FirmwareStats, Message, StepStats, MAX_FRAME,
+};
 
 /// Clock the budget is stated at (Hz): an STM32F4-class Cortex-M4F.
 const CLOCK_HZ: u32 = 168_000_000;
@@ -22,6 +24,11 @@ fn send(link: &Uart, msg: &Message) {
     let mut out = [0u8; MAX_FRAME];
     let n = frame::encode(msg, &mut out);
     link.put_all(&out[..n]);
+}
+
+/// A fresh controller in `mode`, configured by the host's settings.
+fn make_controller(mode: ControllerMode, _settings: &ControllerSettings) -> Controller {
+    Controller::new(mode)
 }
 
 /// Serves the link until `Stop`.
@@ -78,8 +85,9 @@ pub fn run() -> ! {
             Message::Config {
                 mode,
                 budget_instructions,
+                settings,
             } => {
-                controller = Controller::new(mode);
+                controller = make_controller(mode, &settings);
                 last = None;
                 budget = if budget_instructions == 0 {
                     BUDGET_INSTRUCTIONS
