@@ -1,10 +1,10 @@
 //! The cross-built image runs under QEMU (mps2-an386, Cortex-M4): it starts, answers, exits with
-//! success on request; a panic on the target ends the run with a failure status; the
-//! instruction meter reads a known block right.
+//! success on request; a panic or a HardFault on the target ends the run with a failure status;
+//! the instruction meter reads a known block right.
 
 use fip_host_sim::firmware_image::{self, Sizes};
 use fip_host_sim::pil::qemu::Qemu;
-use fip_host_sim::pil::PilSession;
+use fip_host_sim::pil::{default_settings, PilSession};
 use fip_host_sim::sim::link::ControllerLink;
 use fip_shared::ControllerMode;
 use fip_tests::pil::{firmware_elf, samples, scratch};
@@ -17,7 +17,14 @@ fn image_starts_answers_and_exits_with_success() {
     println!("{}: {sizes}", elf.display());
     assert!(sizes.text > 0 && sizes.flash_bytes() < 64 * 1024, "{sizes}");
 
-    let mut pil = PilSession::start(&elf, &scratch("image"), ControllerMode::Lqg, 3).unwrap();
+    let mut pil = PilSession::start(
+        &elf,
+        &scratch("image"),
+        ControllerMode::Lqg,
+        default_settings(),
+        3,
+    )
+    .unwrap();
     for s in samples(3) {
         let c = pil.link.exchange(&s).unwrap();
         assert_eq!((c.seq, c.t_us), (s.seq, s.t_us));
@@ -56,9 +63,26 @@ fn a_panic_on_the_target_fails_the_run() {
 }
 
 #[test]
+fn a_hardfault_on_the_target_fails_the_run() {
+    let elf = firmware_image::build("fip-fault").unwrap();
+    let mut qemu = Qemu::start_alone(&elf, &scratch("fault")).unwrap();
+    let status = qemu.wait(Duration::from_secs(30)).unwrap();
+    let console = qemu.console();
+    assert_eq!(status.code(), Some(1), "{status}: {console}");
+    assert!(console.contains("fip-fault: HardFault at pc="), "{console}");
+    assert!(!console.contains("unreachable"), "{console}");
+}
+
+#[test]
 fn the_instruction_meter_reads_a_known_block_within_4() {
-    let mut pil =
-        PilSession::start(&firmware_elf(), &scratch("meter"), ControllerMode::Lqg, 0).unwrap();
+    let mut pil = PilSession::start(
+        &firmware_elf(),
+        &scratch("meter"),
+        ControllerMode::Lqg,
+        default_settings(),
+        0,
+    )
+    .unwrap();
     pil.link.stop().unwrap();
     pil.qemu.wait(Duration::from_secs(10)).unwrap();
     let console = pil.qemu.console();
