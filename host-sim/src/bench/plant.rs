@@ -27,7 +27,7 @@ pub fn collect(
         plant.advance();
         k = k.wrapping_add(1);
         std::hint::black_box(s);
-        if k % 2_500 == 0 {
+        if k.is_multiple_of(2_500) {
             plant.reset(0.2);
         }
     });

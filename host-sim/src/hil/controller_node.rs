@@ -42,7 +42,7 @@ pub struct NodeOptions {
     pub iox_prefix: String,
     /// Controller mode.
     pub mode: ControllerMode,
-    /// Clip |u1| at this voltage (V) after the controller (sets `status::SATURATED`).
+    /// The controller's |u1| limit (V), `Config::u1_max_v` (it sets `status::SATURATED`).
     pub u1_max_v: Option<f32>,
     /// Answer with seq/time only, without running the controller (link benchmarks).
     pub echo: bool,
@@ -284,9 +284,9 @@ fn serve(
     }
 }
 
-/// One controller period (or the echo), then the optional output clip.
+/// One controller period (or the echo).
 fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) -> ActuatorCommand {
-    let cmd = if opts.echo {
+    if opts.echo {
         ActuatorCommand {
             seq: sample.seq,
             t_us: sample.t_us,
@@ -294,8 +294,7 @@ fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) 
         }
     } else {
         controller.step(sample)
-    };
-    cmd
+    }
 }
 
 /// A fresh controller in the node's mode; `--u1-max-v` sets its own output limit, so the
@@ -337,19 +336,25 @@ mod tests {
     use super::*;
 
     #[test]
-    fn u1_clip_limits_and_flags() {
-        let mut c = ActuatorCommand {
-            u1_v: -7.5,
-            ..ActuatorCommand::default()
+    fn the_nodes_u1_limit_is_the_controllers_own() {
+        let opts = NodeOptions {
+            service: "unused".into(),
+            iox_prefix: "unused".into(),
+            mode: ControllerMode::Lqg,
+            u1_max_v: Some(5.0),
+            echo: false,
+            once: true,
+            idle_exit: None,
+            fault: NodeFault::None,
         };
-        clip_u1(&mut c, 5.0);
-        assert_eq!(c.u1_v, -5.0);
-        assert_eq!(c.status & status::SATURATED, status::SATURATED);
-        let mut d = ActuatorCommand {
-            u1_v: 4.0,
-            ..ActuatorCommand::default()
+        let mut c = new_controller(&opts);
+        // A 10 degree tilt asks for about 33 V.
+        let s = SensorSample {
+            y2_rad: 10f32.to_radians(),
+            ..SensorSample::default()
         };
-        clip_u1(&mut d, 5.0);
-        assert_eq!((d.u1_v, d.status), (4.0, 0));
+        let cmd = c.step(&s);
+        assert_eq!(cmd.u1_v.abs(), 5.0, "{cmd:?}");
+        assert_eq!(cmd.status & status::SATURATED, status::SATURATED);
     }
 }
