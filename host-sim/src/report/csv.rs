@@ -53,6 +53,33 @@ pub struct ControllerColumns {
     pub norm_n: f64,
 }
 
+impl Row {
+    /// The row of one period: the plant's state `o` and the `sample` taken at t_k, the inputs
+    /// (u1 in V, u2 in N) held over the period, and the controller's columns if any.
+    pub fn of_period(
+        o: &crate::plant::Observation,
+        sample: &fip_shared::SensorSample,
+        (u1_v, u2_n): (f64, f64),
+        ctrl: Option<ControllerColumns>,
+    ) -> Self {
+        Self {
+            t_s: o.t_s,
+            x_m: o.x_m,
+            theta_rad: o.theta_rad,
+            xdot_m_s: o.xdot_m_s,
+            thetadot_rad_s: o.thetadot_rad_s,
+            tip_w_m: o.tip_w_m,
+            y1_m: sample.y1_m as f64,
+            y2_rad: sample.y2_rad as f64,
+            y3_m_s2: sample.y3_m_s2 as f64,
+            u1_v,
+            u2_n,
+            energy_j: o.energy_j,
+            ctrl,
+        }
+    }
+}
+
 const PLANT_HEADER: &str =
     "t_s,x_m,theta_rad,xdot_m_s,thetadot_rad_s,tip_w_m,y1_m,y2_rad,y3_m_s2,u1_v,u2_n,energy_j";
 const CTRL_HEADER: &str = ",x_ref_m,theta_ref_rad,y3_ref_m_s2,u_ad1,u_ad2,norm_m,norm_n";

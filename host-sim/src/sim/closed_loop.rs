@@ -125,21 +125,7 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
             norm_m: tel.norm_m as f64,
             norm_n: tel.norm_n as f64,
         };
-        let row = Row {
-            t_s: o.t_s,
-            x_m: o.x_m,
-            theta_rad: o.theta_rad,
-            xdot_m_s: o.xdot_m_s,
-            thetadot_rad_s: o.thetadot_rad_s,
-            tip_w_m: o.tip_w_m,
-            y1_m: sample.y1_m as f64,
-            y2_rad: sample.y2_rad as f64,
-            y3_m_s2: sample.y3_m_s2 as f64,
-            u1_v: applied.u1_v,
-            u2_n: applied.u2_n,
-            energy_j: o.energy_j,
-            ctrl: Some(ctrl),
-        };
+        let row = Row::of_period(&o, &sample, (applied.u1_v, applied.u2_n), Some(ctrl));
         rows.push(row);
         let diverged = metrics.add(&PeriodValues {
             t_s: o.t_s,

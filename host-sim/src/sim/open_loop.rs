@@ -22,21 +22,7 @@ pub fn simulate(plant: &mut Plant, theta0_rad: f64, periods: usize) -> Vec<Row> 
         let s = plant.sample(k as u32);
         plant.apply(0.0, 0.0);
         let o = plant.observe();
-        rows.push(Row {
-            t_s: o.t_s,
-            x_m: o.x_m,
-            theta_rad: o.theta_rad,
-            xdot_m_s: o.xdot_m_s,
-            thetadot_rad_s: o.thetadot_rad_s,
-            tip_w_m: o.tip_w_m,
-            y1_m: s.y1_m as f64,
-            y2_rad: s.y2_rad as f64,
-            y3_m_s2: s.y3_m_s2 as f64,
-            u1_v: o.u1_v,
-            u2_n: o.u2_n,
-            energy_j: o.energy_j,
-            ctrl: None,
-        });
+        rows.push(Row::of_period(&o, &s, (o.u1_v, o.u2_n), None));
         plant.advance();
     }
     rows
