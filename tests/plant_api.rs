@@ -156,3 +156,72 @@ fn open_loop_cli_writes_run_csv() {
     assert!(rows.windows(2).all(|w| w[1][e] <= w[0][e] + 1e-12));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn plant_info_json_has_the_parameters_modes_and_linearisation() {
+    let p = Params::nominal();
+    let v = fip_host_sim::cli::plant_info::info(&p, PlantKind::Flexible).unwrap();
+    // The parameters with the TOML's structure.
+    assert_eq!(v["beam"]["ei_nm2"], 2.0);
+    assert_eq!(v["actuator"]["a1_n_per_v"], 1.72);
+    assert_eq!(v["gravity_m_s2"], 9.81);
+    let hz = |k: &str| -> Vec<f64> {
+        v[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (clamped, free) = (hz("clamped_modes_hz"), hz("free_modes_hz"));
+    assert_eq!((clamped.len(), free.len()), (3, 3));
+    assert!(clamped.windows(2).all(|w| w[0] < w[1]) && free.windows(2).all(|w| w[0] < w[1]));
+    let lin = &v["linear"];
+    let states: Vec<&str> = lin["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        states,
+        [
+            "x_m",
+            "theta_rad",
+            "q1",
+            "q2",
+            "q3",
+            "xdot_m_s",
+            "thetadot_rad_s",
+            "qdot1",
+            "qdot2",
+            "qdot3"
+        ]
+    );
+    assert_eq!(lin["inputs"].as_array().unwrap().len(), 2);
+    assert_eq!(lin["outputs"].as_array().unwrap().len(), 3);
+    let shape = |k: &str| {
+        let rows = lin[k].as_array().unwrap();
+        (rows.len(), rows[0].as_array().unwrap().len())
+    };
+    assert_eq!(
+        (shape("A"), shape("B"), shape("C"), shape("D")),
+        ((10, 10), (10, 2), (3, 10), (3, 2))
+    );
+    // Round trip: the parameters in the JSON load back to the same plant.
+    let mut map = v.as_object().unwrap().clone();
+    for k in [
+        "clamped_modes_hz",
+        "free_modes_hz",
+        "linear",
+        "plant",
+        "substeps_per_period",
+        "fastest_pole_rad_s",
+    ] {
+        map.remove(k);
+    }
+    let back: Params = serde_json::from_value(serde_json::Value::Object(map)).unwrap();
+    assert_eq!(back, p);
+    let rigid = fip_host_sim::cli::plant_info::info(&p, PlantKind::Rigid).unwrap();
+    assert_eq!(rigid["linear"]["A"].as_array().unwrap().len(), 4);
+    assert_eq!(rigid["clamped_modes_hz"].as_array().unwrap().len(), 0);
+}

@@ -27,7 +27,8 @@ pub fn collect(
         plant.advance();
         k = k.wrapping_add(1);
         std::hint::black_box(s);
-        if k % 2_500 == 0 {
+        // Restart the swing every 5 s so the state stays in the range the runs visit.
+        if plant.t_s() >= 5.0 {
             plant.reset(0.2);
         }
     });

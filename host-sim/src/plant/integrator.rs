@@ -7,10 +7,17 @@
 //! oscillator its amplitude error per step is about (omega h)^6/144 and its phase error about
 //! (omega h)^5/120. The automatic rule ([`auto_substeps`]) takes the fastest pole s_max of the
 //! plant linearised about upright and sets `N = ceil(|s_max| d / 0.25)`, i.e. |s_max| h <= 0.25:
-//! ten times inside the stability limit, and the fastest retained mode keeps its energy to about
-//! 2e-6 relative per second at the worst. For the nominal 3-mode plant the fastest pole is the
-//! third coupled beam mode (see `host-sim plant-info`), which gives the sub-step count recorded
-//! in README.md. The energy test in `tests/plant_conservation.rs` is run at this automatic step.
+//! ten times inside the stability limit.
+//!
+//! Measured (nominal 3-mode plant; `host-sim plant-info`, `tests/plant_conservation.rs`):
+//! the fastest pole is the third coupled beam mode, |s_max| = 1225 rad/s (195 Hz), so N = 10,
+//! h = 0.2 ms. Lossless and unforced from a 0.5 rad tilt over 3 s (a swing over the bottom and
+//! back, |thd| up to 9 rad/s), the energy drifts by 2.3e-9 of E0 and the horizontal momentum by
+//! 1.4e-11 of the cart's. A beam bent at the start with 1 mJ in every mode swings much harder
+//! (|thd| 18 rad/s): drift 1.2e-5 at N = 10, 3.7e-7 at 20, 1.0e-8 at 40 (RK4's order: the
+//! drift is the integrator's, not the model's). With 8 modes the rule gives N = 76. One period
+//! costs about 2.6 us on this machine (`host-sim bench --json`), i.e. ~40 model evaluations of
+//! a few hundred ns each: the sub-step count, not the model, sets the real-time factor.
 
 /// Largest state length (positions and velocities of up to 10 degrees of freedom).
 pub const MAX_STATE: usize = 2 * super::model::MAX_DOF;

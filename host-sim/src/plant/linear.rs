@@ -143,6 +143,9 @@ pub fn linearize(model: &Model) -> Result<LinearModel> {
 
 /// Eigenvalues of the symmetric-definite pencil (k, m), ascending.
 pub fn generalized_eigenvalues(k: &DMatrix<f64>, m: &DMatrix<f64>) -> Result<Vec<f64>> {
+    if m.nrows() == 0 {
+        return Ok(Vec::new());
+    }
     let Some(chol) = m.clone().cholesky() else {
         bail!("mass matrix not positive definite");
     };

@@ -27,7 +27,7 @@
 //!   not the matching centrifugal one (`-1/2 thd^2 q^T G_c q` with
 //!   `G_c = int [rhoA (L^2 - s^2)/2 + Mt L] phi' phi'`), so the q stiffness `K - thd^2 M^w`
 //!   softens with spin. It is exact to the order the controller cares about (thd^2 << omega_1^2:
-//!   about 1 % at 1.5 rad/s for the nominal plant, omega_1 = 14.9 rad/s) and it stays
+//!   about 1 % at 1.5 rad/s for the nominal plant, omega_1 = 14.7 rad/s) and it stays
 //!   conservative (the energy test holds for any swing), but spins near omega_1 are outside it.
 //!
 //! Structural damping is `C qd` on the q rows, `C = diag(2 zeta omega_i)`. The state-dependent
@@ -219,21 +219,35 @@ impl Model {
     }
 
     fn terms(&self, pos: &[f64], vel: &[f64]) -> Terms {
-        let (s, c) = pos[1].sin_cos();
-        let (mut eq, mut eqd, mut w_l, mut wd_l, mut beta) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for i in 0..self.n {
-            let (q, qd) = (pos[2 + i], vel[2 + i]);
-            eq += self.e[i] * q;
-            eqd += self.e[i] * qd;
-            w_l += self.phi_tip[i] * q;
-            wd_l += self.phi_tip[i] * qd;
-            beta += self.dphi_tip[i] * q;
+        match self.n {
+            0 => self.terms_n::<0>(pos, vel),
+            1 => self.terms_n::<1>(pos, vel),
+            2 => self.terms_n::<2>(pos, vel),
+            3 => self.terms_n::<3>(pos, vel),
+            4 => self.terms_n::<4>(pos, vel),
+            5 => self.terms_n::<5>(pos, vel),
+            6 => self.terms_n::<6>(pos, vel),
+            7 => self.terms_n::<7>(pos, vel),
+            _ => self.terms_n::<8>(pos, vel),
         }
-        let (sb, cb) = if self.n == 0 {
-            (0.0, 1.0)
-        } else {
-            beta.sin_cos()
-        };
+    }
+
+    /// [`Model::terms`] for N = n modes (a constant, so the loops unroll).
+    #[inline(always)]
+    fn terms_n<const N: usize>(&self, pos: &[f64], vel: &[f64]) -> Terms {
+        let (s, c) = pos[1].sin_cos();
+        let n = N;
+        let (q, qd) = (&pos[2..2 + n], &vel[2..2 + n]);
+        let (e, phi, dphi) = (&self.e[..n], &self.phi_tip[..n], &self.dphi_tip[..n]);
+        let (mut eq, mut eqd, mut w_l, mut wd_l, mut beta) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..n {
+            eq += e[i] * q[i];
+            eqd += e[i] * qd[i];
+            w_l += phi[i] * q[i];
+            wd_l += phi[i] * qd[i];
+            beta += dphi[i] * q[i];
+        }
+        let (sb, cb) = small_angle_sin_cos(beta);
         Terms {
             c,
             s,
@@ -253,9 +267,30 @@ impl Model {
     /// sensor is set to sense it) computed from these accelerations. A state whose mass matrix
     /// is not positive definite (only NaN/inf states) gives NaN accelerations.
     pub fn accelerations(&self, pos: &[f64], vel: &[f64], u: Input, acc: &mut [f64]) -> f64 {
-        let n = self.n;
+        match self.n {
+            0 => self.accelerations_n::<0>(pos, vel, u, acc),
+            1 => self.accelerations_n::<1>(pos, vel, u, acc),
+            2 => self.accelerations_n::<2>(pos, vel, u, acc),
+            3 => self.accelerations_n::<3>(pos, vel, u, acc),
+            4 => self.accelerations_n::<4>(pos, vel, u, acc),
+            5 => self.accelerations_n::<5>(pos, vel, u, acc),
+            6 => self.accelerations_n::<6>(pos, vel, u, acc),
+            7 => self.accelerations_n::<7>(pos, vel, u, acc),
+            _ => self.accelerations_n::<8>(pos, vel, u, acc),
+        }
+    }
+
+    /// [`Model::accelerations`] for N = n modes (a constant, so the loops unroll).
+    fn accelerations_n<const N: usize>(
+        &self,
+        pos: &[f64],
+        vel: &[f64],
+        u: Input,
+        acc: &mut [f64],
+    ) -> f64 {
+        let n = N;
         let dof = 2 + n;
-        let t = self.terms(pos, vel);
+        let t = self.terms_n::<N>(pos, vel);
         let (xd, thd) = (vel[0], vel[1]);
         let g = self.g_m_s2;
         let f2 = self.ka * u.u2_n;
@@ -263,25 +298,28 @@ impl Model {
 
         // Right-hand sides: generalised forces minus velocity and stiffness terms.
         let mut fq = [0.0; MAX_MODES];
+        let (q, qd) = (&pos[2..dof], &vel[2..dof]);
         // q^T M^w q, q^T M^w qd, q^T G q, and the M^w q, G q, K q, C qd rows.
         let (mut qmwq, mut qmwqd, mut qgq) = (0.0, 0.0, 0.0);
+        let (thd2, gc, gs, f2cb) = (thd * thd, g * t.c, g * t.s, f2 * t.cb);
         for i in 0..n {
+            let (mw, gg, k, c) = (
+                &self.mw[i][..n],
+                &self.gg[i][..n],
+                &self.k[i][..n],
+                &self.c[i][..n],
+            );
             let (mut mwq, mut gq, mut kq, mut cqd) = (0.0, 0.0, 0.0, 0.0);
             for j in 0..n {
-                let qj = pos[2 + j];
-                mwq += self.mw[i][j] * qj;
-                gq += self.gg[i][j] * qj;
-                kq += self.k[i][j] * qj;
-                cqd += self.c[i][j] * vel[2 + j];
+                mwq += mw[j] * q[j];
+                gq += gg[j] * q[j];
+                kq += k[j] * q[j];
+                cqd += c[j] * qd[j];
             }
-            let qi = pos[2 + i];
-            qmwq += qi * mwq;
-            qmwqd += vel[2 + i] * mwq;
-            qgq += qi * gq;
-            fq[i] = -f2 * self.phi_tip[i] * t.cb + thd * thd * mwq - kq
-                + g * t.c * gq
-                + g * t.s * self.e[i]
-                - cqd;
+            qmwq += q[i] * mwq;
+            qmwqd += qd[i] * mwq;
+            qgq += q[i] * gq;
+            fq[i] = -f2cb * self.phi_tip[i] + thd2 * mwq - kq + gc * gq + gs * self.e[i] - cqd;
         }
         let mxt = self.s0_kgm * t.c - t.s * t.eq;
         let s_term = self.s0_kgm * t.s + t.c * t.eq;
@@ -297,10 +335,12 @@ impl Model {
         let ms = &self.mass_solve;
         let mut mi_fq = [0.0; MAX_MODES];
         let (mut ae_fq, mut ah_fq) = (0.0, 0.0);
+        let fqn = &fq[..n];
         for i in 0..n {
+            let row = &ms.m_qq_inv[i][..n];
             let mut v = 0.0;
             for j in 0..n {
-                v += ms.m_qq_inv[i][j] * fq[j];
+                v += row[j] * fqn[j];
             }
             mi_fq[i] = v;
             ae_fq += self.e[i] * v;
@@ -323,7 +363,7 @@ impl Model {
         for i in 0..n {
             acc[2 + i] = mi_fq[i] - ms.mi_e[i] * t.c * xdd - ms.mi_h[i] * thdd;
         }
-        self.y3_from(&t, vel, acc)
+        self.y3_from::<N>(&t, vel, acc)
     }
 
     /// The full mass matrix M(pos) (leading (2+n) block), for checks.
@@ -349,11 +389,12 @@ impl Model {
     }
 
     /// Tip acceleration along b2 from the state's terms and its accelerations.
-    fn y3_from(&self, t: &Terms, vel: &[f64], acc: &[f64]) -> f64 {
+    #[inline(always)]
+    fn y3_from<const N: usize>(&self, t: &Terms, vel: &[f64], acc: &[f64]) -> f64 {
         let thd = vel[1];
         let (xdd, thdd) = (acc[0], acc[1]);
         let mut wdd_l = 0.0;
-        for i in 0..self.n {
+        for i in 0..N {
             wdd_l += self.phi_tip[i] * acc[2 + i];
         }
         let l = self.length_m;
@@ -447,6 +488,25 @@ impl Model {
     }
 }
 
+/// (sin b, cos b): for |b| < 0.05 rad (the tip slope relative to the root, always small in the
+/// runs) by their Taylor series to the b^9 / b^10 terms, whose first omitted terms are below
+/// 1e-19 there, i.e. exact to rounding; beyond that by `f64::sin_cos`. It saves a libm call per
+/// evaluation.
+#[inline]
+pub fn small_angle_sin_cos(b: f64) -> (f64, f64) {
+    if b.abs() < 0.05 {
+        let b2 = b * b;
+        // Nested Horner form; the divisions by the constants are kept (exact coefficients).
+        let sin = b * (1.0 - b2 / 6.0 * (1.0 - b2 / 20.0 * (1.0 - b2 / 42.0 * (1.0 - b2 / 72.0))));
+        let cos = 1.0
+            - b2 / 2.0
+                * (1.0 - b2 / 12.0 * (1.0 - b2 / 30.0 * (1.0 - b2 / 56.0 * (1.0 - b2 / 90.0))));
+        (sin, cos)
+    } else {
+        b.sin_cos()
+    }
+}
+
 /// Solves `a x = b` in place (b becomes x) for the symmetric positive definite leading
 /// `n x n` block of `a` by Cholesky (a is overwritten). Returns false if `a` is not positive
 /// definite (or holds NaN).
@@ -456,7 +516,7 @@ pub fn cholesky_solve(a: &mut [[f64; MAX_DOF]; MAX_DOF], b: &mut [f64; MAX_DOF],
         for k in 0..j {
             d -= a[j][k] * a[j][k];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
@@ -484,4 +544,22 @@ pub fn cholesky_solve(a: &mut [[f64; MAX_DOF]; MAX_DOF], b: &mut [f64; MAX_DOF],
         b[i] = s / a[i][i];
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_angle_sin_cos_is_exact_to_rounding() {
+        for i in -1000..=1000 {
+            let b = i as f64 * 0.06 / 1000.0;
+            let (s, c) = small_angle_sin_cos(b);
+            assert!(
+                (s - b.sin()).abs() <= 2.0 * f64::EPSILON * b.abs().max(1e-300),
+                "{b}"
+            );
+            assert!((c - b.cos()).abs() <= 2.0 * f64::EPSILON, "{b}");
+        }
+    }
 }

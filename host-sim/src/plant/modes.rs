@@ -11,7 +11,8 @@
 //! `a1 - sigma b1 = 0`, `a2 - sigma b2 = 0` where
 //! `a1 = C + c - j l^3 (S + s)`, `b1 = S + s - j l^3 (C - c)`,
 //! `a2 = S - s + mu l (C - c)`, `b2 = C + c + mu l (S - s)`,
-//! so lambda solves `a1 b2 - a2 b1 = 0` (found here by scanning and bisection) and
+//! so lambda solves `a1 b2 - a2 b1 = 0` (in a cancellation-free form, found here by scanning and
+//! bisection) and
 //! sigma = a2/b2 (b2 > 0 for every l > 0). The shapes are evaluated in a cancellation-free form
 //! (`cosh x - sigma sinh x = e^-x + (1 - sigma) sinh x` with 1 - sigma computed directly), so the
 //! 8th mode is as accurate as the first.
@@ -80,17 +81,19 @@ impl ModeShape {
     }
 }
 
-/// The 2x2 determinant `a1 b2 - a2 b1` whose roots are the clamped-free eigenvalues lambda
-/// (mu = Mt/(rhoA L), j = Jt/(rhoA L^3)).
+/// The frequency function whose roots are the clamped-free eigenvalues lambda
+/// (mu = Mt/(rhoA L), j = Jt/(rhoA L^3)): the 2x2 determinant `a1 b2 - a2 b1`, expanded, halved
+/// and divided by cosh l:
+/// `1/C + c + mu l (c tanh l - s) - j l^3 (s + c tanh l) + mu j l^4 (1/C - c)`.
+/// Expanded, the products of cosh-sized terms cancel exactly (`C^2 - S^2 = 1`); evaluating
+/// `a1 b2 - a2 b1` as written would lose them to rounding and misplace the 8th root by ~1e-6.
 pub fn frequency_determinant(lambda: f64, mu: f64, j: f64) -> f64 {
     let (s, c) = lambda.sin_cos();
-    let (sh, ch) = (lambda.sinh(), lambda.cosh());
+    let inv_ch = 1.0 / lambda.cosh();
+    let th = lambda.tanh();
+    let ml = mu * lambda;
     let jl3 = j * lambda.powi(3);
-    let a1 = ch + c - jl3 * (sh + s);
-    let b1 = sh + s - jl3 * (ch - c);
-    let a2 = sh - s + mu * lambda * (ch - c);
-    let b2 = ch + c + mu * lambda * (sh - s);
-    a1 * b2 - a2 * b1
+    inv_ch + c + ml * (c * th - s) - jl3 * (s + c * th) + ml * jl3 * (inv_ch - c)
 }
 
 /// The first `count` roots lambda of [`frequency_determinant`], by scanning in steps of 0.01 and
@@ -320,7 +323,11 @@ mod tests {
             assert!(p0.abs() < 1e-12 && d0.abs() < 1e-10);
             for j in 0..8 {
                 let id = if i == j { 1.0 } else { 0.0 };
-                assert!((b.m[i][j] - id).abs() < 1e-9, "M[{i}][{j}] = {}", b.m[i][j]);
+                assert!(
+                    (b.m[i][j] - id).abs() < 1e-12,
+                    "M[{i}][{j}] = {}",
+                    b.m[i][j]
+                );
                 let kk = if i == j {
                     b.omega_rad_s[i].powi(2)
                 } else {
