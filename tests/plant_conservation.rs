@@ -3,6 +3,7 @@
 //! inputs (and every loss on) dE/dt = F1 xd + F2 . v_tip - qd^T C qd; and y3 is the tip's
 //! acceleration along b2, checked against a finite difference of the tip position.
 
+use fip_host_sim::plant::integrator::{Rk4, StateVec, MAX_STATE};
 use fip_host_sim::plant::model::MAX_DOF;
 use fip_host_sim::plant::{Input, Model, Plant, PlantKind};
 use fip_host_sim::Params;
@@ -301,5 +302,104 @@ fn y3_senses_gravity_when_set() {
         let n2 = b2(&plain, &pos);
         // The accelerometer senses a - g_vec with g_vec = (0, -g): the extra term is g . b2 (-1).
         assert!((d - p.gravity_m_s2 * n2[1]).abs() < 1e-12, "{d}");
+    }
+}
+
+/// Integrates `model` from (pos, vel) for `steps` RK4 steps of `h` with `u` held, returning the
+/// trajectory of states.
+fn trajectory(
+    m: &Model,
+    pos: &[f64],
+    vel: &[f64],
+    u: Input,
+    h: f64,
+    steps: usize,
+) -> Vec<StateVec> {
+    let dof = m.dof();
+    let mut x: StateVec = [0.0; MAX_STATE];
+    x[..dof].copy_from_slice(&pos[..dof]);
+    x[dof..2 * dof].copy_from_slice(&vel[..dof]);
+    let mut rk = Rk4::default();
+    let mut out = vec![x];
+    for _ in 0..steps {
+        rk.step(m, &mut x, &u, h);
+        out.push(x);
+    }
+    out
+}
+
+#[test]
+fn y3_matches_a_finite_difference_of_the_integrated_tip_velocity() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for m in models() {
+        let dof = m.dof();
+        for _ in 0..20 {
+            let (pos, vel) = random_state(&mut rng, dof);
+            let u = Input {
+                u1_v: rng.gen_range(-10.0..10.0),
+                u2_n: rng.gen_range(-2.0..2.0),
+            };
+            let h = 1e-6;
+            let traj = trajectory(&m, &pos, &vel, u, h, 2);
+            let v = |x: &StateVec| m.tip_velocity(&x[..dof], &x[dof..2 * dof]);
+            let (v0, v2) = (v(&traj[0]), v(&traj[2]));
+            let a_tip = [(v2[0] - v0[0]) / (2.0 * h), (v2[1] - v0[1]) / (2.0 * h)];
+            let mid = &traj[1];
+            let mut acc = [0.0; MAX_DOF];
+            let y3 = m.accelerations(&mid[..dof], &mid[dof..2 * dof], u, &mut acc);
+            let n2 = b2(&m, &mid[..dof]);
+            let along = a_tip[0] * n2[0] + a_tip[1] * n2[1];
+            assert!(
+                (y3 - along).abs() < 1e-5 * (1.0 + a_tip[0].hypot(a_tip[1])),
+                "n = {}: y3 {y3} vs d(v_tip)/dt . b2 {along}",
+                m.n
+            );
+        }
+    }
+}
+
+#[test]
+fn energy_change_equals_the_work_of_the_inputs_and_losses_over_a_run() {
+    // With every loss on and the inputs held piecewise (ZOH, changing every 2 ms), the energy
+    // gained over 0.5 s equals the integral of F1 xd + F2 . v_tip - qd^T C qd.
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for m in models() {
+        let dof = m.dof();
+        let mut pos = [0.0; MAX_DOF];
+        pos[1] = 0.2;
+        let vel = [0.0; MAX_DOF];
+        let e_start = m.energy_j(&pos, &vel);
+        let (mut p, mut v) = (pos, vel);
+        let (mut work, mut gross) = (0.0, 0.0);
+        let h = 2e-5;
+        for _ in 0..250 {
+            let u = Input {
+                u1_v: rng.gen_range(-5.0..5.0),
+                u2_n: rng.gen_range(-1.0..1.0),
+            };
+            let traj = trajectory(&m, &p, &v, u, h, 100);
+            // Simpson's rule over the period's 100 steps.
+            let power: Vec<f64> = traj
+                .iter()
+                .map(|x| m.power_w(&x[..dof], &x[dof..2 * dof], u))
+                .collect();
+            for k in (0..100).step_by(2) {
+                work += h / 3.0 * (power[k] + 4.0 * power[k + 1] + power[k + 2]);
+                gross += h / 3.0 * (power[k].abs() + 4.0 * power[k + 1].abs() + power[k + 2].abs());
+            }
+            let last = traj[100];
+            p[..dof].copy_from_slice(&last[..dof]);
+            v[..dof].copy_from_slice(&last[dof..2 * dof]);
+        }
+        let de = m.energy_j(&p, &v) - e_start;
+        println!(
+            "n = {}: dE {de:.6e} J, work {work:.6e} J, gross {gross:.3e} J",
+            m.n
+        );
+        assert!(
+            (de - work).abs() < 1e-6 * gross,
+            "n = {}: dE {de} vs work {work}",
+            m.n
+        );
     }
 }
