@@ -173,6 +173,14 @@ pub fn clamped_modes_hz(model: &Model) -> Result<Vec<f64>> {
 
 /// Natural frequencies with everything free (cart and joint), gravity and damping off (Hz):
 /// the n elastic ones, the two rigid-body zeros left out.
+///
+/// Clamped-free shapes carry a root bending moment that the pinned root does not have, so the
+/// free frequencies converge from above as modes are added, and the highest one of a truncated
+/// basis is always far too high. Nominal plant (`host-sim plant-info`): 3 modes give
+/// [15.32, 57.02, 195.1] Hz; 5 give [15.32, 56.87, 126.0, 223.7, 567] Hz; 8 give
+/// [15.32, 56.86, 125.9, 222.6, 346.9, 499.5, 682.3, 1498] Hz. So with 3 modes the first two
+/// free modes are converged (to 0.3 %) and the third (195 Hz) is a truncation artefact of the
+/// real 126 Hz mode.
 pub fn free_modes_hz(model: &Model) -> Result<Vec<f64>> {
     let mut free = model.clone();
     free.g_m_s2 = 0.0;
