@@ -1,6 +1,9 @@
 //! Benchmark figures of the plant: `plant_step_ns` (p50, p99) for one 2 ms step of the nominal
 //! flexible plant (sample + apply + advance, as the loop runners call it), and
-//! `open_loop_realtime_factor` (simulated time over wall time of a whole open-loop run).
+//! `open_loop_realtime_factor`: simulated time over the CPU time this thread spent on whole
+//! 10 s open-loop runs (sample, apply, observe, advance), i.e. the speed on one core whatever
+//! else the machine is doing; `open_loop_realtime_factor_wall` is the same over wall time, which
+//! falls when other processes share the core.
 
 use crate::plant::{Plant, PlantKind};
 use crate::Params;
@@ -38,6 +41,7 @@ pub fn collect(
     let runs = if quick { 2 } else { 10 };
     let periods = crate::sim::open_loop::periods(10.0);
     let t0 = Instant::now();
+    let cpu0 = thread_cpu_s();
     for _ in 0..runs {
         let mut rows = 0usize;
         plant.reset(10f64.to_radians());
@@ -51,14 +55,33 @@ pub fn collect(
         std::hint::black_box(rows);
     }
     let wall = t0.elapsed().as_secs_f64();
+    let cpu = thread_cpu_s() - cpu0;
     let simulated = runs as f64 * periods as f64 * SAMPLE_PERIOD_S;
 
     out.insert(
         "plant_step_ns".into(),
         json!({ "p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max }),
     );
-    out.insert("open_loop_realtime_factor".into(), json!(simulated / wall));
+    out.insert("open_loop_realtime_factor".into(), json!(simulated / cpu));
+    out.insert(
+        "open_loop_realtime_factor_wall".into(),
+        json!(simulated / wall),
+    );
     out.insert("plant_substeps_per_period".into(), json!(plant.substeps()));
     out.insert("plant_modes".into(), json!(params.beam.modes));
     Ok(())
+}
+
+/// CPU time consumed by the calling thread (s).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer to a local.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
