@@ -23,12 +23,14 @@
 //! were all confirmed; no sign or term error was found. Two remarks, not errors:
 //! - its linearisation lists damping "only at xx"; with modal damping on, the q block adds
 //!   `C = diag(2 zeta omega_i)` (mass-normalised modes), which is used here;
-//! - like every linear-elastic assumed-modes model, it keeps the gravity foreshortening term but
-//!   not the matching centrifugal one (`-1/2 thd^2 q^T G_c q` with
-//!   `G_c = int [rhoA (L^2 - s^2)/2 + Mt L] phi' phi'`), so the q stiffness `K - thd^2 M^w`
-//!   softens with spin. It is exact to the order the controller cares about (thd^2 << omega_1^2:
-//!   about 1 % at 1.5 rad/s for the nominal plant, omega_1 = 14.7 rad/s) and it stays
-//!   conservative (the energy test holds for any swing), but spins near omega_1 are outside it.
+//! - like the usual linear-elastic assumed-modes model, it keeps the foreshortening in the
+//!   gravity potential but not in the kinetic energy: the centrifugal term
+//!   `-1/2 thd^2 q^T G_c q` with `G_c = int [rhoA (L^2 - s^2)/2 + Mt L] phi' phi'` (and the
+//!   matching `xd thd` and `xd` couplings of the foreshortening, of the same order) are left out,
+//!   so the q stiffness `K - thd^2 M^w` softens with spin instead of stiffening. The relative
+//!   error is of order thd^2/omega_1^2: about 1 % at 1.5 rad/s for the nominal plant
+//!   (omega_1 = 14.7 rad/s). The model stays conservative (the energy test holds for any swing),
+//!   but fast spins (|thd| approaching omega_1) are outside its validity. Kept as MODEL.md has it.
 //!
 //! Structural damping is `C qd` on the q rows, `C = diag(2 zeta omega_i)`. The state-dependent
 //! mass matrix is solved at every evaluation, on the stack, by block elimination: its modal block
