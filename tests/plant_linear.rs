@@ -233,3 +233,38 @@ fn modal_frequencies_of_the_nominal_plant() {
         assert!(free[i] > clamped[i]);
     }
 }
+
+#[test]
+fn nonlinear_rigid_limit_follows_the_rigid_plant() {
+    // From a 10 degree tilt with no input, a very stiff beam falls like the rigid pendulum,
+    // and the difference shrinks as EI grows.
+    let p = Params::nominal();
+    let mut rigid = Plant::new(&p, PlantKind::Rigid).unwrap();
+    rigid.reset(10f64.to_radians());
+    let mut reference = Vec::new();
+    for _ in 0..250 {
+        rigid.advance();
+        reference.push(rigid.observe());
+    }
+    let mut errs = Vec::new();
+    for ei in [20.0, 2000.0] {
+        let mut q = p.clone();
+        q.beam.ei_nm2 = ei;
+        let mut flex = Plant::new(&q, PlantKind::Flexible).unwrap();
+        flex.reset(10f64.to_radians());
+        let mut err = 0.0f64;
+        for r in &reference {
+            flex.advance();
+            let o = flex.observe();
+            err = err
+                .max((o.theta_rad - r.theta_rad).abs())
+                .max((o.x_m - r.x_m).abs());
+        }
+        println!(
+            "EI {ei}: {} sub-steps, max |theta, x difference| over 0.5 s {err:.3e}",
+            flex.substeps()
+        );
+        errs.push(err);
+    }
+    assert!(errs[1] < 1e-4 && errs[1] < 0.05 * errs[0], "{errs:?}");
+}
