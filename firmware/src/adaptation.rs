@@ -157,8 +157,10 @@ mod tests {
 
     #[test]
     fn norm_bound_clips_onto_the_ball() {
-        let mut w = Weights::default();
-        w.m = [[100.0; OUTPUTS]; HIDDEN];
+        let mut w = Weights {
+            m: [[100.0; OUTPUTS]; HIDDEN],
+            ..Weights::default()
+        };
         let mu = input_vector(&[[0.0; 3]; 3], [0.0, 0.0]);
         let f = forward(&w, &mu);
         let out = update(&C, &mut w, &f, &mu, [0.0, 0.0]);

@@ -1,42 +1,40 @@
-//! Statically allocated delay line (heapless `HistoryBuf`, always full): the last N values,
-//! newest first, without heap or panics.
+//! Statically allocated delay line: the last N values, newest first, in a fixed array.
+//!
+//! heapless's `HistoryBuf` was the first choice, but its `write` indexes the buffer with a
+//! runtime cursor that the compiler cannot prove in range: the thumbv7em release build of
+//! `Controller::step` then carried two `panic_bounds_check` calls (found by disassembling the
+//! object). Shifting a 3-element array has no panic path and is as cheap for three taps.
 
-use heapless::HistoryBuf;
-
-/// The last `N` values pushed.
-#[derive(Clone, Debug)]
+/// The last `N` values pushed, newest first.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DelayLine<T: Copy, const N: usize> {
-    buf: HistoryBuf<T, N>,
-    fill: T,
+    taps: [T; N],
 }
 
 impl<T: Copy, const N: usize> DelayLine<T, N> {
     /// A line holding `fill` in every tap.
-    pub fn new(fill: T) -> Self {
-        Self {
-            buf: HistoryBuf::new_with(fill),
-            fill,
-        }
+    pub const fn new(fill: T) -> Self {
+        Self { taps: [fill; N] }
     }
 
     /// Refills every tap with `v` (the history at start-up: no fake step).
     pub fn fill(&mut self, v: T) {
-        self.buf.clear_with(v);
-        self.fill = v;
+        self.taps = [v; N];
     }
 
     /// Pushes the newest value, dropping the oldest.
     pub fn push(&mut self, v: T) {
-        self.buf.write(v);
+        for i in (1..N).rev() {
+            self.taps[i] = self.taps[i - 1];
+        }
+        if let Some(first) = self.taps.first_mut() {
+            *first = v;
+        }
     }
 
     /// The taps, newest first: [v(k), v(k-1), ..., v(k-N+1)].
     pub fn newest_first(&self) -> [T; N] {
-        let mut out = [self.fill; N];
-        for (slot, v) in out.iter_mut().rev().zip(self.buf.oldest_ordered()) {
-            *slot = *v;
-        }
-        out
+        self.taps
     }
 }
 

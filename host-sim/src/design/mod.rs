@@ -12,6 +12,20 @@
 //! - [`linear`]: an f64 mirror of the firmware controller as a linear system, for closed-loop
 //!   eigenvalues and the sign of the training signal.
 //!
+//! Choices (defaults of [`DesignConfig`]) and what they gave on the nominal plant:
+//! - LQR: Q = diag(1, 6, 0, 0), R = 4e-4 on [x, theta, xdot, thetadot], u1 in volts, F1 =
+//!   a1 u1 - (a2 + Beq) xdot. K = [-48.76, -187.24, -46.97, -33.04]; closed-loop poles
+//!   -1.54 +- 1.23i and -14.44 +- 12.80i 1/s. A 10 degree start asks 32.7 V.
+//! - Kalman: W = 1e5 I4 (process noise on every rigid state, per period), V = I2: W/V = 1e5.
+//!   L is then ~1 on the measured positions and the velocity estimates settle at -2.2 and
+//!   -6.7 1/s. With this W structure the gain hardly depends on W/V between 3e3 and 1e6.
+//!   Process noise on the u1 channel only (W = w Bd1 Bd1') is much more sensitive (the
+//!   decentralized loop on the flexible plant is unstable for 1e4 <= w/v <= 1e6) and noise on
+//!   the velocities only makes every loop unstable: the prototype's W/V window belongs to its W
+//!   structure, which MODEL.md does not give.
+//! - Lyapunov Q = I (the paper: any Q > 0), P = diag(P1 from the 8-state rigid+LQG error
+//!   dynamics, p2 = 1/(1 - a^2) for the filter), both discrete.
+//!
 //! All discrete: the controller runs at d = 2 ms; P comes from the discrete Lyapunov equation
 //! of the discrete error dynamics (P_d ~ P_c / d and B_d ~ B_c d, so P_d B_d has the scale of the
 //! paper's continuous P B-bar).
@@ -310,8 +324,10 @@ impl Design {
                 .collect()
         };
         let s_plane = |m: &Mat| -> Value {
+            // s = ln(z) / d; deadbeat eigenvalues (z = 0, s = -inf) are left out.
             linalg::eigenvalues(m)
                 .into_iter()
+                .filter(|&(re, im)| re.hypot(im) > 1e-12)
                 .map(|(re, im)| {
                     let z = nalgebra::Complex::new(re, im).ln() / self.rigid.d_s;
                     json!([z.re, z.im])
