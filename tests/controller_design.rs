@@ -196,3 +196,40 @@ fn controller_state_space_closes_a_stable_rigid_loop() {
         assert!((rho - rho_full).abs() < 1e-9, "{rho} vs {rho_full}");
     }
 }
+
+/// `host-sim design --json` carries the keys the issue promises, as arrays of rows of the
+/// right shapes.
+#[test]
+fn design_json_has_the_promised_keys() {
+    let j = design().to_json();
+    let shape = |path: &[&str]| -> (usize, usize) {
+        let mut v = &j;
+        for p in path {
+            v = v.get(p).unwrap_or_else(|| panic!("missing key {path:?}"));
+        }
+        let rows = v
+            .as_array()
+            .unwrap_or_else(|| panic!("{path:?} is not an array"));
+        (rows.len(), rows[0].as_array().map_or(0, |r| r.len()))
+    };
+    assert_eq!(shape(&["rigid_model", "ad"]), (4, 4));
+    assert_eq!(shape(&["rigid_model", "bd"]), (4, 2));
+    assert_eq!(shape(&["rigid_model", "c"]), (2, 4));
+    assert_eq!(shape(&["lqr", "q"]), (4, 4));
+    assert_eq!(shape(&["lqr", "r"]), (1, 1));
+    assert_eq!(shape(&["lqr", "k"]), (1, 4));
+    assert_eq!(shape(&["kalman", "w"]), (4, 4));
+    assert_eq!(shape(&["kalman", "v"]), (2, 2));
+    assert_eq!(shape(&["kalman", "l"]), (4, 2));
+    assert!(j["kalman"]["form"]
+        .as_str()
+        .unwrap()
+        .contains("current estimate"));
+    assert_eq!(shape(&["reference_model", "a"]), (8, 8));
+    assert_eq!(shape(&["reference_model", "b"]), (8, 2));
+    assert_eq!(shape(&["reference_model", "c"]), (3, 8));
+    assert_eq!(shape(&["observer", "k"]), (4, 2));
+    assert_eq!(shape(&["lyapunov_p"]), (9, 9));
+    assert_eq!(shape(&["h_hat"]), (2, 2));
+    assert!(j["acceleration_filter"]["a"].as_f64().unwrap() > 0.9);
+}
