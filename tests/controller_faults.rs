@@ -307,3 +307,46 @@ fn controller_stays_bounded_on_adversarial_samples() {
     }
     assert!(flagged, "the bound never bound: the test did not test it");
 }
+
+/// The 10 V amplifier limit on u1 from a 10 degree start (33 V asked): with the LQG's
+/// observer-based anti-windup (its Kalman filter predicts with the u1 really applied) the
+/// network cuts the x error against decentralized, as without limits; with the filter
+/// predicting with 33 V the plant never got, coordinated is several times worse.
+#[test]
+fn ten_volt_limit_does_not_wind_up_the_coordinated_loop() {
+    use fip_host_sim::plant::PlantKind;
+    use fip_host_sim::sim::closed_loop::{self, Scenario};
+    use fip_host_sim::sim::link::InProcess;
+    let mut p = fip_host_sim::params::Params::nominal();
+    p.limits.u1_max_v = 10.0;
+    let rms_x = |mode: ControllerMode, lqg_aw: bool| -> f64 {
+        let scn = Scenario {
+            mode,
+            plant: PlantKind::Flexible,
+            params: p.clone(),
+            theta0_rad: 10f64.to_radians(),
+            duration_s: 10.0,
+            stop_on_divergence: true,
+        };
+        let mut cfg = scn.controller_config();
+        cfg.lqg_sees_applied_u1 = lqg_aw;
+        let mut link = InProcess {
+            controller: Controller::with_config(mode, cfg),
+        };
+        let r = closed_loop::run(&scn, &mut link).unwrap();
+        assert!(!r.report.diverged, "{mode:?} diverged");
+        r.report.rms_x_err_m
+    };
+    let dec = rms_x(ControllerMode::Decentralized, true);
+    let coord = rms_x(ControllerMode::Coordinated, true);
+    assert!(
+        coord < 0.8 * dec,
+        "coordinated {coord} m vs decentralized {dec} m"
+    );
+    let coord_windup = rms_x(ControllerMode::Coordinated, false);
+    let dec_windup = rms_x(ControllerMode::Decentralized, false);
+    assert!(
+        coord_windup > 2.0 * dec_windup,
+        "without the LQG's anti-windup: {coord_windup} m vs {dec_windup} m"
+    );
+}

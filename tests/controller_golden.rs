@@ -13,8 +13,8 @@ use fip_firmware::{ActuatorCommand, Controller, ControllerMode, SensorSample};
 const GOLDEN: [(ControllerMode, u64); 4] = [
     (ControllerMode::Lqg, 0x6982bc1ff118c536),
     (ControllerMode::Decentralized, 0x4f4f69a00fa849a1),
-    (ControllerMode::Coordinated, 0xae1619a32f579756),
-    (ControllerMode::Integral, 0x8b8233b192657025),
+    (ControllerMode::Coordinated, 0xa34250e499547a55),
+    (ControllerMode::Integral, 0xdfbfc37a94b36c3e),
 ];
 
 fn sequence() -> Vec<SensorSample> {

@@ -52,6 +52,13 @@ pub struct Config {
     pub observer: ObserverVariant,
     /// Input guard limits.
     pub guard: GuardConfig,
+    /// What the adaptation does in a period whose command saturates (default: adapt, see
+    /// [`AntiWindup`] for why). No effect while no limit binds.
+    pub anti_windup: AntiWindup,
+    /// Observer-based anti-windup of the LQG: its Kalman filter is propagated with the u1 the
+    /// plant really receives, u_c1 + (sat(u1) - u1), instead of u_c1 alone (identical while
+    /// no limit binds).
+    pub lqg_sees_applied_u1: bool,
 }
 
 impl Default for Config {
@@ -61,8 +68,30 @@ impl Default for Config {
             u2_max_n: 1000.0,
             observer: ObserverVariant::Fixed,
             guard: GuardConfig::default(),
+            anti_windup: AntiWindup::Off,
+            lqg_sees_applied_u1: true,
         }
     }
+}
+
+/// How the adaptation treats periods in which an output limit binds.
+///
+/// Measured with the IP02's 10 V limit on u1 (`host-sim paper`, 10 degrees; x / theta cut of
+/// coordinated against decentralized, both with [`Config::lqg_sees_applied_u1`]): adapting
+/// always gives 47 / 1.8 %, freezing 43 / 1.5 % (5 deg: 36 vs 22 % x cut). The saturation
+/// lasts under 0.1 s; the windup that made coordinated 3.5x worse than decentralized was the
+/// LQG's Kalman filter predicting with 33 V the plant never received, not the adaptation. An
+/// augmented error (Karason and Annaswamy 1994: the training signal minus the deficit's
+/// response through the rigid LQG loop) was worse still (x cut -99 %): that rigid model gets
+/// the flexible loop's response to a 23 V deficit wrong by a factor of about 2.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AntiWindup {
+    /// Adapt on every period (the default).
+    #[default]
+    Off,
+    /// Conditional integration: no weight (integrator) update in a period whose command
+    /// saturates (the sigma-modification leak is frozen too).
+    Freeze,
 }
 
 /// The mutable state of every block.
@@ -251,35 +280,47 @@ impl Controller {
         let r = training_signal(&c.observer, &e_hat);
         st.y_hist.push(y);
 
-        let mut status_bits = 0u32;
-        let (mut norm_m, mut norm_n) = (0.0f32, 0.0f32);
+        // u_ad(k) comes from the weights (integrators) of period k; they are updated below,
+        // once it is known whether an output limit binds.
+        let mu = shlnn::input_vector(&st.y_hist.newest_first(), st.u_prev);
+        let fwd = shlnn::forward(&st.weights, &mu);
         let u_ad = match self.mode {
+            ControllerMode::Coordinated => fwd.u_ad,
+            ControllerMode::Integral => st.integral.u_ad,
+            ControllerMode::Lqg | ControllerMode::Decentralized => [0.0; 2],
+        };
+        let u_cmd = [lqg.u_c1 - u_ad[0], u_c2 - u_ad[1]];
+        let (u1, s1) = clamp(u_cmd[0], self.config.u1_max_v);
+        let (u2, s2) = clamp(u_cmd[1], self.config.u2_max_n);
+        let mut status_bits = 0u32;
+        if s1 || s2 {
+            status_bits |= status::SATURATED;
+        }
+        // Conditional integration: with a limit binding, the error holds a share the network
+        // did not cause and cannot act on; the adaptation does not integrate it.
+        let r = if self.config.anti_windup == AntiWindup::Freeze && (s1 || s2) {
+            [0.0; 2]
+        } else {
+            r
+        };
+        let (mut norm_m, mut norm_n) = (0.0f32, 0.0f32);
+        match self.mode {
             ControllerMode::Coordinated => {
-                let mu = shlnn::input_vector(&st.y_hist.newest_first(), st.u_prev);
-                let f = shlnn::forward(&st.weights, &mu);
-                let out = adaptation::update(&c.adaptation, &mut st.weights, &f, &mu, r);
+                let out = adaptation::update(&c.adaptation, &mut st.weights, &fwd, &mu, r);
                 if out.clipped {
                     status_bits |= status::WEIGHTS_CLIPPED;
                 }
                 norm_m = out.norm_m;
                 norm_n = out.norm_n;
-                f.u_ad
             }
             ControllerMode::Integral => {
-                let (u_ad, clipped) = st.integral.step(&c.integral, r);
+                let (_, clipped) = st.integral.step(&c.integral, r);
                 if clipped {
                     status_bits |= status::WEIGHTS_CLIPPED;
                 }
                 norm_m = st.integral.norm();
-                u_ad
             }
-            ControllerMode::Lqg | ControllerMode::Decentralized => [0.0; 2],
-        };
-
-        let (u1, s1) = clamp(lqg.u_c1 - u_ad[0], self.config.u1_max_v);
-        let (u2, s2) = clamp(u_c2 - u_ad[1], self.config.u2_max_n);
-        if s1 || s2 {
-            status_bits |= status::SATURATED;
+            ControllerMode::Lqg | ControllerMode::Decentralized => {}
         }
         let mut u = [u1, u2];
         if !(u1.is_finite() && u2.is_finite()) {
@@ -290,6 +331,9 @@ impl Controller {
             st.started = false;
             st.weights = Weights::default();
             st.integral = IntegralState::default();
+        }
+        if self.config.lqg_sees_applied_u1 && st.started {
+            st.lqg.add_input_deficit(&c.observer.bd, u[0] - u_cmd[0]);
         }
         let du = input_difference(self.config.observer, rf.u1, lqg.u_c1, u);
         st.observer.advance(&c.observer, &e_kk, du);

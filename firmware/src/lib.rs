@@ -19,7 +19,7 @@ pub mod lqg;
 pub mod reference_model;
 pub mod shlnn;
 
-pub use controller::{Coefficients, Config, Controller, State};
+pub use controller::{AntiWindup, Coefficients, Config, Controller, State};
 pub use error_observer::ObserverVariant;
 pub use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 pub use input_guard::GuardConfig;

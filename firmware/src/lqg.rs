@@ -4,6 +4,11 @@
 //! The filter's time update uses the LQG's own output u_c1 (not the applied u1): the LQG is the
 //! linear controller of eq. (5), a fixed LTI map from y to u_c1, as the paper's error dynamics
 //! assume. With Acl = Ad - Bd1 K the update is x_hat(k+1|k) = Acl x_hat(k|k).
+//!
+//! Anti-windup (observer-based, Astrom and Wittenmark, "Computer-Controlled Systems", Sec. 9.4):
+//! when u1 saturates, [`LqgState::add_input_deficit`] adds Bd1 (sat(u1) - u1) to the prediction,
+//! so the filter predicts with the input the plant really received. While no limit binds the
+//! deficit is zero and the LQG is the LTI map above.
 
 use crate::linalg::{mat_vec, Mat};
 
@@ -59,12 +64,55 @@ impl LqgState {
         self.z = mat_vec(&c.acl, &xh);
         LqgOut { u_c1: u, z }
     }
+
+    /// Adds Bd1 du1 to x_hat(k+1|k): du1 = u1 applied - u1 commanded (V), the saturation
+    /// deficit of period k; `bd` is the rigid Bd (4x2), column 0 is u1's.
+    pub fn add_input_deficit(&mut self, bd: &Mat<4, 2>, du1: f32) {
+        for i in 0..4 {
+            self.z[i] += bd[i][0] * du1;
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::coefficients::COEFFICIENTS;
+
+    /// The rigid model under a 10 V limit from a 10 degree tilt (33 V asked): fed the deficit,
+    /// the prediction x_hat(k|k-1) follows the plant within the Kalman filter's own one-step
+    /// error; predicting with u_c1 alone it is off by far more (the LQG's windup).
+    #[test]
+    fn input_deficit_keeps_the_prediction_on_the_saturated_plant() {
+        let c = &COEFFICIENTS;
+        let run = |aw: bool| -> f32 {
+            let mut x = [0.0f32, 0.1745, 0.0, 0.0];
+            let mut s = LqgState::from_measurement(x[0], x[1]);
+            let mut worst = 0.0f32;
+            for k in 0..500 {
+                let out = s.step(&c.lqg, [x[0], x[1]]);
+                let u1 = out.u_c1.clamp(-10.0, 10.0);
+                if aw {
+                    s.add_input_deficit(&c.observer.bd, u1 - out.u_c1);
+                }
+                let ax = mat_vec(&c.observer.ad, &x);
+                let bu = mat_vec(&c.observer.bd, &[u1, 0.0]);
+                for i in 0..4 {
+                    x[i] = ax[i] + bu[i];
+                }
+                if k < 10 {
+                    assert!(u1.abs() == 10.0, "the limit binds at the start");
+                }
+                worst = worst.max((s.z[3] - x[3]).abs());
+            }
+            worst
+        };
+        let (with, without) = (run(true), run(false));
+        assert!(
+            with < 0.1 * without,
+            "thetadot prediction error {with} vs {without}"
+        );
+    }
 
     /// Simulates the rigid discrete model (Ad, Bd from the observer coefficients) with the LQG
     /// in the loop from a 10 degree tilt: the state converges to zero.

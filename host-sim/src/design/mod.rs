@@ -47,6 +47,39 @@ use crate::Params;
 pub use fip_shared::ControllerMode;
 
 /// Design choices (weights and gains), with the defaults used for the checked-in coefficients.
+///
+/// The adaptation gains are the paper's (Gamma_M = 0.1, Gamma_N = 0.5, k = 0.02, Lyapunov
+/// Q = I). A study of what, within the paper's architecture, would lift the theta cut of Fig. 4
+/// to the 30 % the reproduction asks for (flexible plant, no binding limits, encoders quantised;
+/// coordinated vs decentralized, x / theta cut and y3 change at 5 / 10 / 15 degrees; the
+/// `fip-host-sim` example `tune_probe`):
+///
+/// | change                                   | 5 deg             | 10 deg             | 15 deg             |
+/// |------------------------------------------|-------------------|--------------------|--------------------|
+/// | none (these defaults)                    | 31 / -0.7 / +7 %  | 69 / 26.0 / +19 %  | 70 / 43.6 / +22 %  |
+/// | Gamma_M and integral gain x10            | 43 / +0.1 / -9 %  | 72 / 29.3 / +5 %   | 74 / 50.3 / +19 %  |
+/// | Gamma_M x30                              |                   | 73 / 29.1 / -1 %   |                    |
+/// | r1 column of P B-bar H-hat x100 (Q that balances r1 vs r2) | 34 / -1.7 / -1 % | 70 / 27.4 / +7 % | 72 / 47.1 / +9 % |
+/// | r1 x1000                                 | 38 / -13 / -9 %   | 73 / 18.5 / +4 %   | 56 / 26.0 / +21 %  |
+/// | Gamma_M x3 and r1 x100                   | 38 / -2.7 / -8 %  | 73 / 26.6 / 0 %    |                    |
+/// | Gamma_M x10 and r1 x100                  | 44 / -13 / -15 %  | 75 / 21.7 / -8 %   |                    |
+/// | Gamma_M x10, encoders not quantised      | 73 / 3.7 / -1 %   | 75 / 29.4 / -1 %   | 74 / 50.3 / -1 %   |
+/// | Gamma_N x10 / x100 / x1000               | -1.0 / -1.2 / -0.3 % theta | 26.0 / 26.1 / 26.3 % theta |     |
+///
+/// No change reaches 30 % at 10 degrees, so the paper's gains stay. The reason is a transient
+/// floor: the theta error of the first 0.5 s (the flexible transient after the release, the same
+/// with and without the network: sum of theta_err^2 0.021 of the decentralized 0.051) is
+/// untouched by an adaptation that starts from zero weights, which caps the cut near
+/// 1 - sqrt(0.021 / 0.051) = 36 % even if the network removed every later error; faster
+/// adaptation saturates at 29 %. What the network removes is the part of the theta error that
+/// grows faster than the tilt (3.7 / 29 / 50 % without quantisation), which is why the cut
+/// shrinks toward small tilts. Balancing r1 against r2 (r1 is about 1000x weaker, so the u1
+/// channel barely adapts) lowers y3 but not the theta error, and from x1000 on costs theta at
+/// 5 and 15 degrees. The hidden layer is inert (`integral` gives the same numbers, and so does
+/// Gamma_N up to x1000): with N(0) = 0 its update is proportional to M, which stays small, so
+/// the network input normalisation has nothing to act on. Gamma_M x10 is the one change that also removes the
+/// 0.7 % theta loss at 5 degrees and keeps y3 within 25 %; it is not the default because it
+/// does not reach the target and is a 10x departure from the paper's gains.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DesignConfig {
     /// LQR state weight diagonal on [x, theta, xdot, thetadot] (Quanser's 1, 6, 0, 0).
