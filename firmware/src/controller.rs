@@ -82,8 +82,9 @@ impl Default for Config {
 /// lasts under 0.1 s; the windup that made coordinated 3.5x worse than decentralized was the
 /// LQG's Kalman filter predicting with 33 V the plant never received, not the adaptation. An
 /// augmented error (Karason and Annaswamy 1994: the training signal minus the deficit's
-/// response through the rigid LQG loop) was worse still (x cut -99 %): that rigid model gets
-/// the flexible loop's response to a 23 V deficit wrong by a factor of about 2.
+/// response through the rigid LQG loop) was worse still (x cut -99 %): that rigid model
+/// predicted half of the flexible loop's deviation after the 23 V deficit and a much slower
+/// decay, so the correction itself became an error for the adaptation to integrate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum AntiWindup {
     /// Adapt on every period (the default).
