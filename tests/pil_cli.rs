@@ -18,7 +18,7 @@ fn sample_runner(
     mode: ControllerMode,
     args: &ScenarioArgs,
     link: &mut dyn ControllerLink,
-    extra: Map<String, Value>,
+    extra: &mut dyn FnMut() -> Map<String, Value>,
 ) -> anyhow::Result<ExitCode> {
     let mut last_seq = 0;
     for s in samples(STEPS) {
@@ -27,7 +27,7 @@ fn sample_runner(
     let mut summary = Map::new();
     summary.insert("mode".into(), json!(mode.name()));
     summary.insert("last_seq".into(), json!(last_seq));
-    summary.extend(extra);
+    summary.extend(extra());
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(
         args.out.join("summary.json"),

@@ -6,10 +6,10 @@
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
 use crate::pil::{PilReport, PilSession};
-use crate::sim::link::ControllerLink;
-use anyhow::Context;
-use fip_shared::ControllerMode;
+use crate::sim::link::{ControllerLink, LinkError};
+use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use serde_json::{json, Map, Value};
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -28,12 +28,13 @@ pub struct Args {
     pub firmware: Option<PathBuf>,
 }
 
-/// Runs a scenario behind a link and writes its files: `sim::closed_loop::run_with_link`.
+/// Runs a scenario behind a link and writes its files, merging the keys that the closure
+/// returns after the last period into summary.json: `sim::closed_loop::run_with_link`.
 pub type Runner = fn(
     ControllerMode,
     &ScenarioArgs,
     &mut dyn ControllerLink,
-    Map<String, Value>,
+    &mut dyn FnMut() -> Map<String, Value>,
 ) -> anyhow::Result<ExitCode>;
 
 /// Runs the command.
@@ -44,6 +45,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             "the closed-loop scenario (sim::closed_loop::run_with_link) is not merged yet"
         )
     })
+}
+
+/// The session's link, shared with the closure that ends the session after the last period.
+struct SharedLink<'a>(&'a RefCell<Option<PilSession>>);
+
+impl ControllerLink for SharedLink<'_> {
+    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        match self.0.borrow_mut().as_mut() {
+            Some(pil) => pil.link.exchange(sample),
+            None => Err(LinkError::Disconnected("the PIL session has ended".into())),
+        }
+    }
 }
 
 /// The figures of the image and of the run that go into `summary.json`.
@@ -91,21 +104,6 @@ pub fn extras(
     m
 }
 
-/// Adds `extra` to the `summary.json` in `dir`.
-fn merge_into_summary(dir: &Path, extra: Map<String, Value>) -> anyhow::Result<()> {
-    let path = dir.join("summary.json");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut summary: Value =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    let obj = summary
-        .as_object_mut()
-        .with_context(|| format!("{} is not a JSON object", path.display()))?;
-    obj.extend(extra);
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))
-}
-
 /// The command with the scenario runner given (tests pass their own).
 pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     args.scenario.validate()?;
@@ -116,18 +114,48 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
 
     let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
     let files = args.scenario.out.join("pil");
-    let mut pil = PilSession::start(&elf, &files, mode, crate::pil::default_settings(), steps)?;
-    let mut before = Map::new();
-    before.insert("firmware_elf".into(), json!(elf.display().to_string()));
-    let code = runner(mode, &args.scenario, &mut pil.link, before)?;
-    let report = pil.finish()?;
+    let session = RefCell::new(Some(PilSession::start(
+        &elf,
+        &files,
+        mode,
+        crate::pil::default_settings(),
+        steps,
+    )?));
+    let outcome: RefCell<Option<anyhow::Result<PilReport>>> = RefCell::new(None);
+    // After the last period: stats, stop, QEMU's exit, the log; their figures go to the summary.
+    let mut end_session = || {
+        let report = match session.borrow_mut().take() {
+            Some(pil) => pil.finish(),
+            None => Err(anyhow::anyhow!("the PIL session had already ended")),
+        };
+        let extra = match &report {
+            Ok(r) => extras(mode, &elf, &sizes, r),
+            Err(e) => {
+                let mut m = Map::new();
+                m.insert("firmware_elf".into(), json!(elf.display().to_string()));
+                m.insert("pil_error".into(), json!(format!("{e:#}")));
+                m
+            }
+        };
+        *outcome.borrow_mut() = Some(report);
+        extra
+    };
+    let code = runner(
+        mode,
+        &args.scenario,
+        &mut SharedLink(&session),
+        &mut end_session,
+    )?;
+    let report = match outcome.into_inner() {
+        Some(r) => r?,
+        None => anyhow::bail!("the scenario runner did not end the PIL session"),
+    };
 
     let log: Vec<String> = report.log.iter().map(|l| l.to_string()).collect();
     for line in &log {
         println!("firmware: {line}");
     }
     std::fs::write(files.join("defmt.log"), log.join("\n") + "\n")?;
-
     let (mean, max) = report.instructions_mean_max();
     println!(
         "PIL {}: {mean:.1} mean, {max} max instructions per step (budget {} at 168 MHz, {} \
@@ -139,6 +167,5 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         report.firmware.bad_frames,
         report.counters.host_bad_frames
     );
-    merge_into_summary(&args.scenario.out, extras(mode, &elf, &sizes, &report))?;
     Ok(code)
 }
