@@ -2,6 +2,7 @@
 //! Bit-identical commands, repeatable instruction counts within the budget, overruns reported,
 //! corrupted frames counted and survived, the defmt log decoded.
 
+use fip_host_sim::firmware_image::Sizes;
 use fip_host_sim::pil::link::{Injection, PilLink};
 use fip_host_sim::pil::qemu::Qemu;
 use fip_host_sim::pil::{default_settings, PilReport, PilSession, CONNECT_TIMEOUT, REPLY_TIMEOUT};
@@ -90,6 +91,9 @@ fn target_commands_are_bit_identical_and_step_counts_repeat_within_budget() {
         assert_eq!(a.firmware.steps, STEPS);
         assert!(a.firmware.stack_peak_bytes > 0);
         assert!(a.firmware.stack_peak_bytes < a.firmware.stack_painted_bytes);
+        let static_ram = Sizes::of(&firmware_elf()).unwrap().static_ram_bytes();
+        let ram = static_ram + a.firmware.stack_peak_bytes as u64;
+        assert!(ram < 16 * 1024, "static RAM + stack: {ram} B");
         assert_eq!((a.firmware.bad_frames, a.counters.host_bad_frames), (0, 0));
     }
 }
