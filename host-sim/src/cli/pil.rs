@@ -39,12 +39,7 @@ pub type Runner = fn(
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    // TEMPORARY until `sim::closed_loop::run_with_link` lands on main (then it is the runner).
-    run_with(args, |_, _, _, _| {
-        anyhow::bail!(
-            "the closed-loop scenario (sim::closed_loop::run_with_link) is not merged yet"
-        )
-    })
+    run_with(args, crate::sim::closed_loop::run_with_link)
 }
 
 /// The session's link, shared with the closure that ends the session after the last period.
