@@ -1,12 +1,15 @@
 //! The paper study's report: the metrics table, summary.json, and Figs. 3 and 4.
 
+use super::csv::{ControllerColumns, Row};
 use super::plots::{self, Panel, Series};
+use crate::design::{Design, DesignConfig};
 use crate::params::Params;
 use crate::plant::PlantKind;
 use crate::sim::closed_loop::RunResult;
 use crate::sim::linear_loop;
 use crate::sim::paper::{cut_pct, Case, Variant};
 use fip_shared::ControllerMode;
+use plotters::style::RGBColor;
 use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -182,10 +185,19 @@ impl Study {
                 damping.push(json!({"damping_ratio": zeta, "lqg_only_linear_max_real_1_s": re}));
             }
             let largest_unstable = largest_unstable_damping(params)?;
-            writeln!(table, "\nlargest modal damping ratio with the LQG-only loop unstable: {largest_unstable:?}")?;
+            let shown =
+                largest_unstable.map_or("none (stable undamped)".into(), |z| format!("{z:.2e}"));
+            writeln!(
+                table,
+                "\nlargest modal damping ratio with the LQG-only loop unstable: {shown}"
+            )?;
             summary.insert(
                 "damping_sensitivity".into(),
                 json!({"grid": damping, "largest_unstable_damping_ratio": largest_unstable}),
+            );
+            summary.insert(
+                "covariance_sensitivity".into(),
+                covariance_sensitivity(params, &mut table)?,
             );
         }
         Ok(Self { summary, table })
@@ -208,6 +220,43 @@ impl Study {
         std::fs::write(dir.join("table.md"), &self.table)?;
         draw_figures(dir, results)
     }
+}
+
+/// Process/measurement covariance ratios W/V of the Kalman filter (W = ratio I4, V = I2).
+const COVARIANCE_RATIOS: [f64; 7] = [1e2, 1e3, 3e3, 1e4, 1e5, 1e6, 1e7];
+
+/// The linear loops' largest real parts for estimators designed with other W/V (the rest of the
+/// design as the firmware's), on the plant of `params`.
+fn covariance_sensitivity(params: &Params, table: &mut String) -> anyhow::Result<Value> {
+    writeln!(
+        table,
+        "\n| Kalman W/V | LQG, rigid plant: max Re (1/s) | LQG, flexible: max Re (1/s) | decentralized: max Re (1/s) |"
+    )?;
+    writeln!(table, "|---|---|---|---|")?;
+    let mut rows = Vec::new();
+    for ratio in COVARIANCE_RATIOS {
+        let config = DesignConfig {
+            w: ratio,
+            v: 1.0,
+            ..DesignConfig::default()
+        };
+        let design = Design::new(&Params::nominal(), &config)?;
+        let re = |kind, mode| linear_loop::max_real_part_with(params, kind, mode, &design);
+        let rigid = re(PlantKind::Rigid, ControllerMode::Lqg)?;
+        let lqg = re(PlantKind::Flexible, ControllerMode::Lqg)?;
+        let dec = re(PlantKind::Flexible, ControllerMode::Decentralized)?;
+        writeln!(
+            table,
+            "| {ratio:.0e} | {rigid:+.3} | {lqg:+.3} | {dec:+.3} |"
+        )?;
+        rows.push(json!({
+            "w_over_v": ratio,
+            "lqg_rigid_plant_max_real_1_s": rigid,
+            "lqg_only_max_real_1_s": lqg,
+            "decentralized_max_real_1_s": dec,
+        }));
+    }
+    Ok(Value::Array(rows))
 }
 
 /// Bisection for the largest modal damping ratio at which the LQG-only loop is still linearly
@@ -236,7 +285,7 @@ fn largest_unstable_damping(params: &Params) -> anyhow::Result<Option<f64>> {
     Ok(Some(lo))
 }
 
-fn column(r: &RunResult, f: impl Fn(&crate::report::csv::Row) -> f64) -> Vec<(f64, f64)> {
+fn column(r: &RunResult, f: impl Fn(&Row) -> f64) -> Vec<(f64, f64)> {
     r.rows.iter().map(|row| (row.t_s, f(row))).collect()
 }
 
@@ -258,131 +307,83 @@ fn series(label: &str, color: plotters::style::RGBColor, points: Vec<(f64, f64)>
     }
 }
 
+/// One compared run in a figure: its legend, colour and rows.
+type Shown<'a> = (&'a str, RGBColor, &'a RunResult);
+
+/// The cart position and angle panels: the reference model (from `reference`'s telemetry) and
+/// each run of `runs`.
+fn rigid_body_panels(reference: &RunResult, runs: &[Shown]) -> Vec<Panel> {
+    let panel = |y_label: &str, truth: fn(&Row) -> f64, refm: fn(&ControllerColumns) -> f64| {
+        let mut series = vec![Series {
+            label: "reference model".into(),
+            color: plots::REFERENCE,
+            points: ctrl(reference, refm),
+        }];
+        series.extend(runs.iter().map(|&(label, color, r)| Series {
+            label: label.into(),
+            color,
+            points: column(r, truth),
+        }));
+        Panel {
+            y_label: y_label.into(),
+            series,
+        }
+    };
+    vec![
+        panel("cart x (m)", |r| r.x_m, |c| c.x_ref_m),
+        panel(
+            "theta (deg)",
+            |r| r.theta_rad.to_degrees(),
+            |c| c.theta_ref_rad.to_degrees(),
+        ),
+    ]
+}
+
+/// The tip acceleration panel of each run of `runs`.
+fn y3_panel(runs: &[Shown]) -> Panel {
+    Panel {
+        y_label: "tip acceleration y3 (m/s^2)".into(),
+        series: runs
+            .iter()
+            .map(|&(label, color, r)| Series {
+                label: label.into(),
+                color,
+                points: column(r, |row| row.y3_m_s2),
+            })
+            .collect(),
+    }
+}
+
 fn draw_figures(dir: &Path, results: &[(Case, RunResult)]) -> anyhow::Result<()> {
     let t_max = |r: &RunResult| r.rows.last().map_or(1.0, |row| row.t_s).max(0.1);
     if let (Some(lqg), Some(rigid)) = (find(results, "lqg-only"), find(results, "lqg-rigid-plant"))
     {
-        let t = t_max(rigid).max(t_max(lqg));
+        let runs = [
+            ("LQG, rigid plant", plots::SECOND, rigid),
+            ("LQG, flexible plant", plots::FIRST, lqg),
+        ];
+        let mut panels = rigid_body_panels(rigid, &runs);
+        panels.push(y3_panel(&runs[1..]));
         plots::time_panels(
             &dir.join("fig3.png"),
             "Fig. 3: reference model vs the rigid-model LQG on the flexible plant",
-            t,
-            &[
-                Panel {
-                    y_label: "cart x (m)".into(),
-                    series: vec![
-                        series(
-                            "reference model",
-                            plots::REFERENCE,
-                            ctrl(rigid, |c| c.x_ref_m),
-                        ),
-                        series("LQG, rigid plant", plots::SECOND, column(rigid, |r| r.x_m)),
-                        series("LQG, flexible plant", plots::FIRST, column(lqg, |r| r.x_m)),
-                    ],
-                },
-                Panel {
-                    y_label: "theta (deg)".into(),
-                    series: vec![
-                        series(
-                            "reference model",
-                            plots::REFERENCE,
-                            ctrl(rigid, |c| c.theta_ref_rad.to_degrees()),
-                        ),
-                        series(
-                            "LQG, rigid plant",
-                            plots::SECOND,
-                            column(rigid, |r| r.theta_rad.to_degrees()),
-                        ),
-                        series(
-                            "LQG, flexible plant",
-                            plots::FIRST,
-                            column(lqg, |r| r.theta_rad.to_degrees()),
-                        ),
-                    ],
-                },
-                Panel {
-                    y_label: "tip acceleration y3 (m/s^2)".into(),
-                    series: vec![series(
-                        "LQG, flexible plant",
-                        plots::FIRST,
-                        column(lqg, |r| r.y3_m_s2),
-                    )],
-                },
-            ],
+            t_max(rigid).max(t_max(lqg)),
+            &panels,
         )?;
     }
     if let (Some(dec), Some(coord)) = (find(results, "decentralized"), find(results, "coordinated"))
     {
-        let t = t_max(dec).max(t_max(coord));
-        let mut panels = vec![
-            Panel {
-                y_label: "cart x (m)".into(),
-                series: vec![
-                    series(
-                        "reference model",
-                        plots::REFERENCE,
-                        ctrl(coord, |c| c.x_ref_m),
-                    ),
-                    series(
-                        "without NN (decentralized)",
-                        plots::FIRST,
-                        column(dec, |r| r.x_m),
-                    ),
-                    series(
-                        "with NN (coordinated)",
-                        plots::SECOND,
-                        column(coord, |r| r.x_m),
-                    ),
-                ],
-            },
-            Panel {
-                y_label: "theta (deg)".into(),
-                series: vec![
-                    series(
-                        "reference model",
-                        plots::REFERENCE,
-                        ctrl(coord, |c| c.theta_ref_rad.to_degrees()),
-                    ),
-                    series(
-                        "without NN (decentralized)",
-                        plots::FIRST,
-                        column(dec, |r| r.theta_rad.to_degrees()),
-                    ),
-                    series(
-                        "with NN (coordinated)",
-                        plots::SECOND,
-                        column(coord, |r| r.theta_rad.to_degrees()),
-                    ),
-                ],
-            },
-            Panel {
-                y_label: "tip acceleration y3 (m/s^2)".into(),
-                series: vec![
-                    series(
-                        "without NN (decentralized)",
-                        plots::FIRST,
-                        column(dec, |r| r.y3_m_s2),
-                    ),
-                    series(
-                        "with NN (coordinated)",
-                        plots::SECOND,
-                        column(coord, |r| r.y3_m_s2),
-                    ),
-                ],
-            },
+        let mut runs = vec![
+            ("without NN (decentralized)", plots::FIRST, dec),
+            ("with NN (coordinated)", plots::SECOND, coord),
         ];
+        let y3 = y3_panel(&runs);
         if let Some(int) = find(results, "integral") {
-            panels[0].series.push(series(
-                "integral baseline",
-                plots::THIRD,
-                column(int, |r| r.x_m),
-            ));
-            panels[1].series.push(series(
-                "integral baseline",
-                plots::THIRD,
-                column(int, |r| r.theta_rad.to_degrees()),
-            ));
+            runs.push(("integral baseline", plots::THIRD, int));
         }
+        let mut panels = rigid_body_panels(coord, &runs);
+        panels.push(y3);
+        let t = t_max(dec).max(t_max(coord));
         plots::time_panels(
             &dir.join("fig4.png"),
             "Fig. 4: with and without the network",
