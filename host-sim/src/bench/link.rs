@@ -8,6 +8,9 @@ use crate::hil::run::synthetic_sample;
 use crate::hil::spawn::{spawn_exe, NodeCommand};
 use crate::hil::udp::UdpLink;
 use crate::hil::{HilLink, LinkOptions, Wake, DEFAULT_WAKE};
+use crate::params::Params;
+use crate::plant::PlantKind;
+use crate::sim::closed_loop::{self, Scenario};
 use crate::sim::link::ControllerLink;
 use fip_shared::ControllerMode;
 use serde_json::{json, Map, Value};
@@ -79,28 +82,33 @@ pub fn udp_round_trips(wake: Wake, warmup: u32, n: u32) -> anyhow::Result<Percen
     Ok(Percentiles::of(&mut v))
 }
 
-/// Simulated time over wall time of a lockstep coordinated-mode run over iceoryx2: the median
-/// (and the range) over `segments` consecutive stretches of `samples / segments` periods.
-///
-/// Until the plant and the closed-loop runner are merged this is the link-only factor:
-/// synthetic samples, the real controller node (`Controller::step`), no plant integration.
-pub fn lockstep_realtime_factor(samples: u32, segments: u32) -> anyhow::Result<(f64, f64, f64)> {
-    let service = format!("fip/bench/{}/lockstep", std::process::id());
-    let prefix = bench_prefix();
-    let node = NodeCommand::this_exe(&service, &prefix, ControllerMode::Coordinated)?;
-    let mut opts = LinkOptions::lockstep(&service, &prefix, DEFAULT_WAKE);
-    opts.expected_samples = samples as usize;
-    let mut link = HilLink::spawn_and_connect(node, opts)?;
-    let per = (samples / segments.max(1)).max(1);
-    let mut factors = Vec::with_capacity(segments as usize);
-    for seg in 0..segments.max(1) {
+/// Simulated time over wall time of the paper's coordinated run (nominal plant, 10 degrees,
+/// `duration_s`) closed over iceoryx2 in lockstep, plant integration included: the median (and
+/// the range) over `runs` runs, each with a fresh controller node (its start-up not timed).
+pub fn lockstep_realtime_factor(duration_s: f64, runs: u32) -> anyhow::Result<(f64, f64, f64)> {
+    let scn = Scenario {
+        mode: ControllerMode::Coordinated,
+        plant: PlantKind::Flexible,
+        params: Params::nominal(),
+        theta0_rad: 10f64.to_radians(),
+        duration_s,
+        stop_on_divergence: true,
+    };
+    let mut factors = Vec::with_capacity(runs as usize);
+    for r in 0..runs.max(1) {
+        let service = format!("fip/bench/{}/lockstep{r}", std::process::id());
+        let prefix = bench_prefix();
+        let node = NodeCommand::this_exe(&service, &prefix, scn.mode)?;
+        let mut opts = LinkOptions::lockstep(&service, &prefix, DEFAULT_WAKE);
+        opts.expected_samples = scn.periods() as usize + 1;
+        let mut link = HilLink::spawn_and_connect(node, opts)?;
         let t0 = Instant::now();
-        for k in seg * per..(seg + 1) * per {
-            link.exchange(&synthetic_sample(k))
-                .map_err(|e| anyhow::anyhow!("lockstep bench failed at sample {k}: {e}"))?;
+        let result = closed_loop::run(&scn, &mut link)?;
+        let wall_s = t0.elapsed().as_secs_f64();
+        if let Some(e) = result.link_error {
+            anyhow::bail!("lockstep bench run {r}: {e}");
         }
-        let sim_s = f64::from(per) * fip_shared::SAMPLE_PERIOD_S;
-        factors.push(sim_s / t0.elapsed().as_secs_f64());
+        factors.push(duration_s / wall_s);
     }
     let p = Percentiles::of(&mut factors);
     Ok((p.p50, factors[0], p.max))
@@ -144,16 +152,16 @@ pub fn collect(quick: bool, out: &mut Map<String, Value>) -> anyhow::Result<()> 
         json!({ "p50": udp.p50 / ice.p50, "p999": udp.p999 / ice.p999 }),
     );
     out.insert("round_trip_ns_by_wake".into(), Value::Object(by_wake));
-    let periods = if quick { 2_500 } else { 25_000 };
-    let (median, min, max) = lockstep_realtime_factor(periods, 5)?;
+    let (duration_s, runs) = if quick { (2.0, 3) } else { (10.0, 5) };
+    let (median, min, max) = lockstep_realtime_factor(duration_s, runs)?;
     out.insert("lockstep_realtime_factor".into(), json!(median));
     out.insert(
         "lockstep_realtime_factor_range".into(),
-        json!({ "min": min, "max": max, "segments": 5, "periods": periods }),
+        json!({ "min": min, "max": max, "runs": runs, "duration_s": duration_s }),
     );
     out.insert(
         "lockstep_realtime_factor_scope".into(),
-        json!("link-only: synthetic samples, controller node in coordinated mode, no plant (runner not merged)"),
+        json!("the paper's coordinated run (flexible plant, 10 deg) over iceoryx2 in lockstep, plant integration included"),
     );
     Ok(())
 }
