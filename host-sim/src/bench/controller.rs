@@ -1,9 +1,9 @@
 //! Benchmark of one controller step per mode: `controller_step_ns: {lqg, decentralized,
-//! coordinated, integral}`, each `{p50, p99}` (ns per `step`, one timing per call, after a
-//! warm-up), on a precomputed synthetic in-range sample stream with increasing time stamps (every sample is
+//! coordinated, integral}`, each `{p50, p99}` (ns per `step`, over batches of 64 calls after a
+//! warm-up: one clock read per call would cost as much as an LQG step), on a precomputed synthetic in-range sample stream with increasing time stamps (every sample is
 //! accepted, so the full step runs). Target: coordinated under 1 us on the host (release).
 
-use super::{time_each, Percentiles};
+use super::{time_batches, Percentiles};
 use fip_firmware::{Controller, ControllerMode, SensorSample};
 use serde_json::json;
 use std::hint::black_box;
@@ -28,7 +28,7 @@ pub fn collect(
             .collect();
         let mut c = Controller::new(mode);
         let mut k = 0u32;
-        let samples = time_each(n / 10, n, || {
+        let samples = time_batches(n / 10, n / 64, 64, || {
             let y = ys[k as usize % ys.len()];
             let s = SensorSample {
                 seq: k,

@@ -56,3 +56,26 @@ pub fn time_each(warmup: usize, n: usize, mut f: impl FnMut()) -> Vec<f64> {
     }
     out
 }
+
+/// Times `f` in `batches` batches of `per_batch` calls after `warmup` untimed calls; returns ns
+/// per call of each batch. For calls of tens of ns, where one clock read per call would be most
+/// of what is measured.
+pub fn time_batches(
+    warmup: usize,
+    batches: usize,
+    per_batch: usize,
+    mut f: impl FnMut(),
+) -> Vec<f64> {
+    for _ in 0..warmup {
+        f();
+    }
+    let mut out = Vec::with_capacity(batches);
+    for _ in 0..batches {
+        let t0 = Instant::now();
+        for _ in 0..per_batch {
+            f();
+        }
+        out.push(t0.elapsed().as_nanos() as f64 / per_batch as f64);
+    }
+    out
+}
