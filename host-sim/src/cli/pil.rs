@@ -6,6 +6,7 @@
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
 use crate::pil::{PilReport, PilSession};
+use crate::sim::closed_loop::Scenario;
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use serde_json::{json, Map, Value};
@@ -109,11 +110,13 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
 
     let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
     let files = args.scenario.out.join("pil");
+    // The target's controller is configured like the in-process one of this scenario.
+    let config = Scenario::from_args(mode, &args.scenario)?.controller_config();
     let session = RefCell::new(Some(PilSession::start(
         &elf,
         &files,
         mode,
-        crate::pil::default_settings(),
+        crate::pil::settings_of(&config),
         steps,
     )?));
     let outcome: RefCell<Option<anyhow::Result<PilReport>>> = RefCell::new(None);

@@ -24,9 +24,26 @@ pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long QEMU may take to exit after `Stop`.
 pub const EXIT_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// The link's form of the controller's runtime configuration.
+pub fn settings_of(c: &fip_firmware::Config) -> ControllerSettings {
+    ControllerSettings {
+        u1_max_v: c.u1_max_v,
+        u2_max_n: c.u2_max_n,
+        observer: match c.observer {
+            fip_firmware::ObserverVariant::Fixed => 0,
+            fip_firmware::ObserverVariant::Printed => 1,
+        },
+        y1_max_m: c.guard.y1_max_m,
+        y2_max_rad: c.guard.y2_max_rad,
+        y3_max_m_s2: c.guard.y3_max_m_s2,
+        time_tolerance_us: c.guard.time_tolerance_us,
+        hold_limit: c.guard.hold_limit,
+    }
+}
+
 /// The settings of a default-configured controller (as `Controller::new` makes it).
 pub fn default_settings() -> ControllerSettings {
-    ControllerSettings::default()
+    settings_of(&fip_firmware::Config::default())
 }
 
 /// One PIL run in progress: QEMU and the link to its firmware.

@@ -10,7 +10,9 @@ use super::meter::Meter;
 use super::stack;
 use super::uart::Uart;
 use cortex_m_semihosting::{debug, hprintln};
-use fip_firmware::{ActuatorCommand, Controller, ControllerMode};
+use fip_firmware::{
+    ActuatorCommand, Config, Controller, ControllerMode, GuardConfig, ObserverVariant,
+};
 use fip_shared::frame::{
     self, ControllerSettings, Deframer, FirmwareStats, Message, StepStats, MAX_FRAME,
 };
@@ -26,9 +28,26 @@ fn send(link: &Uart, msg: &Message) {
     link.put_all(&out[..n]);
 }
 
-/// A fresh controller in `mode`, configured by the host's settings.
-fn make_controller(mode: ControllerMode, _settings: &ControllerSettings) -> Controller {
-    Controller::new(mode)
+/// A fresh controller in `mode`, configured by the host's settings (an unknown observer code
+/// falls back to the default observer, and the `config` log line says which one runs).
+fn make_controller(mode: ControllerMode, s: &ControllerSettings) -> Controller {
+    let observer = match s.observer {
+        1 => ObserverVariant::Printed,
+        _ => ObserverVariant::Fixed,
+    };
+    let config = Config {
+        u1_max_v: s.u1_max_v,
+        u2_max_n: s.u2_max_n,
+        observer,
+        guard: GuardConfig {
+            y1_max_m: s.y1_max_m,
+            y2_max_rad: s.y2_max_rad,
+            y3_max_m_s2: s.y3_max_m_s2,
+            time_tolerance_us: s.time_tolerance_us,
+            hold_limit: s.hold_limit,
+        },
+    };
+    Controller::with_config(mode, config)
 }
 
 /// Serves the link until `Stop`.
@@ -95,9 +114,12 @@ pub fn run() -> ! {
                     budget_instructions
                 };
                 log_info!(
-                    "config: mode {=str}, budget {=u32} instructions, refused frames so far {=u32}",
+                    "config: mode {=str}, budget {=u32} instructions, u1 limit {=f32} V, u2 limit {=f32} N, observer {=u32}, refused frames so far {=u32}",
                     mode.name(),
                     budget,
+                    settings.u1_max_v,
+                    settings.u2_max_n,
+                    settings.observer,
                     stats.bad_frames
                 );
                 send(

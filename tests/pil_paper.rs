@@ -1,0 +1,86 @@
+//! The paper's coordinated run (flexible plant, 10 degrees, 10 s) with the controller on the
+//! emulated Cortex-M4F matches the in-process run to the bit: every command and run.csv.
+
+use fip_host_sim::cli::common::{PlantArg, ScenarioArgs};
+use fip_host_sim::pil::{settings_of, PilSession};
+use fip_host_sim::sim::closed_loop::{self, Scenario};
+use fip_host_sim::sim::link::{ControllerLink, LinkError};
+use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
+use fip_tests::pil::{bits, firmware_elf, scratch};
+
+/// Keeps every command that passes.
+struct Recording<'a> {
+    inner: &'a mut dyn ControllerLink,
+    commands: Vec<ActuatorCommand>,
+}
+
+impl ControllerLink for Recording<'_> {
+    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        let c = self.inner.exchange(sample)?;
+        self.commands.push(c);
+        Ok(c)
+    }
+}
+
+#[test]
+fn the_coordinated_paper_run_on_the_target_matches_in_process_to_the_bit() {
+    let mode = ControllerMode::Coordinated;
+    let args = ScenarioArgs {
+        plant: PlantArg::Flexible,
+        params: None,
+        theta0_deg: 10.0,
+        duration: 10.0,
+        seed: None,
+        out: scratch("paper"),
+    };
+    let scn = Scenario::from_args(mode, &args).unwrap();
+
+    let mut host_link = scn.in_process_link();
+    let mut host = Recording {
+        inner: &mut host_link,
+        commands: Vec::new(),
+    };
+    let host_run = closed_loop::run(&scn, &mut host).unwrap();
+
+    let files = scratch("paper-pil");
+    let mut pil = PilSession::start(
+        &firmware_elf(),
+        &files,
+        mode,
+        settings_of(&scn.controller_config()),
+        scn.periods() as usize + 1,
+    )
+    .unwrap();
+    let mut target = Recording {
+        inner: &mut pil.link,
+        commands: Vec::new(),
+    };
+    let target_run = closed_loop::run(&scn, &mut target).unwrap();
+    let target_commands = target.commands;
+    let report = pil.finish().unwrap();
+
+    assert!(host_run.link_error.is_none() && target_run.link_error.is_none());
+    assert_eq!(host.commands.len(), scn.periods() as usize + 1);
+    assert_eq!(host.commands.len(), target_commands.len());
+    for (h, t) in host.commands.iter().zip(&target_commands) {
+        assert_eq!(bits(h), bits(t), "seq {}: host {h:?} target {t:?}", h.seq);
+    }
+    let dir_host = scratch("paper-host-files");
+    let dir_target = scratch("paper-target-files");
+    let extra = serde_json::Map::new();
+    host_run.write(&dir_host, &scn, &extra).unwrap();
+    target_run.write(&dir_target, &scn, &extra).unwrap();
+    let csv_host = std::fs::read(dir_host.join("run.csv")).unwrap();
+    let csv_target = std::fs::read(dir_target.join("run.csv")).unwrap();
+    assert!(csv_host == csv_target, "run.csv differs");
+
+    let (mean, max) = report.instructions_mean_max();
+    println!(
+        "coordinated paper run on the target: {} steps, {mean:.1} mean / {max} max instructions \
+         per step, stack peak {} B; {}",
+        report.instructions.len(),
+        report.firmware.stack_peak_bytes,
+        host_run.one_line()
+    );
+    assert!(max < 20_000, "{max}");
+}
