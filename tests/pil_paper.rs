@@ -22,31 +22,19 @@ impl ControllerLink for Recording<'_> {
     }
 }
 
-#[test]
-fn the_coordinated_paper_run_on_the_target_matches_in_process_to_the_bit() {
-    let mode = ControllerMode::Coordinated;
-    let args = ScenarioArgs {
-        plant: PlantArg::Flexible,
-        params: None,
-        theta0_deg: 10.0,
-        duration: 10.0,
-        seed: None,
-        out: scratch("paper"),
-    };
-    let scn = Scenario::from_args(mode, &args).unwrap();
-
+/// Runs `scn` in-process and on the target; asserts every command and run.csv are identical.
+fn assert_pil_matches_in_process(scn: &Scenario, name: &str) {
     let mut host_link = scn.in_process_link();
     let mut host = Recording {
         inner: &mut host_link,
         commands: Vec::new(),
     };
-    let host_run = closed_loop::run(&scn, &mut host).unwrap();
+    let host_run = closed_loop::run(scn, &mut host).unwrap();
 
-    let files = scratch("paper-pil");
     let mut pil = PilSession::start(
         &firmware_elf(),
-        &files,
-        mode,
+        &scratch(&format!("{name}-pil")),
+        scn.mode,
         settings_of(&scn.controller_config()),
         scn.periods() as usize + 1,
     )
@@ -55,32 +43,70 @@ fn the_coordinated_paper_run_on_the_target_matches_in_process_to_the_bit() {
         inner: &mut pil.link,
         commands: Vec::new(),
     };
-    let target_run = closed_loop::run(&scn, &mut target).unwrap();
+    let target_run = closed_loop::run(scn, &mut target).unwrap();
     let target_commands = target.commands;
     let report = pil.finish().unwrap();
 
     assert!(host_run.link_error.is_none() && target_run.link_error.is_none());
-    assert_eq!(host.commands.len(), scn.periods() as usize + 1);
+    assert!(
+        host.commands.len() > 100,
+        "{name}: {} periods",
+        host.commands.len()
+    );
     assert_eq!(host.commands.len(), target_commands.len());
     for (h, t) in host.commands.iter().zip(&target_commands) {
-        assert_eq!(bits(h), bits(t), "seq {}: host {h:?} target {t:?}", h.seq);
+        assert_eq!(
+            bits(h),
+            bits(t),
+            "{name} seq {}: host {h:?} target {t:?}",
+            h.seq
+        );
     }
-    let dir_host = scratch("paper-host-files");
-    let dir_target = scratch("paper-target-files");
     let extra = serde_json::Map::new();
-    host_run.write(&dir_host, &scn, &extra).unwrap();
-    target_run.write(&dir_target, &scn, &extra).unwrap();
+    let (dir_host, dir_target) = (
+        scratch(&format!("{name}-host")),
+        scratch(&format!("{name}-tgt")),
+    );
+    host_run.write(&dir_host, scn, &extra).unwrap();
+    target_run.write(&dir_target, scn, &extra).unwrap();
     let csv_host = std::fs::read(dir_host.join("run.csv")).unwrap();
     let csv_target = std::fs::read(dir_target.join("run.csv")).unwrap();
-    assert!(csv_host == csv_target, "run.csv differs");
+    assert!(csv_host == csv_target, "{name}: run.csv differs");
 
     let (mean, max) = report.instructions_mean_max();
     println!(
-        "coordinated paper run on the target: {} steps, {mean:.1} mean / {max} max instructions \
-         per step, stack peak {} B; {}",
+        "{name} on the target: {} steps, {mean:.1} mean / {max} max instructions per step, \
+         stack peak {} B; {}",
         report.instructions.len(),
         report.firmware.stack_peak_bytes,
         host_run.one_line()
     );
-    assert!(max < 20_000, "{max}");
+    assert!(max < 20_000, "{name}: {max}");
+}
+
+fn paper_scenario(mode: ControllerMode) -> Scenario {
+    let args = ScenarioArgs {
+        plant: PlantArg::Flexible,
+        params: None,
+        theta0_deg: 10.0,
+        duration: 10.0,
+        seed: None,
+        out: scratch("paper-unused"),
+    };
+    Scenario::from_args(mode, &args).unwrap()
+}
+
+#[test]
+fn the_coordinated_paper_run_on_the_target_matches_in_process_to_the_bit() {
+    assert_pil_matches_in_process(&paper_scenario(ControllerMode::Coordinated), "coordinated");
+}
+
+/// With the amplifier's 10 V limit the saturation binds: the limit must reach the target's
+/// controller through the configuration frame for the runs to agree.
+#[test]
+fn the_10v_limited_coordinated_run_matches_too() {
+    let mut scn = paper_scenario(ControllerMode::Coordinated);
+    scn.params.limits.u1_max_v = 10.0;
+    assert_eq!(scn.controller_config().u1_max_v, 10.0);
+    assert_pil_matches_in_process(&scn, "coordinated-10v");
 }

@@ -36,6 +36,16 @@ pub struct ControllerSettings {
     pub time_tolerance_us: u64,
     /// Input guard: refused samples during which the last good command is held.
     pub hold_limit: u32,
+    /// Bits from [`settings_flags`].
+    pub flags: u32,
+}
+
+/// Bits of [`ControllerSettings::flags`].
+pub mod settings_flags {
+    /// Anti-windup: freeze the adaptation in a period whose command saturates.
+    pub const FREEZE_ADAPTATION_ON_SATURATION: u32 = 1 << 0;
+    /// The LQG's Kalman filter is propagated with the u1 really applied.
+    pub const LQG_SEES_APPLIED_U1: u32 = 1 << 1;
 }
 
 /// Per-step figures measured on the target, sent with each command.
@@ -302,7 +312,7 @@ impl Reader<'_> {
 }
 
 const SAMPLE_LEN: usize = 32;
-const CONFIG_LEN: usize = 8 + 9 * 4;
+const CONFIG_LEN: usize = 8 + 10 * 4;
 const COMMAND_LEN: usize = 72 + 8;
 const STATS_LEN: usize = 7 * 4;
 
@@ -337,6 +347,7 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
             w.f32(c.y3_max_m_s2);
             w.u64(c.time_tolerance_us);
             w.u32(c.hold_limit);
+            w.u32(c.flags);
         }
         Message::ConfigAck {
             mode,
@@ -420,6 +431,7 @@ fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
                 y3_max_m_s2: r.f32(),
                 time_tolerance_us: r.u64(),
                 hold_limit: r.u32(),
+                flags: r.u32(),
             },
         },
         kind::CONFIG_ACK => Message::ConfigAck {
@@ -628,6 +640,7 @@ mod tests {
                     y3_max_m_s2: 5000.0,
                     time_tolerance_us: 500,
                     hold_limit: 3,
+                    flags: 0b10,
                 },
             },
             Message::ConfigAck {

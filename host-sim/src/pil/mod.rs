@@ -8,7 +8,8 @@ pub mod link;
 pub mod qemu;
 
 use anyhow::{bail, Context};
-use fip_shared::frame::{ControllerSettings, FirmwareStats};
+use fip_firmware::controller::AntiWindup;
+use fip_shared::frame::{settings_flags, ControllerSettings, FirmwareStats};
 use fip_shared::ControllerMode;
 use link::{LinkCounters, PilLink};
 use qemu::Qemu;
@@ -38,6 +39,14 @@ pub fn settings_of(c: &fip_firmware::Config) -> ControllerSettings {
         y3_max_m_s2: c.guard.y3_max_m_s2,
         time_tolerance_us: c.guard.time_tolerance_us,
         hold_limit: c.guard.hold_limit,
+        flags: match c.anti_windup {
+            AntiWindup::Off => 0,
+            AntiWindup::Freeze => settings_flags::FREEZE_ADAPTATION_ON_SATURATION,
+        } | if c.lqg_sees_applied_u1 {
+            settings_flags::LQG_SEES_APPLIED_U1
+        } else {
+            0
+        },
     }
 }
 

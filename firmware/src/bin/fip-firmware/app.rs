@@ -10,11 +10,13 @@ use super::meter::Meter;
 use super::stack;
 use super::uart::Uart;
 use cortex_m_semihosting::{debug, hprintln};
+use fip_firmware::controller::AntiWindup;
 use fip_firmware::{
     ActuatorCommand, Config, Controller, ControllerMode, GuardConfig, ObserverVariant,
 };
 use fip_shared::frame::{
-    self, ControllerSettings, Deframer, FirmwareStats, Message, StepStats, MAX_FRAME,
+    self, settings_flags, ControllerSettings, Deframer, FirmwareStats, Message, StepStats,
+    MAX_FRAME,
 };
 
 /// Clock the budget is stated at (Hz): an STM32F4-class Cortex-M4F.
@@ -46,6 +48,12 @@ fn make_controller(mode: ControllerMode, s: &ControllerSettings) -> Controller {
             time_tolerance_us: s.time_tolerance_us,
             hold_limit: s.hold_limit,
         },
+        anti_windup: if s.flags & settings_flags::FREEZE_ADAPTATION_ON_SATURATION != 0 {
+            AntiWindup::Freeze
+        } else {
+            AntiWindup::Off
+        },
+        lqg_sees_applied_u1: s.flags & settings_flags::LQG_SEES_APPLIED_U1 != 0,
     };
     Controller::with_config(mode, config)
 }
