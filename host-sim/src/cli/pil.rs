@@ -27,6 +27,19 @@ pub struct Args {
     /// `cargo build` of fip-firmware for thumbv7em-none-eabihf).
     #[arg(long)]
     pub firmware: Option<PathBuf>,
+    /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
+    /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
+    #[arg(long)]
+    pub bridge: bool,
+    /// Bridge mode: rig name (the services are NAME/sample, NAME/command, ...).
+    #[arg(long, default_value = crate::hil::DEFAULT_SERVICE)]
+    pub service: String,
+    /// Bridge mode: iceoryx2 file prefix (must match the plant's).
+    #[arg(long, default_value = crate::hil::DEFAULT_IOX_PREFIX)]
+    pub iox_prefix: String,
+    /// Bridge mode: give up when no sample arrives for this long (s).
+    #[arg(long = "idle-exit-s", default_value_t = 60.0)]
+    pub idle_exit_s: f64,
 }
 
 /// Runs a scenario behind a link and writes its files, merging the keys that the closure
@@ -40,7 +53,49 @@ pub type Runner = fn(
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.bridge {
+        return run_bridge(args);
+    }
     run_with(args, crate::sim::closed_loop::run_with_link)
+}
+
+/// `--bridge`: the firmware behind the HIL services for one plant session.
+fn run_bridge(args: Args) -> anyhow::Result<ExitCode> {
+    args.scenario.validate()?;
+    if !(args.idle_exit_s.is_finite() && args.idle_exit_s > 0.0) {
+        anyhow::bail!("--idle-exit-s {} must be positive", args.idle_exit_s);
+    }
+    let mode = ControllerMode::from(args.controller);
+    let elf = firmware_image::locate(args.firmware.as_deref())?;
+    println!("firmware {}: {}", elf.display(), Sizes::of(&elf)?);
+    let config = Scenario::from_args(mode, &args.scenario)?.controller_config();
+    let opts = crate::pil::bridge::BridgeOptions {
+        service: args.service.clone(),
+        iox_prefix: args.iox_prefix.clone(),
+        mode,
+        settings: crate::pil::settings_of(&config),
+        idle_exit: std::time::Duration::from_secs_f64(args.idle_exit_s),
+    };
+    let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
+    let files = args.scenario.out.join("pil-bridge");
+    let mut pil = PilSession::start(&elf, &files, mode, opts.settings, steps)?;
+    println!(
+        "PIL bridge: serving {:?} with the firmware ({})",
+        opts.service,
+        mode.name()
+    );
+    let stats = crate::pil::bridge::serve(&opts, &mut pil.link)?;
+    let report = pil.finish()?;
+    for line in &report.log {
+        println!("firmware: {line}");
+    }
+    let (mean, max) = report.instructions_mean_max();
+    println!(
+        "PIL bridge: {} samples forwarded, {} refused, {} session(s); {mean:.1} mean, {max} max \
+         instructions per step",
+        stats.forwarded, stats.refused, stats.sessions
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The session's link, shared with the closure that ends the session after the last period.

@@ -3,6 +3,7 @@
 //! [`qemu`] starts the emulator, [`link`] speaks the frame protocol as a `ControllerLink`,
 //! [`defmt_log`] decodes the firmware's log; [`PilSession`] ties them together for one run.
 
+pub mod bridge;
 pub mod defmt_log;
 pub mod link;
 pub mod qemu;
