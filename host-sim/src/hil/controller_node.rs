@@ -144,9 +144,12 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
                 }
             }
             Stop::PlantLeft => {
-                eprintln!("controller: the plant left without ending the session");
+                // The plant's node deregistered cleanly (a crash leaves it dead, not absent), so it
+                // ended the session; its end frame can go with its memory before this node, woken
+                // late (stopped, descheduled), reads it.
+                eprintln!("controller: the plant left; session over");
                 if opts.once {
-                    return Ok(ExitCode::FAILURE);
+                    return Ok(ExitCode::SUCCESS);
                 }
             }
             Stop::Terminated => return Ok(ExitCode::SUCCESS),
