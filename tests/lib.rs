@@ -107,7 +107,7 @@ pub mod pil {
     //! Helpers of the QEMU and PIL tests: the image (built once per test binary), a generated
     //! sample sequence, and bitwise comparison of commands.
 
-    use fip_shared::{ActuatorCommand, SensorSample, SAMPLE_PERIOD_US};
+    use fip_shared::{SensorSample, SAMPLE_PERIOD_US};
     use std::path::PathBuf;
     use std::sync::OnceLock;
 
@@ -162,26 +162,5 @@ pub mod pil {
     }
 
     /// Every field of a command as raw bits (so NaN equals NaN and -0 differs from +0).
-    pub fn bits(c: &ActuatorCommand) -> Vec<u64> {
-        let t = &c.telemetry;
-        let f = &t.faults;
-        let mut v = vec![c.seq as u64, c.status as u64, c.t_us];
-        v.extend(
-            [
-                c.u1_v,
-                c.u2_n,
-                t.x_ref_m,
-                t.theta_ref_rad,
-                t.y3_ref_m_s2,
-                t.u_ad1,
-                t.u_ad2,
-                t.norm_m,
-                t.norm_n,
-                t.reserved,
-            ]
-            .map(|x| x.to_bits() as u64),
-        );
-        v.extend([f.non_finite, f.out_of_range, f.time_jump, f.time_repeat].map(u64::from));
-        v
-    }
+    pub use super::command_bits as bits;
 }
