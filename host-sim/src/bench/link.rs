@@ -114,6 +114,51 @@ pub fn lockstep_realtime_factor(duration_s: f64, runs: u32) -> anyhow::Result<(f
     Ok((p.p50, factors[0], p.max))
 }
 
+/// CPU cost (ns) of one send + receive + verify of a sample frame within one thread: what
+/// iceoryx2 itself costs, without the core-to-core transfer a round trip adds.
+pub fn send_receive_same_thread(warmup: usize, n: usize) -> anyhow::Result<Percentiles> {
+    use crate::hil::frame::{Frame, SampleFrame};
+    use crate::hil::services::{create_node, iox_config, DomainGuard, Services};
+    let config = iox_config(&bench_prefix())?;
+    let _domain = DomainGuard::new(&config);
+    let node = create_node(&config, "cost")?;
+    let svc = Services::open(&node, &format!("fip/bench/{}/cost", std::process::id()))?;
+    let err = |e: &dyn std::fmt::Debug| anyhow::anyhow!("iceoryx2: {e:?}");
+    let publisher = svc
+        .sample
+        .publisher_builder()
+        .create()
+        .map_err(|e| err(&e))?;
+    let subscriber = svc
+        .sample
+        .subscriber_builder()
+        .create()
+        .map_err(|e| err(&e))?;
+    let mut frame = SampleFrame::default();
+    frame.seal();
+    let mut failed = None;
+    let mut v = super::time_batches(warmup, n / 64, 64, || {
+        let sent = publisher
+            .loan_uninit()
+            .map(|s| s.write_payload(frame))
+            .map_err(|e| format!("{e:?}"))
+            .and_then(|s| s.send().map_err(|e| format!("{e:?}")));
+        match (sent, subscriber.receive()) {
+            (Ok(_), Ok(Some(s))) if s.payload().verify() => {}
+            (sent, got) => {
+                failed = Some(format!(
+                    "send {sent:?}, receive {:?}",
+                    got.map(|g| g.is_some())
+                ))
+            }
+        }
+    });
+    if let Some(f) = failed {
+        anyhow::bail!("send/receive benchmark failed: {f}");
+    }
+    Ok(Percentiles::of(&mut v))
+}
+
 fn ns(p: &Percentiles) -> Value {
     json!({ "p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max })
 }
@@ -152,6 +197,11 @@ pub fn collect(quick: bool, out: &mut Map<String, Value>) -> anyhow::Result<()> 
         json!({ "p50": udp.p50 / ice.p50, "p999": udp.p999 / ice.p999 }),
     );
     out.insert("round_trip_ns_by_wake".into(), Value::Object(by_wake));
+    let cost = send_receive_same_thread(warmup as usize, n as usize)?;
+    out.insert(
+        "iceoryx2_send_receive_same_thread_ns".into(),
+        json!({ "p50": cost.p50, "p99": cost.p99 }),
+    );
     let (duration_s, runs) = if quick { (2.0, 3) } else { (10.0, 5) };
     let (median, min, max) = lockstep_realtime_factor(duration_s, runs)?;
     out.insert("lockstep_realtime_factor".into(), json!(median));

@@ -315,39 +315,3 @@ where
 
 /// Upper bound of one blocking slice while waiting, so liveness is checked this often.
 pub const LIVENESS_SLICE: Duration = Duration::from_millis(2);
-
-#[cfg(test)]
-mod cost {
-    use super::*;
-
-    /// CPU cost of one send + receive of a sample frame in one thread (no core-to-core
-    /// transfer): `cargo test -p fip-host-sim --release -- --ignored --nocapture send_receive_cost`
-    #[test]
-    #[ignore = "timing, run by hand"]
-    fn send_receive_cost() {
-        let config = iox_config(&format!("fipcost{}_", std::process::id())).unwrap();
-        let _domain = DomainGuard::new(&config);
-        let node = create_node(&config, "cost").unwrap();
-        let svc = Services::open(&node, "fip/cost").unwrap();
-        let publisher = svc.sample.publisher_builder().create().unwrap();
-        let subscriber = svc.sample.subscriber_builder().create().unwrap();
-        let mut frame = SampleFrame::default();
-        frame.seal();
-        let n = 200_000;
-        let mut v: Vec<f64> = crate::bench::time_each(1_000, n, || {
-            publisher
-                .loan_uninit()
-                .unwrap()
-                .write_payload(frame)
-                .send()
-                .unwrap();
-            let s = subscriber.receive().unwrap().unwrap();
-            assert!(s.payload().verify());
-        });
-        let p = crate::bench::Percentiles::of(&mut v);
-        eprintln!(
-            "send+receive+verify in one thread: p50 {} ns, p99 {} ns",
-            p.p50, p.p99
-        );
-    }
-}
