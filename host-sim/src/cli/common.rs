@@ -55,7 +55,7 @@ pub struct ScenarioArgs {
     )]
     pub theta0_deg: f64,
     /// Length of the run (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_hyphen_values = true)]
     pub duration: f64,
     /// Seed of the sensor noise generator (overrides sensors.seed).
     #[arg(long)]
