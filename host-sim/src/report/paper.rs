@@ -378,10 +378,32 @@ fn draw_figures(dir: &Path, results: &[(Case, RunResult)]) -> anyhow::Result<()>
             ("with NN (coordinated)", plots::SECOND, coord),
         ];
         let y3 = y3_panel(&runs);
+        let theta_err = Panel {
+            y_label: "theta - theta_ref (deg)".into(),
+            series: runs
+                .iter()
+                .map(|&(label, color, r)| {
+                    let err = |row: &Row| {
+                        row.ctrl
+                            .map_or(f64::NAN, |c| (row.theta_rad - c.theta_ref_rad).to_degrees())
+                    };
+                    Series {
+                        label: label.into(),
+                        color,
+                        points: column(r, err),
+                    }
+                })
+                .collect(),
+        };
         if let Some(int) = find(results, "integral") {
-            runs.push(("integral baseline", plots::THIRD, int));
+            // Drawn before the network's line, which it follows so closely that it hides it.
+            runs.insert(
+                1,
+                ("integral baseline (under the NN line)", plots::THIRD, int),
+            );
         }
         let mut panels = rigid_body_panels(coord, &runs);
+        panels.push(theta_err);
         panels.push(y3);
         let t = t_max(dec).max(t_max(coord));
         plots::time_panels(
