@@ -54,6 +54,51 @@ pub struct NodeOptions {
     pub fault: NodeFault,
 }
 
+/// What answers the samples of a plant session: the firmware controller (the node) or the
+/// firmware on the emulated target behind the PIL link (the PIL bridge).
+pub(crate) trait Answer {
+    /// Prepares a fresh controller for a new plant session.
+    fn reset(&mut self) -> anyhow::Result<()>;
+    /// The command for `sample`, which came in the frame numbered `seq`.
+    fn answer(&mut self, seq: u32, sample: &SensorSample) -> anyhow::Result<ActuatorCommand>;
+    /// Seals the command frame `out` before it is sent; `last` is the previous command of the
+    /// session served before, if any (fault injection hooks in here).
+    fn seal(&mut self, out: &mut CommandFrame, _last: Option<ActuatorCommand>) {
+        out.seal();
+    }
+}
+
+/// How [`serve`] runs: the differences between the node and the PIL bridge, as data.
+pub(crate) struct ServePolicy {
+    /// Name in messages ("controller", "PIL bridge").
+    pub who: &'static str,
+    /// Longest wait for a sample while no session runs.
+    pub idle_slice: Duration,
+    /// Longest wait for a sample while a session runs.
+    pub busy_slice: Duration,
+    /// Stop if no sample arrives for this long.
+    pub idle_exit: Option<Duration>,
+    /// Print each refusal on stderr.
+    pub log_refusals: bool,
+    /// A command that cannot be sent is an error (else it is reported and serving goes on).
+    pub send_errors_fatal: bool,
+    /// Stop when a termination request (SIGINT/SIGTERM) arrived.
+    pub watch_termination: bool,
+}
+
+/// What [`serve`] did.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ServeStats {
+    /// Samples answered and sent.
+    pub forwarded: u64,
+    /// Samples refused (corrupt, out of order, duplicate).
+    pub refused: u64,
+    /// Plant sessions started.
+    pub sessions: u32,
+    /// Realtime samples overwritten in the queue before they were taken.
+    pub lost: u64,
+}
+
 /// What the node knows about the plant session it serves.
 struct Session {
     id: u32,
@@ -64,12 +109,17 @@ struct Session {
 /// Longest wait for the first sample of a session before polling again.
 const IDLE_SLICE: Duration = Duration::from_millis(1);
 
-/// Why the node stopped serving.
-enum Stop {
+/// Why [`serve`] stopped.
+pub(crate) enum Stop {
+    /// The plant ended its session.
     SessionEnded,
+    /// The plant's process died during the session (its pid).
     PlantDied(i32),
+    /// The plant's node deregistered during the session.
     PlantLeft,
+    /// A termination request arrived.
     Terminated,
+    /// No sample for the policy's `idle_exit`.
     Idle,
 }
 
@@ -79,6 +129,46 @@ fn taken(service: &str) -> anyhow::Error {
          plant (stop the other node, or use another --service)",
         services::ROLE_TAKEN
     )
+}
+
+/// The node's [`Answer`]: the firmware controller in the node's mode (or the echo), with the
+/// test faults.
+struct Firmware<'a> {
+    opts: &'a NodeOptions,
+    controller: Controller,
+}
+
+impl Answer for Firmware<'_> {
+    fn reset(&mut self) -> anyhow::Result<()> {
+        self.controller = new_controller(self.opts);
+        Ok(())
+    }
+
+    fn answer(&mut self, seq: u32, sample: &SensorSample) -> anyhow::Result<ActuatorCommand> {
+        if self.opts.fault == NodeFault::StallAt(seq) {
+            eprintln!("controller: stalling at sample {seq} (test fault)");
+            loop {
+                std::thread::sleep(Duration::from_secs(1));
+            }
+        }
+        Ok(step(self.opts, &mut self.controller, sample))
+    }
+
+    fn seal(&mut self, out: &mut CommandFrame, last: Option<ActuatorCommand>) {
+        let seq = out.header.seq;
+        match (self.opts.fault, last) {
+            (NodeFault::ReplayCommandAt(k), Some(last)) if k == seq => {
+                out.header.seq = last.seq;
+                out.command = last;
+                out.seal();
+            }
+            (NodeFault::CorruptCommandAt(k), _) if k == seq => {
+                out.seal();
+                out.command.u1_v = f32::from_bits(out.command.u1_v.to_bits() ^ 1);
+            }
+            _ => out.seal(),
+        }
+    }
 }
 
 /// Runs the node until its session ends (with `once`), it is terminated or left idle.
@@ -131,11 +221,34 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
         opts.mode.name(),
         if opts.echo { ", echo" } else { "" }
     );
+    let policy = ServePolicy {
+        who: "controller",
+        idle_slice: IDLE_SLICE,
+        busy_slice: Duration::from_millis(10),
+        idle_exit: opts.idle_exit,
+        log_refusals: true,
+        send_errors_fatal: false,
+        watch_termination: true,
+    };
+    let mut firmware = Firmware {
+        opts,
+        controller: new_controller(opts),
+    };
     loop {
-        let stop = serve(opts, &node, &svc, &mut ep)?;
+        let (stop, stats) = serve(&policy, &node, &svc, &mut ep, &mut firmware)?;
         match stop {
-            Stop::SessionEnded if opts.once => return Ok(ExitCode::SUCCESS),
-            Stop::SessionEnded => eprintln!("controller: session ended; waiting for a plant"),
+            Stop::SessionEnded => {
+                if stats.lost > 0 {
+                    eprintln!(
+                        "controller: {} realtime sample(s) lost in the queue",
+                        stats.lost
+                    );
+                }
+                if opts.once {
+                    return Ok(ExitCode::SUCCESS);
+                }
+                eprintln!("controller: session ended; waiting for a plant");
+            }
             Stop::PlantDied(pid) => {
                 let n = svc.cleanup_dead(&node);
                 eprintln!("controller: the plant (pid {pid}) died; {n} dead node(s) cleaned up");
@@ -161,61 +274,64 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// Serves one plant session.
-fn serve(
-    opts: &NodeOptions,
+/// Serves one plant session with `answer` behind the controller's seat `ep`: checks each
+/// sample frame (checksum, session, sequence number: the next one, or any one when the plant
+/// flags a resync or a realtime gap), answers it and publishes the command with the same
+/// number; a refused frame is answered by [`reject`]. A new plant session resets `answer`.
+pub(crate) fn serve<A: Answer>(
+    policy: &ServePolicy,
     node: &Node<Ipc>,
     svc: &Services,
     ep: &mut Endpoint<CommandFrame, SampleFrame>,
-) -> anyhow::Result<Stop> {
-    let mut controller = new_controller(opts);
+    answer: &mut A,
+) -> anyhow::Result<(Stop, ServeStats)> {
+    let mut stats = ServeStats::default();
     let mut session: Option<Session> = None;
     let mut last_sample = Instant::now();
-    // Realtime samples overwritten in the queue before this node took them.
-    let mut lost: u64 = 0;
+    let refusal_log = policy.log_refusals.then_some(policy.who);
     loop {
         // No session: wait on the event in short slices, polling too, so that the first
-        // sample of a busy-polling plant is seen within IDLE_SLICE.
+        // sample of a busy-polling plant is seen within the idle slice.
         if session.is_none() {
             ep.wake = Wake::Event;
         }
         let slice = if session.is_none() {
-            IDLE_SLICE
+            policy.idle_slice
         } else {
-            Duration::from_millis(10)
+            policy.busy_slice
         };
         let frame = ep
             .receive_until(Instant::now() + slice)
             .map_err(|e| anyhow::anyhow!(e))?;
         let Some(frame) = frame else {
-            if node.wait(Duration::ZERO).is_err() {
-                return Ok(Stop::Terminated);
+            if policy.watch_termination && node.wait(Duration::ZERO).is_err() {
+                return Ok((Stop::Terminated, stats));
             }
             match svc.peer(node) {
-                Peer::Dead { pid } if session.is_some() => return Ok(Stop::PlantDied(pid)),
+                Peer::Dead { pid } if session.is_some() => {
+                    return Ok((Stop::PlantDied(pid), stats))
+                }
                 Peer::Dead { .. } => {
                     svc.cleanup_dead(node);
                 }
-                Peer::Absent if session.is_some() => return Ok(Stop::PlantLeft),
+                Peer::Absent if session.is_some() => return Ok((Stop::PlantLeft, stats)),
                 _ => {}
             }
-            if opts.idle_exit.is_some_and(|t| last_sample.elapsed() > t) {
-                return Ok(Stop::Idle);
+            if policy.idle_exit.is_some_and(|t| last_sample.elapsed() > t) {
+                return Ok((Stop::Idle, stats));
             }
             continue;
         };
         last_sample = Instant::now();
         let h = frame.header;
         if !frame.verify() {
-            reject(ep, h.session, h.seq, reason::CORRUPT);
+            stats.refused += 1;
+            reject(ep, refusal_log, h.session, h.seq, reason::CORRUPT);
             continue;
         }
         if h.flags & FLAG_END != 0 {
             if session.as_ref().is_none_or(|s| s.id == h.session) {
-                if lost > 0 {
-                    eprintln!("controller: {lost} realtime sample(s) lost in the queue");
-                }
-                return Ok(Stop::SessionEnded);
+                return Ok((Stop::SessionEnded, stats));
             }
             continue;
         }
@@ -230,31 +346,26 @@ fn serve(
                 let ahead = h.seq.wrapping_sub(s.next_seq) as i32;
                 let realtime_gap = ahead > 0 && h.flags & FLAG_REALTIME != 0;
                 if realtime_gap {
-                    lost += ahead as u64;
+                    stats.lost += ahead as u64;
                 } else if ahead != 0 || frame.sample.seq != h.seq {
                     let why = if ahead > 0 {
                         reason::OUT_OF_ORDER
                     } else {
                         reason::DUPLICATE
                     };
-                    reject(ep, h.session, h.seq, why);
+                    stats.refused += 1;
+                    reject(ep, refusal_log, h.session, h.seq, why);
                     continue;
                 }
             }
             Some(s) if s.id == h.session => {} // same plant, new controller state is kept
             _ => {
                 // A new plant session: a fresh controller.
-                controller = new_controller(opts);
+                answer.reset()?;
+                stats.sessions += 1;
             }
         }
-        if opts.fault == NodeFault::StallAt(h.seq) {
-            eprintln!("controller: stalling at sample {} (test fault)", h.seq);
-            loop {
-                std::thread::sleep(Duration::from_secs(1));
-            }
-        }
-        let cmd = step(opts, &mut controller, &frame.sample);
-        let last = session.as_ref().map(|s| s.last).unwrap_or_default();
+        let cmd = answer.answer(h.seq, &frame.sample)?;
         let mut out = CommandFrame {
             header: FrameHeader {
                 session: h.session,
@@ -264,20 +375,13 @@ fn serve(
             },
             command: cmd,
         };
-        match opts.fault {
-            NodeFault::ReplayCommandAt(k) if k == h.seq && session.is_some() => {
-                out.header.seq = last.seq;
-                out.command = last;
-                out.seal();
+        answer.seal(&mut out, session.as_ref().map(|s| s.last));
+        match ep.send(out) {
+            Ok(()) => stats.forwarded += 1,
+            Err(e) if policy.send_errors_fatal => {
+                anyhow::bail!("{}: cannot send command {}: {e:?}", policy.who, h.seq)
             }
-            NodeFault::CorruptCommandAt(k) if k == h.seq => {
-                out.seal();
-                out.command.u1_v = f32::from_bits(out.command.u1_v.to_bits() ^ 1);
-            }
-            _ => out.seal(),
-        }
-        if let Err(e) = ep.send(out) {
-            eprintln!("controller: cannot send command {}: {e:?}", h.seq);
+            Err(e) => eprintln!("{}: cannot send command {}: {e:?}", policy.who, h.seq),
         }
         session = Some(Session {
             id: h.session,
@@ -310,12 +414,18 @@ fn new_controller(opts: &NodeOptions) -> Controller {
     Controller::with_config(opts.mode, config)
 }
 
-/// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`).
-fn reject(ep: &Endpoint<CommandFrame, SampleFrame>, session: u32, seq: u32, why: u32) {
-    eprintln!(
-        "controller: refused sample {seq}: {}",
-        reason::describe(why)
-    );
+/// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`), printed
+/// on stderr under the name `log` if given.
+fn reject(
+    ep: &Endpoint<CommandFrame, SampleFrame>,
+    log: Option<&str>,
+    session: u32,
+    seq: u32,
+    why: u32,
+) {
+    if let Some(who) = log {
+        eprintln!("{who}: refused sample {seq}: {}", reason::describe(why));
+    }
     let mut out = CommandFrame {
         header: FrameHeader {
             session,

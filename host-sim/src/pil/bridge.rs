@@ -2,22 +2,20 @@
 //! of the host controller node, so the HIL plant side (`HilLink`, `host-sim hil --attach`)
 //! drives the emulated board unchanged.
 //!
-//! Per sample frame: check it (checksum, session, sequence number as the node does), forward
-//! the sample over the UART link ([`PilLink`]), publish the target's command with the same
-//! number. A new plant session configures a fresh controller on the target. A refused sample
-//! is answered with `FLAG_REJECT` and a reason, like the node does.
+//! The serve loop is the node's own ([`controller_node::serve`]: frame checks, refusals,
+//! session end, the plant's death); what answers a sample here is the target: the sample goes
+//! over the UART link ([`PilLink`]) and the target's command is published with the same
+//! number. A new plant session configures a fresh controller on the target.
 
 use super::link::PilLink;
-use crate::hil::services::{
-    self, reason, CommandFrame, Endpoint, Frame, FrameHeader, Peer, SampleFrame, Services, Wake,
-    FLAG_END, FLAG_REALTIME, FLAG_REJECT, FLAG_RESYNC, FLAG_WAKE_EVENT,
-};
+use crate::hil::controller_node::{self, Answer, ServePolicy, Stop};
+use crate::hil::services::{self, CommandFrame, Endpoint, SampleFrame, Services, Wake};
 use crate::sim::link::ControllerLink;
 use anyhow::Context;
 use fip_shared::frame::ControllerSettings;
-use fip_shared::{status, ActuatorCommand, ControllerMode};
+use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use std::io::{Read, Write};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// How the bridge runs.
 #[derive(Clone, Debug)]
@@ -87,100 +85,48 @@ pub fn serve<S: Read + Write>(
         wake: Wake::Event,
     };
 
-    let mut stats = BridgeStats::default();
-    // (session id, next expected seq)
-    let mut session: Option<(u32, u32)> = None;
-    let mut last_sample = Instant::now();
-    loop {
-        let frame = ep
-            .receive_until(Instant::now() + Duration::from_millis(2))
-            .map_err(|e| anyhow::anyhow!(e))?;
-        let Some(frame) = frame else {
-            if session.is_some() && svc.peer(&node) != Peer::Alive {
-                anyhow::bail!("PIL bridge: the plant left without ending its session");
-            }
-            if last_sample.elapsed() > opts.idle_exit {
-                anyhow::bail!("PIL bridge: no sample for {:?}", opts.idle_exit);
-            }
-            continue;
-        };
-        last_sample = Instant::now();
-        let h = frame.header;
-        if !frame.verify() {
-            stats.refused += 1;
-            reject(&ep, h.session, h.seq, reason::CORRUPT);
-            continue;
+    let policy = ServePolicy {
+        who: "PIL bridge",
+        idle_slice: Duration::from_millis(2),
+        busy_slice: Duration::from_millis(2),
+        idle_exit: Some(opts.idle_exit),
+        log_refusals: false,
+        send_errors_fatal: true,
+        watch_termination: false,
+    };
+    let mut target = Target { opts, link };
+    let (stop, stats) = controller_node::serve(&policy, &node, &svc, &mut ep, &mut target)?;
+    match stop {
+        Stop::SessionEnded => Ok(BridgeStats {
+            forwarded: stats.forwarded,
+            refused: stats.refused,
+            sessions: stats.sessions,
+        }),
+        Stop::PlantDied(_) | Stop::PlantLeft => {
+            anyhow::bail!("PIL bridge: the plant left without ending its session")
         }
-        if h.flags & FLAG_END != 0 {
-            if session.is_none_or(|(id, _)| id == h.session) {
-                return Ok(stats);
-            }
-            continue;
-        }
-        ep.wake = if h.flags & FLAG_WAKE_EVENT != 0 {
-            Wake::Event
-        } else {
-            Wake::BusyPoll
-        };
-        let resync = h.flags & FLAG_RESYNC != 0;
-        match session {
-            Some((id, next)) if id == h.session && !resync => {
-                let ahead = h.seq.wrapping_sub(next) as i32;
-                let realtime_gap = ahead > 0 && h.flags & FLAG_REALTIME != 0;
-                if !realtime_gap && (ahead != 0 || frame.sample.seq != h.seq) {
-                    stats.refused += 1;
-                    let why = if ahead > 0 {
-                        reason::OUT_OF_ORDER
-                    } else {
-                        reason::DUPLICATE
-                    };
-                    reject(&ep, h.session, h.seq, why);
-                    continue;
-                }
-            }
-            Some((id, _)) if id == h.session => {}
-            _ => {
-                link.configure(opts.mode, opts.settings, 0)
-                    .map_err(|e| anyhow::anyhow!("configuring the target: {e}"))?;
-                stats.sessions += 1;
-            }
-        }
-        let command = link
-            .exchange(&frame.sample)
-            .map_err(|e| anyhow::anyhow!("PIL link at sample {}: {e}", h.seq))?;
-        let mut out = CommandFrame {
-            header: FrameHeader {
-                session: h.session,
-                seq: h.seq,
-                flags: h.flags & FLAG_WAKE_EVENT,
-                ..FrameHeader::default()
-            },
-            command,
-        };
-        out.seal();
-        ep.send(out)
-            .map_err(|e| anyhow::anyhow!("PIL bridge: cannot send command {}: {e:?}", h.seq))?;
-        stats.forwarded += 1;
-        session = Some((h.session, h.seq.wrapping_add(1)));
+        Stop::Idle => anyhow::bail!("PIL bridge: no sample for {:?}", opts.idle_exit),
+        Stop::Terminated => anyhow::bail!("PIL bridge: terminated"),
     }
 }
 
-/// Answers sample `seq` with a refusal (zero outputs, `SAFE_HOLD`), as the node does.
-fn reject(ep: &Endpoint<CommandFrame, SampleFrame>, session: u32, seq: u32, why: u32) {
-    let mut out = CommandFrame {
-        header: FrameHeader {
-            session,
-            seq,
-            flags: FLAG_REJECT,
-            reason: why,
-            ..FrameHeader::default()
-        },
-        command: ActuatorCommand {
-            seq,
-            status: status::SAFE_HOLD,
-            ..ActuatorCommand::default()
-        },
-    };
-    out.seal();
-    let _ = ep.send(out);
+/// The bridge's [`Answer`]: the firmware on the target, over the UART link.
+struct Target<'a, S: Read + Write> {
+    opts: &'a BridgeOptions,
+    link: &'a mut PilLink<S>,
+}
+
+impl<S: Read + Write> Answer for Target<'_, S> {
+    fn reset(&mut self) -> anyhow::Result<()> {
+        self.link
+            .configure(self.opts.mode, self.opts.settings, 0)
+            .map_err(|e| anyhow::anyhow!("configuring the target: {e}"))?;
+        Ok(())
+    }
+
+    fn answer(&mut self, seq: u32, sample: &SensorSample) -> anyhow::Result<ActuatorCommand> {
+        self.link
+            .exchange(sample)
+            .map_err(|e| anyhow::anyhow!("PIL link at sample {seq}: {e}"))
+    }
 }
