@@ -5,7 +5,12 @@
 #![cfg_attr(target_os = "none", no_main)]
 
 #[cfg(target_os = "none")]
+#[path = "common/halt.rs"]
+mod halt;
+
+#[cfg(target_os = "none")]
 mod rt {
+    use super::halt::{exit, fail};
     use cortex_m_rt::{entry, exception, ExceptionFrame};
     use cortex_m_semihosting::{debug, hprintln};
 
@@ -15,28 +20,17 @@ mod rt {
         // SAFETY: deliberately undefined: the point of this image is the fault that follows.
         unsafe { core::arch::asm!("udf #0") };
         hprintln!("fip-fault: unreachable");
-        debug::exit(debug::EXIT_SUCCESS);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        exit(debug::EXIT_SUCCESS)
     }
 
     #[exception]
     unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
-        hprintln!("fip-fault: HardFault at pc={:#010x}", ef.pc());
-        debug::exit(debug::EXIT_FAILURE);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        fail(format_args!("fip-fault: HardFault at pc={:#010x}", ef.pc()))
     }
 
     #[panic_handler]
     fn panic(info: &core::panic::PanicInfo) -> ! {
-        hprintln!("fip-fault: panic: {}", info);
-        debug::exit(debug::EXIT_FAILURE);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        fail(format_args!("fip-fault: panic: {}", info))
     }
 }
 

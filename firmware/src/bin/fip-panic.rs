@@ -4,7 +4,12 @@
 #![cfg_attr(target_os = "none", no_main)]
 
 #[cfg(target_os = "none")]
+#[path = "common/halt.rs"]
+mod halt;
+
+#[cfg(target_os = "none")]
 mod rt {
+    use super::halt::{exit, fail};
     use cortex_m_rt::entry;
     use cortex_m_semihosting::{debug, hprintln};
 
@@ -17,19 +22,12 @@ mod rt {
             .checked_div(divisor)
             .expect("division by zero on the target");
         hprintln!("fip-panic: unreachable {}", q);
-        debug::exit(debug::EXIT_SUCCESS);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        exit(debug::EXIT_SUCCESS)
     }
 
     #[panic_handler]
     fn panic(info: &core::panic::PanicInfo) -> ! {
-        hprintln!("fip-panic: panic: {}", info);
-        debug::exit(debug::EXIT_FAILURE);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        fail(format_args!("fip-panic: panic: {}", info))
     }
 }
 

@@ -12,6 +12,9 @@
 #[cfg(target_os = "none")]
 mod app;
 #[cfg(target_os = "none")]
+#[path = "../common/halt.rs"]
+mod halt;
+#[cfg(target_os = "none")]
 mod log;
 #[cfg(target_os = "none")]
 mod meter;
@@ -22,8 +25,8 @@ mod uart;
 
 #[cfg(target_os = "none")]
 mod rt {
+    use super::halt::fail;
     use cortex_m_rt::{entry, exception, ExceptionFrame};
-    use cortex_m_semihosting::{debug, hprintln};
 
     #[entry]
     fn main() -> ! {
@@ -34,20 +37,15 @@ mod rt {
 
     #[exception]
     unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
-        hprintln!("fip-firmware: HardFault at pc={:#010x}", ef.pc());
-        debug::exit(debug::EXIT_FAILURE);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        fail(format_args!(
+            "fip-firmware: HardFault at pc={:#010x}",
+            ef.pc()
+        ))
     }
 
     #[panic_handler]
     fn panic(info: &core::panic::PanicInfo) -> ! {
-        hprintln!("fip-firmware: panic: {}", info);
-        debug::exit(debug::EXIT_FAILURE);
-        loop {
-            cortex_m::asm::wfi();
-        }
+        fail(format_args!("fip-firmware: panic: {}", info))
     }
 }
 
