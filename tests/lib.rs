@@ -107,7 +107,8 @@ pub mod pil {
     //! Helpers of the QEMU and PIL tests: the image (built once per test binary), a generated
     //! sample sequence, and bitwise comparison of commands.
 
-    use fip_shared::{SensorSample, SAMPLE_PERIOD_US};
+    use fip_host_sim::sim::link::{ControllerLink, LinkError};
+    use fip_shared::{ActuatorCommand, SensorSample, SAMPLE_PERIOD_US};
     use std::path::PathBuf;
     use std::sync::OnceLock;
 
@@ -163,4 +164,20 @@ pub mod pil {
 
     /// Every field of a command as raw bits (so NaN equals NaN and -0 differs from +0).
     pub use super::command_bits as bits;
+
+    /// A link that keeps every command passing through it.
+    pub struct Recording<'a> {
+        /// The link recorded.
+        pub inner: &'a mut dyn ControllerLink,
+        /// The commands, in order.
+        pub commands: Vec<ActuatorCommand>,
+    }
+
+    impl ControllerLink for Recording<'_> {
+        fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+            let c = self.inner.exchange(sample)?;
+            self.commands.push(c);
+            Ok(c)
+        }
+    }
 }

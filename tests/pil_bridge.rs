@@ -7,23 +7,9 @@ use fip_host_sim::hil::{HilLink, LinkOptions, Wake};
 use fip_host_sim::pil::bridge::{self, BridgeOptions};
 use fip_host_sim::pil::{settings_of, PilSession};
 use fip_host_sim::sim::closed_loop::{self, Scenario};
-use fip_host_sim::sim::link::{ControllerLink, LinkError};
-use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
-use fip_tests::pil::{bits, firmware_elf, scratch};
+use fip_shared::ControllerMode;
+use fip_tests::pil::{bits, firmware_elf, scratch, Recording};
 use std::time::Duration;
-
-struct Recording<'a> {
-    inner: &'a mut dyn ControllerLink,
-    commands: Vec<ActuatorCommand>,
-}
-
-impl ControllerLink for Recording<'_> {
-    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
-        let c = self.inner.exchange(sample)?;
-        self.commands.push(c);
-        Ok(c)
-    }
-}
 
 #[test]
 fn the_hil_plant_side_drives_the_firmware_through_the_bridge() {

@@ -4,23 +4,8 @@
 use fip_host_sim::cli::common::{PlantArg, ScenarioArgs};
 use fip_host_sim::pil::{settings_of, PilSession};
 use fip_host_sim::sim::closed_loop::{self, Scenario};
-use fip_host_sim::sim::link::{ControllerLink, LinkError};
-use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
-use fip_tests::pil::{bits, firmware_elf, scratch};
-
-/// Keeps every command that passes.
-struct Recording<'a> {
-    inner: &'a mut dyn ControllerLink,
-    commands: Vec<ActuatorCommand>,
-}
-
-impl ControllerLink for Recording<'_> {
-    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
-        let c = self.inner.exchange(sample)?;
-        self.commands.push(c);
-        Ok(c)
-    }
-}
+use fip_shared::ControllerMode;
+use fip_tests::pil::{bits, firmware_elf, scratch, Recording};
 
 /// Runs `scn` in-process and on the target; asserts every command and run.csv are identical.
 fn assert_pil_matches_in_process(scn: &Scenario, name: &str) {
