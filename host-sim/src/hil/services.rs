@@ -70,31 +70,29 @@ pub struct Services {
     pub command_ready: event::PortFactory<Ipc>,
 }
 
+/// The one-plant, one-controller publish/subscribe service `base/leaf` carrying `T`.
+fn pub_sub<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    base: &str,
+    leaf: &str,
+) -> anyhow::Result<publish_subscribe::PortFactory<Ipc, T, ()>> {
+    node.service_builder(&service_name(base, leaf)?)
+        .publish_subscribe::<T>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(MAX_NODES)
+        .history_size(0)
+        .subscriber_max_buffer_size(QUEUE_DEPTH)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("cannot open service {base}/{leaf}: {e:?}"))
+}
+
 impl Services {
     /// Opens (or creates) the services of rig `base` on `node`.
     pub fn open(node: &Node<Ipc>, base: &str) -> anyhow::Result<Self> {
-        let sample = node
-            .service_builder(&service_name(base, "sample")?)
-            .publish_subscribe::<SampleFrame>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .max_nodes(MAX_NODES)
-            .history_size(0)
-            .subscriber_max_buffer_size(QUEUE_DEPTH)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| anyhow::anyhow!("cannot open service {base}/sample: {e:?}"))?;
-        let command = node
-            .service_builder(&service_name(base, "command")?)
-            .publish_subscribe::<CommandFrame>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .max_nodes(MAX_NODES)
-            .history_size(0)
-            .subscriber_max_buffer_size(QUEUE_DEPTH)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| anyhow::anyhow!("cannot open service {base}/command: {e:?}"))?;
+        let sample = pub_sub::<SampleFrame>(node, base, "sample")?;
+        let command = pub_sub::<CommandFrame>(node, base, "command")?;
         let event = |leaf: &str| {
             node.service_builder(&service_name(base, leaf)?)
                 .event()
