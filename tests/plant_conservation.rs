@@ -146,6 +146,14 @@ fn energy_and_momentum_conserved_eight_modes() {
 }
 
 /// A random state of moderate size: angles within +-1 rad, modal coordinates of a few mm.
+/// Inputs within the rig's range: u1 in +-10 V, u2 in +-2 N.
+fn random_input(rng: &mut ChaCha8Rng) -> Input {
+    Input {
+        u1_v: rng.gen_range(-10.0..10.0),
+        u2_n: rng.gen_range(-2.0..2.0),
+    }
+}
+
 fn random_state(rng: &mut ChaCha8Rng, dof: usize) -> ([f64; MAX_DOF], [f64; MAX_DOF]) {
     let mut pos = [0.0; MAX_DOF];
     let mut vel = [0.0; MAX_DOF];
@@ -191,10 +199,7 @@ fn power_balance_with_inputs() {
         let dof = m.dof();
         for _ in 0..200 {
             let (pos, vel) = random_state(&mut rng, dof);
-            let u = Input {
-                u1_v: rng.gen_range(-10.0..10.0),
-                u2_n: rng.gen_range(-2.0..2.0),
-            };
+            let u = random_input(&mut rng);
             let mut acc = [0.0; MAX_DOF];
             m.accelerations(&pos, &vel, u, &mut acc);
             // dE/dt along the motion, by central differences with Richardson extrapolation.
@@ -249,10 +254,7 @@ fn y3_is_the_tip_acceleration_along_b2() {
         let dof = m.dof();
         for _ in 0..200 {
             let (pos, vel) = random_state(&mut rng, dof);
-            let u = Input {
-                u1_v: rng.gen_range(-10.0..10.0),
-                u2_n: rng.gen_range(-2.0..2.0),
-            };
+            let u = random_input(&mut rng);
             let mut acc = [0.0; MAX_DOF];
             let y3 = m.accelerations(&pos, &vel, u, &mut acc);
             // Second derivative of the tip position along p(t) = pos + t vel + t^2/2 acc.
@@ -335,10 +337,7 @@ fn y3_matches_a_finite_difference_of_the_integrated_tip_velocity() {
         let dof = m.dof();
         for _ in 0..20 {
             let (pos, vel) = random_state(&mut rng, dof);
-            let u = Input {
-                u1_v: rng.gen_range(-10.0..10.0),
-                u2_n: rng.gen_range(-2.0..2.0),
-            };
+            let u = random_input(&mut rng);
             let h = 1e-6;
             let traj = trajectory(&m, &pos, &vel, u, h, 2);
             let v = |x: &StateVec| m.tip_velocity(&x[..dof], &x[dof..2 * dof]);
