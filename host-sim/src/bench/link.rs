@@ -159,6 +159,36 @@ pub fn send_receive_same_thread(warmup: usize, n: usize) -> anyhow::Result<Perce
     Ok(Percentiles::of(&mut v))
 }
 
+/// Interruptions of a spinning, pinned thread on `cpu` over `duration`: how often its clock
+/// jumps by more than [`GAP_NS`] between two reads (the core was taken away: a timer tick, an
+/// interrupt, the hypervisor) and by how much. Any exchange such a gap falls into is slow by
+/// that much, whatever the link, so this sets the floor of both links' tails: a round trip of
+/// `t` ns is hit with a probability of about `per_s * t * 1e-9` per core.
+pub fn interruptions(cpu: usize, duration: Duration) -> anyhow::Result<(f64, Percentiles)> {
+    let _pin = affinity::Pin::to(cpu)?;
+    let mut gaps = Vec::with_capacity(1 << 16);
+    gaps.resize(1 << 16, 0.0);
+    gaps.clear();
+    let start = Instant::now();
+    let mut last = start;
+    loop {
+        let now = Instant::now();
+        let gap = now.duration_since(last).as_nanos() as f64;
+        if gap > GAP_NS && gaps.len() < gaps.capacity() {
+            gaps.push(gap);
+        }
+        last = now;
+        if now.duration_since(start) >= duration {
+            break;
+        }
+    }
+    let per_s = gaps.len() as f64 / start.elapsed().as_secs_f64();
+    Ok((per_s, Percentiles::of(&mut gaps)))
+}
+
+/// A clock jump counted by [`interruptions`] (ns): far above two back-to-back clock reads.
+pub const GAP_NS: f64 = 2_000.0;
+
 fn ns(p: &Percentiles) -> Value {
     json!({ "p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max })
 }
@@ -202,6 +232,16 @@ pub fn collect(quick: bool, out: &mut Map<String, Value>) -> anyhow::Result<()> 
         "iceoryx2_send_receive_same_thread_ns".into(),
         json!({ "p50": cost.p50, "p99": cost.p99 }),
     );
+    let probe = Duration::from_millis(if quick { 200 } else { 1000 });
+    let mut noise = Map::new();
+    for cpu in affinity::pair().map_or_else(|| vec![0], |(a, b)| vec![a, b]) {
+        let (per_s, gaps) = interruptions(cpu, probe)?;
+        noise.insert(
+            format!("cpu{cpu}"),
+            json!({ "per_s": per_s, "gap_ns": ns(&gaps) }),
+        );
+    }
+    out.insert("spinning_core_interruptions".into(), Value::Object(noise));
     let (duration_s, runs) = if quick { (2.0, 3) } else { (10.0, 5) };
     let (median, min, max) = lockstep_realtime_factor(duration_s, runs)?;
     out.insert("lockstep_realtime_factor".into(), json!(median));

@@ -16,10 +16,16 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Room for `n` values (allocated now).
+    /// Room for `n` values, allocated and touched now: a fresh allocation is only mapped on
+    /// its first write, and that page fault (3-4 us in this VM, every 512 values) would
+    /// otherwise land inside the round trip being timed.
     pub fn with_capacity(n: usize) -> Self {
+        // Not `vec![0.0; n]`: that asks for zeroed pages and leaves them unmapped.
+        let mut values_ns = Vec::with_capacity(n);
+        values_ns.resize(n, 0.0);
+        values_ns.clear();
         Self {
-            values_ns: Vec::with_capacity(n),
+            values_ns,
             dropped: 0,
         }
     }
