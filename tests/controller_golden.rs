@@ -11,10 +11,10 @@
 use fip_firmware::{ActuatorCommand, Controller, ControllerMode, SensorSample};
 
 const GOLDEN: [(ControllerMode, u64); 4] = [
-    (ControllerMode::Lqg, 0x6982bc1ff118c536),
-    (ControllerMode::Decentralized, 0x4f4f69a00fa849a1),
-    (ControllerMode::Coordinated, 0xa34250e499547a55),
-    (ControllerMode::Integral, 0xdfbfc37a94b36c3e),
+    (ControllerMode::Lqg, 0x787401f4c139460d),
+    (ControllerMode::Decentralized, 0xe0b1f715ae893bae),
+    (ControllerMode::Coordinated, 0x40031ef025ede51b),
+    (ControllerMode::Integral, 0xb18887264be02f29),
 ];
 
 fn sequence() -> Vec<SensorSample> {

@@ -1,10 +1,13 @@
 //! The paper's claims (Figs. 3 and 4), checked on the real closed loop: the nonlinear flexible
 //! plant, the designed controller, the network. A regression in any of them fails here.
 
+use fip_host_sim::design::codegen::coefficients;
+use fip_host_sim::design::{Design, DesignConfig, ProcessNoise};
 use fip_host_sim::params::Params;
 use fip_host_sim::plant::PlantKind;
 use fip_host_sim::sim::closed_loop::{self, RunResult, Scenario};
 use fip_host_sim::sim::linear_loop::max_real_part;
+use fip_host_sim::sim::link::InProcess;
 use fip_host_sim::sim::paper::cut_pct;
 use fip_shared::ControllerMode;
 
@@ -25,6 +28,16 @@ fn run(mode: ControllerMode, plant: PlantKind, params: &Params, theta0_deg: f64)
     let r = closed_loop::run(&scn, &mut link).expect("run");
     assert!(r.link_error.is_none());
     r
+}
+
+/// A 10 degree run on the nominal flexible plant with a controller designed now with `config`.
+fn run_designed(mode: ControllerMode, config: &DesignConfig) -> RunResult {
+    let p = Params::nominal();
+    let design = Design::new(&p, config).expect("design");
+    let scn = scenario(mode, PlantKind::Flexible, &p, 10.0);
+    let mut link =
+        InProcess::with_coefficients(mode, scn.controller_config(), coefficients(&design));
+    closed_loop::run(&scn, &mut link).expect("run")
 }
 
 #[test]
@@ -56,9 +69,8 @@ fn theta_err2(r: &RunResult, t0: f64, t1: f64) -> f64 {
         .sum()
 }
 
-/// Fig. 4 as far as it reproduces here: the network cuts the cart error by far more than 30 %
-/// and the angle error too, at the same acceleration level. The 30 % target on the angle
-/// is NOT met (26 % at 10 degrees): see the next test for why.
+/// Fig. 4: the network cuts the cart and the angle errors by at least 30 % at the same
+/// acceleration level (y3 rms within 25 %).
 #[test]
 fn fig4_the_network_cuts_the_rigid_body_errors_at_the_same_acceleration_level() {
     let p = Params::nominal();
@@ -75,17 +87,16 @@ fn fig4_the_network_cuts_the_rigid_body_errors_at_the_same_acceleration_level() 
     let th_cut = cut_pct(dec.report.rms_theta_err_rad, coord.report.rms_theta_err_rad);
     let y3_change = (coord.report.rms_y3_m_s2 / dec.report.rms_y3_m_s2 - 1.0) * 100.0;
     assert!(x_cut >= 30.0, "x error cut {x_cut:.1} %");
-    assert!(th_cut > 0.0, "theta error cut {th_cut:.1} %");
+    assert!(th_cut >= 30.0, "theta error cut {th_cut:.1} %");
     assert!(
         y3_change.abs() <= 25.0,
         "y3 rms changed by {y3_change:.1} %"
     );
 }
 
-/// Why the angle error cut stops short of 30 %: the flexible transient of the first 0.5 s is the
-/// same with and without the network (no slow adaptation acts that fast), and it alone bounds
-/// the cut: even with no angle error at all after 0.5 s the cut could not exceed
-/// 1 - sqrt(E_transient / E_decentralized).
+/// The first 0.5 s of angle error (the flexible transient after the release) is the same with
+/// and without the network (no slow adaptation acts that fast), so it bounds the cut: even with
+/// no angle error at all after 0.5 s the cut could not exceed 1 - sqrt(E_early / E_total).
 #[test]
 fn the_first_half_second_of_angle_error_is_common_to_both_loops_and_bounds_the_cut() {
     let p = Params::nominal();
@@ -103,10 +114,51 @@ fn the_first_half_second_of_angle_error_is_common_to_both_loops_and_bounds_the_c
         th_cut < bound,
         "cut {th_cut:.1} % within the bound {bound:.1} %"
     );
+}
+
+/// The angle cut depends on the estimator, which the paper does not give: with process noise
+/// on every rigid state (W = 1e5 I4, the earlier default) the same architecture cuts it by
+/// only about 26 %, short of 30 %; with the default (noise on the u1 channel, W/V = 1e3) by
+/// more than 30 %. And the default's window is narrow: at W/V = 3e3 a 30 % softer beam
+/// already makes the decentralized loop diverge. `host-sim paper` prints the whole grid.
+#[test]
+fn the_angle_cut_depends_on_the_estimator_structure() {
+    let cut = |config: &DesignConfig| {
+        let dec = run_designed(ControllerMode::Decentralized, config);
+        let coord = run_designed(ControllerMode::Coordinated, config);
+        assert!(!dec.report.diverged && !coord.report.diverged, "{config:?}");
+        cut_pct(dec.report.rms_theta_err_rad, coord.report.rms_theta_err_rad)
+    };
+    let states = DesignConfig {
+        process_noise: ProcessNoise::States,
+        w: 1e5,
+        ..DesignConfig::default()
+    };
+    let states_cut = cut(&states);
     assert!(
-        bound < 40.0,
-        "the transient alone keeps the cut under {bound:.1} %"
+        (20.0..30.0).contains(&states_cut),
+        "W = 1e5 I4: theta cut {states_cut:.1} %"
     );
+    let default_cut = cut(&DesignConfig::default());
+    assert!(default_cut >= 30.0, "default: theta cut {default_cut:.1} %");
+
+    let mut soft = Params::nominal();
+    soft.beam.ei_nm2 *= 0.7;
+    let wider = DesignConfig {
+        w: 3e3,
+        ..DesignConfig::default()
+    };
+    let design = Design::new(&Params::nominal(), &wider).expect("design");
+    let scn = scenario(
+        ControllerMode::Decentralized,
+        PlantKind::Flexible,
+        &soft,
+        10.0,
+    );
+    let mut link =
+        InProcess::with_coefficients(scn.mode, scn.controller_config(), coefficients(&design));
+    let r = closed_loop::run(&scn, &mut link).expect("run");
+    assert!(r.report.diverged, "W/V = 3e3 on EI x0.7: {}", r.one_line());
 }
 
 /// Away from the nominal case (5 to 15 degrees, beam stiffness and tip mass off by 30 %) the

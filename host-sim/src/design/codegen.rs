@@ -3,13 +3,20 @@
 
 use super::linalg::Mat;
 use super::Design;
+use fip_firmware::accel_loop::AccelCoeffs;
+use fip_firmware::adaptation::AdaptationCoeffs;
+use fip_firmware::error_observer::ObserverCoeffs;
+use fip_firmware::integral::IntegralCoeffs;
+use fip_firmware::lqg::LqgCoeffs;
+use fip_firmware::reference_model::ReferenceCoeffs;
+use fip_firmware::Coefficients;
 use std::fmt::Write;
 
 /// Path of the generated module, relative to the workspace root.
 pub const COEFFICIENTS_PATH: &str = "firmware/src/coefficients.rs";
 
-fn lit(v: f64) -> String {
-    let s = format!("{:?}", v as f32);
+fn lit(v: f32) -> String {
+    let s = format!("{v:?}");
     if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("NaN") {
         s
     } else {
@@ -17,25 +24,23 @@ fn lit(v: f64) -> String {
     }
 }
 
-fn vec_lit(m: &Mat) -> String {
-    let items: Vec<String> = m.iter().map(|&v| lit(v)).collect();
+fn vec_lit(v: &[f32]) -> String {
+    let items: Vec<String> = v.iter().map(|&x| lit(x)).collect();
     format!("[{}]", items.join(", "))
 }
 
-fn mat_lit(m: &Mat, indent: &str) -> String {
+fn mat_lit<const C: usize>(m: &[[f32; C]], indent: &str) -> String {
     let mut s = String::from("[\n");
-    for i in 0..m.nrows() {
-        let row: Vec<String> = (0..m.ncols()).map(|j| lit(m[(i, j)])).collect();
-        let _ = writeln!(s, "{indent}    [{}],", row.join(", "));
+    for row in m {
+        let _ = writeln!(s, "{indent}    {},", vec_lit(row));
     }
     let _ = write!(s, "{indent}]");
     s
 }
 
-/// The generated module's text for `design`.
+/// The generated module's text for `design`: [`coefficients`] printed as Rust constants.
 pub fn emit(design: &Design) -> String {
-    let d = design;
-    let c = &d.config;
+    let c = coefficients(design);
     let i3 = "        ";
     let mut s = String::new();
     let _ = writeln!(
@@ -58,46 +63,126 @@ pub fn emit(design: &Design) -> String {
          #[rustfmt::skip]\n\
          #[allow(clippy::excessive_precision, clippy::approx_constant)]\n\
          pub const COEFFICIENTS: Coefficients = Coefficients {{",
-        d.rigid.d_s
+        design.rigid.d_s
     );
-    let _ = writeln!(s, "    period_s: {},", lit(d.rigid.d_s));
-    let _ = writeln!(s, "    period_us: {},", (d.rigid.d_s * 1e6).round() as u64);
+    let _ = writeln!(s, "    period_s: {},", lit(c.period_s));
+    let _ = writeln!(s, "    period_us: {},", c.period_us);
     let _ = writeln!(s, "    lqg: LqgCoeffs {{");
-    let _ = writeln!(s, "        k: {},", vec_lit(&d.k));
-    let _ = writeln!(s, "        l: {},", mat_lit(&d.l, i3));
-    let _ = writeln!(s, "        acl: {},", mat_lit(&d.acl, i3));
+    let _ = writeln!(s, "        k: {},", vec_lit(&c.lqg.k));
+    let _ = writeln!(s, "        l: {},", mat_lit(&c.lqg.l, i3));
+    let _ = writeln!(s, "        acl: {},", mat_lit(&c.lqg.acl, i3));
     let _ = writeln!(s, "    }},");
     let _ = writeln!(s, "    reference: ReferenceCoeffs {{");
-    let _ = writeln!(s, "        acl: {},", mat_lit(&d.acl, i3));
-    let _ = writeln!(s, "        k: {},", vec_lit(&d.k));
-    let _ = writeln!(s, "        c3: {},", vec_lit(&d.rigid.c3));
-    let _ = writeln!(s, "        d3_u1: {},", lit(d.rigid.d3[(0, 0)]));
+    let _ = writeln!(s, "        acl: {},", mat_lit(&c.reference.acl, i3));
+    let _ = writeln!(s, "        k: {},", vec_lit(&c.reference.k));
+    let _ = writeln!(s, "        c3: {},", vec_lit(&c.reference.c3));
+    let _ = writeln!(s, "        d3_u1: {},", lit(c.reference.d3_u1));
     let _ = writeln!(s, "    }},");
+    let a = &c.accel;
     let _ = writeln!(s, "    accel: AccelCoeffs {{");
-    let _ = writeln!(s, "        a: {},", lit(d.filter_a));
-    let _ = writeln!(s, "        b: {},", lit(d.filter_b));
-    let _ = writeln!(s, "        ka: {},", lit(c.ka));
+    let _ = writeln!(s, "        a: {},", lit(a.a));
+    let _ = writeln!(s, "        b: {},", lit(a.b));
+    let _ = writeln!(s, "        ka: {},", lit(a.ka));
     let _ = writeln!(s, "    }},");
+    let o = &c.observer;
     let _ = writeln!(s, "    observer: ObserverCoeffs {{");
-    let _ = writeln!(s, "        ad: {},", mat_lit(&d.rigid.ad, i3));
-    let _ = writeln!(s, "        bd: {},", mat_lit(&d.rigid.bd, i3));
-    let _ = writeln!(s, "        l: {},", mat_lit(&d.observer_l, i3));
-    let _ = writeln!(s, "        training: {},", mat_lit(&d.training, i3));
+    let _ = writeln!(s, "        ad: {},", mat_lit(&o.ad, i3));
+    let _ = writeln!(s, "        bd: {},", mat_lit(&o.bd, i3));
+    let _ = writeln!(s, "        l: {},", mat_lit(&o.l, i3));
+    let _ = writeln!(s, "        training: {},", mat_lit(&o.training, i3));
     let _ = writeln!(s, "    }},");
+    let ad = &c.adaptation;
     let _ = writeln!(s, "    adaptation: AdaptationCoeffs {{");
-    let _ = writeln!(s, "        gamma_m: {},", lit(c.gamma_m));
-    let _ = writeln!(s, "        gamma_n: {},", lit(c.gamma_n));
-    let _ = writeln!(s, "        sigma_k: {},", lit(c.sigma_k));
-    let _ = writeln!(s, "        dt_s: {},", lit(d.rigid.d_s));
-    let _ = writeln!(s, "        m_max: {},", lit(c.m_max));
-    let _ = writeln!(s, "        n_max: {},", lit(c.n_max));
+    let _ = writeln!(s, "        gamma_m: {},", lit(ad.gamma_m));
+    let _ = writeln!(s, "        gamma_n: {},", lit(ad.gamma_n));
+    let _ = writeln!(s, "        sigma_k: {},", lit(ad.sigma_k));
+    let _ = writeln!(s, "        dt_s: {},", lit(ad.dt_s));
+    let _ = writeln!(s, "        m_max: {},", lit(ad.m_max));
+    let _ = writeln!(s, "        n_max: {},", lit(ad.n_max));
     let _ = writeln!(s, "    }},");
+    let i = &c.integral;
     let _ = writeln!(s, "    integral: IntegralCoeffs {{");
-    let _ = writeln!(s, "        gain: {},", lit(c.integral_gain));
-    let _ = writeln!(s, "        leak: {},", lit(c.integral_leak));
-    let _ = writeln!(s, "        dt_s: {},", lit(d.rigid.d_s));
-    let _ = writeln!(s, "        u_max: {},", lit(c.integral_max));
+    let _ = writeln!(s, "        gain: {},", lit(i.gain));
+    let _ = writeln!(s, "        leak: {},", lit(i.leak));
+    let _ = writeln!(s, "        dt_s: {},", lit(i.dt_s));
+    let _ = writeln!(s, "        u_max: {},", lit(i.u_max));
     let _ = writeln!(s, "    }},");
     let _ = writeln!(s, "}};");
     s
+}
+
+fn arr<const N: usize>(m: &Mat) -> [f32; N] {
+    assert_eq!(m.len(), N, "coefficient vector length");
+    core::array::from_fn(|i| m[i] as f32)
+}
+
+fn arr2<const R: usize, const C: usize>(m: &Mat) -> [[f32; C]; R] {
+    assert_eq!((m.nrows(), m.ncols()), (R, C), "coefficient matrix shape");
+    core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)] as f32))
+}
+
+/// The design rounded to the firmware's f32 coefficients: what [`emit`] prints, and what a
+/// controller designed at run time (other estimator weights, other plant parameters) runs with.
+pub fn coefficients(design: &Design) -> Coefficients {
+    let d = design;
+    let c = &d.config;
+    let dt = d.rigid.d_s as f32;
+    Coefficients {
+        period_s: dt,
+        period_us: (d.rigid.d_s * 1e6).round() as u64,
+        lqg: LqgCoeffs {
+            k: arr(&d.k),
+            l: arr2(&d.l),
+            acl: arr2(&d.acl),
+        },
+        reference: ReferenceCoeffs {
+            acl: arr2(&d.acl),
+            k: arr(&d.k),
+            c3: arr(&d.rigid.c3),
+            d3_u1: d.rigid.d3[(0, 0)] as f32,
+        },
+        accel: AccelCoeffs {
+            a: d.filter_a as f32,
+            b: d.filter_b as f32,
+            ka: c.ka as f32,
+        },
+        observer: ObserverCoeffs {
+            ad: arr2(&d.rigid.ad),
+            bd: arr2(&d.rigid.bd),
+            l: arr2(&d.observer_l),
+            training: arr2(&d.training),
+        },
+        adaptation: AdaptationCoeffs {
+            gamma_m: c.gamma_m as f32,
+            gamma_n: c.gamma_n as f32,
+            sigma_k: c.sigma_k as f32,
+            dt_s: dt,
+            m_max: c.m_max as f32,
+            n_max: c.n_max as f32,
+        },
+        integral: IntegralCoeffs {
+            gain: c.integral_gain as f32,
+            leak: c.integral_leak as f32,
+            dt_s: dt,
+            u_max: c.integral_max as f32,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::DesignConfig;
+    use crate::Params;
+
+    /// The generated file prints each f32 exactly (`{:?}` round-trips), so the value built at
+    /// run time from the same design equals the compiled-in constant to the bit.
+    #[test]
+    fn runtime_coefficients_equal_the_generated_ones() {
+        let design = Design::new(&Params::nominal(), &DesignConfig::default()).unwrap();
+        assert_eq!(
+            coefficients(&design),
+            fip_firmware::coefficients::COEFFICIENTS
+        );
+    }
 }

@@ -16,13 +16,20 @@
 //! - LQR: Q = diag(1, 6, 0, 0), R = 4e-4 on [x, theta, xdot, thetadot], u1 in volts, F1 =
 //!   a1 u1 - (a2 + Beq) xdot. K = [-48.76, -187.24, -46.97, -33.04]; closed-loop poles
 //!   -1.54 +- 1.23i and -14.44 +- 12.80i 1/s. A 10 degree start asks 32.7 V.
-//! - Kalman: W = 1e5 I4 (process noise on every rigid state, per period), V = I2: W/V = 1e5.
-//!   L is then ~1 on the measured positions and the velocity estimates settle at -2.2 and
-//!   -6.7 1/s. With this W structure the gain hardly depends on W/V between 3e3 and 1e6.
-//!   Process noise on the u1 channel only (W = w Bd1 Bd1') is much more sensitive (the
-//!   decentralized loop on the flexible plant is unstable for 1e4 <= w/v <= 1e6) and noise on
-//!   the velocities only makes every loop unstable: the prototype's W/V window belongs to its W
-//!   structure, which MODEL.md does not give.
+//! - Kalman: process noise on the u1 channel, W = w b b' with b = Bd1 / |Bd1| (trace w), w =
+//!   1e3, V = I2. This is the paper's own picture of the modelling error (eqs. (9) and (12):
+//!   Delta enters through the input matrix b-bar, matched) and the textbook structure of loop
+//!   transfer recovery. It also reproduces what MODEL.md's prototype reported for its loop and
+//!   the state-noise structure W = w I4 does not: LQG-only linear max Re +2.08 1/s (prototype
+//!   +2.75; W = I4: +1.71), decentralized -0.072 1/s (prototype -0.07; I4: -0.091), the
+//!   LQG-only loop stable from about 0.1-0.2 % modal damping (prototype 0.2 %; I4: 0.03 %), and
+//!   the theta error cut of Fig. 4, 33 % (prototype 37 %; I4: 26 %). The window is narrow and
+//!   `host-sim paper` prints it (`covariance_sensitivity`): with this structure the theta cut
+//!   is 23 % at w = 3e2, 29 % at 5e2, 33-35 % at 1e3-5e3, while from 2e3 on the decentralized
+//!   loop loses the softer beam (EI x0.7) and from 1e4 it is unstable on the nominal plant.
+//!   w = 1e3 is the one value on this grid where the nominal and the robustness claims both
+//!   hold; it was chosen after that comparison (the previous default, W = 1e5 I4, is
+//!   [`ProcessNoise::States`]).
 //! - Lyapunov Q = I (the paper: any Q > 0), P = diag(P1 from the 8-state rigid+LQG error
 //!   dynamics, p2 = 1/(1 - a^2) for the filter), both discrete.
 //!
@@ -49,44 +56,35 @@ pub use fip_shared::ControllerMode;
 /// Design choices (weights and gains), with the defaults used for the checked-in coefficients.
 ///
 /// The adaptation gains are the paper's (Gamma_M = 0.1, Gamma_N = 0.5, k = 0.02, Lyapunov
-/// Q = I). A study of what, within the paper's architecture, would lift the theta cut of Fig. 4
-/// to the 30 % the reproduction asks for (flexible plant, no binding limits, encoders quantised;
-/// coordinated vs decentralized, x / theta cut and y3 change at 5 / 10 / 15 degrees; the
-/// `fip-host-sim` example `tune_probe`):
+/// Q = I). With the earlier estimator (W = 1e5 I4) the theta cut of Fig. 4 was 26 % at
+/// 10 degrees, and no change to the adaptive part lifted it to 30 % (the `fip-host-sim`
+/// example `tune_probe`; coordinated vs decentralized, x / theta cut and y3 change):
 ///
-/// | change                                   | 5 deg             | 10 deg             | 15 deg             |
+/// | change (earlier estimator)               | 5 deg             | 10 deg             | 15 deg             |
 /// |------------------------------------------|-------------------|--------------------|--------------------|
-/// | none (these defaults)                    | 31 / -0.7 / +7 %  | 69 / 26.0 / +19 %  | 70 / 43.6 / +22 %  |
+/// | none                                     | 31 / -0.7 / +7 %  | 69 / 26.0 / +19 %  | 70 / 43.6 / +22 %  |
 /// | Gamma_M and integral gain x10            | 43 / +0.1 / -9 %  | 72 / 29.3 / +5 %   | 74 / 50.3 / +19 %  |
 /// | Gamma_M x30                              |                   | 73 / 29.1 / -1 %   |                    |
-/// | r1 column of P B-bar H-hat x100 (Q that balances r1 vs r2) | 34 / -1.7 / -1 % | 70 / 27.4 / +7 % | 72 / 47.1 / +9 % |
-/// | r1 x1000                                 | 38 / -13 / -9 %   | 73 / 18.5 / +4 %   | 56 / 26.0 / +21 %  |
-/// | Gamma_M x3 and r1 x100                   | 38 / -2.7 / -8 %  | 73 / 26.6 / 0 %    |                    |
-/// | Gamma_M x10 and r1 x100                  | 44 / -13 / -15 %  | 75 / 21.7 / -8 %   |                    |
-/// | Gamma_M x10, encoders not quantised      | 73 / 3.7 / -1 %   | 75 / 29.4 / -1 %   | 74 / 50.3 / -1 %   |
+/// | r1 column of P B-bar H-hat x100          | 34 / -1.7 / -1 %  | 70 / 27.4 / +7 %   | 72 / 47.1 / +9 %   |
 /// | Gamma_N x10 / x100 / x1000               | -1.0 / -1.2 / -0.3 % theta | 26.0 / 26.1 / 26.3 % theta |     |
 ///
-/// No change reaches 30 % at 10 degrees, so the paper's gains stay. The reason is a transient
-/// floor: the theta error of the first 0.5 s (the flexible transient after the release, the same
-/// with and without the network: sum of theta_err^2 0.021 of the decentralized 0.051) is
-/// untouched by an adaptation that starts from zero weights, which caps the cut near
-/// 1 - sqrt(0.021 / 0.051) = 36 % even if the network removed every later error; faster
-/// adaptation saturates at 29 %. What the network removes is the part of the theta error that
-/// grows faster than the tilt (3.7 / 29 / 50 % without quantisation), which is why the cut
-/// shrinks toward small tilts. Balancing r1 against r2 (r1 is about 1000x weaker, so the u1
-/// channel barely adapts) lowers y3 but not the theta error, and from x1000 on costs theta at
-/// 5 and 15 degrees. The hidden layer is inert (`integral` gives the same numbers, and so does
-/// Gamma_N up to x1000): with N(0) = 0 its update is proportional to M, which stays small, so
-/// the network input normalisation has nothing to act on. Gamma_M x10 is the one change that also removes the
-/// 0.7 % theta loss at 5 degrees and keeps y3 within 25 %; it is not the default because it
-/// does not reach the target and is a 10x departure from the paper's gains.
+/// The first 0.5 s of theta error (the flexible transient after the release) is the same with
+/// and without the network, which bounds the cut; faster adaptation saturated at 29 %. The
+/// lever turned out to be the baseline's estimator, which the paper leaves open: with process
+/// noise on the u1 channel ([`ProcessNoise::InputChannel`]) the decentralized loop's transient
+/// is smaller and the network cuts the theta error by 33 % (see the Kalman bullet above and
+/// `covariance_sensitivity` in `host-sim paper`). The hidden layer stays inert either way
+/// (`integral` gives the same numbers): with N(0) = 0 its update is proportional to M, which
+/// stays small.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DesignConfig {
     /// LQR state weight diagonal on [x, theta, xdot, thetadot] (Quanser's 1, 6, 0, 0).
     pub q_diag: [f64; 4],
     /// LQR input weight on u1 (1/V^2).
     pub r: f64,
-    /// Kalman process-noise covariance per period, on every rigid state (W = w I4).
+    /// Where the Kalman filter's process noise enters.
+    pub process_noise: ProcessNoise,
+    /// Kalman process-noise scale per period (see [`ProcessNoise`]).
     pub w: f64,
     /// Kalman measurement-noise covariance of y1, y2 (V = v I2). Only w/v shapes the gain.
     pub v: f64,
@@ -114,6 +112,26 @@ pub struct DesignConfig {
     pub integral_max: f64,
 }
 
+/// The structure of the Kalman filter's process-noise covariance W, of scale `w`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProcessNoise {
+    /// On the u1 channel: W = w b b', b = Bd1 / |Bd1| (the default).
+    InputChannel,
+    /// On every rigid state alike: W = w I4 (the previous default; its gain hardly depends
+    /// on w/v).
+    States,
+}
+
+impl ProcessNoise {
+    /// The name used in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            ProcessNoise::InputChannel => "input-channel",
+            ProcessNoise::States => "states",
+        }
+    }
+}
+
 /// Hidden neurons of the SHLNN (Section VI).
 pub const HIDDEN: usize = 10;
 /// Network inputs: bias, y1..y3 at k, k-1, k-2, u1, u2 at k-1.
@@ -126,7 +144,8 @@ impl Default for DesignConfig {
         Self {
             q_diag: [1.0, 6.0, 0.0, 0.0],
             r: 4e-4,
-            w: 1e5,
+            process_noise: ProcessNoise::InputChannel,
+            w: 1e3,
             v: 1.0,
             wa_rad_s: 12.0 * std::f64::consts::PI,
             ka: 1.0,
@@ -215,7 +234,10 @@ impl Design {
         let k = s.try_inverse().expect("R + B'XB > 0") * bd1.transpose() * &x_lqr * ad;
         let acl = ad - &bd1 * &k;
 
-        let w = diag(&[config.w; 4]);
+        let w = match config.process_noise {
+            ProcessNoise::InputChannel => &bd1 * bd1.transpose() * (config.w / bd1.norm_squared()),
+            ProcessNoise::States => diag(&[config.w; 4]),
+        };
         let v = diag(&[config.v; 2]);
         let sigma = dare_doubling(&ad.transpose(), &c.transpose(), &w, &v)?;
         let innov = c * &sigma * c.transpose() + &v;
@@ -391,6 +413,7 @@ impl Design {
                 "closed_loop_eigenvalues_s": s_plane(&self.acl),
             },
             "kalman": {
+                "process_noise": self.config.process_noise.name(),
                 "w": rows(&self.w), "v": rows(&self.v), "l": rows(&self.l),
                 "form": "current estimate: x(k|k) = x(k|k-1) + L (y(k) - C x(k|k-1)), \
                          x(k+1|k) = Ad x(k|k) + Bd1 u_c1(k)",

@@ -2,11 +2,12 @@
 
 use super::csv::{ControllerColumns, Row};
 use super::plots::{self, Panel, Series};
-use crate::design::{Design, DesignConfig};
+use crate::design::{Design, DesignConfig, ProcessNoise};
 use crate::params::Params;
 use crate::plant::PlantKind;
-use crate::sim::closed_loop::RunResult;
+use crate::sim::closed_loop::{self, RunResult, Scenario};
 use crate::sim::linear_loop;
+use crate::sim::link::InProcess;
 use crate::sim::paper::{cut_pct, Case, Variant};
 use fip_shared::ControllerMode;
 use plotters::style::RGBColor;
@@ -222,39 +223,91 @@ impl Study {
     }
 }
 
-/// Process/measurement covariance ratios W/V of the Kalman filter (W = ratio I4, V = I2).
-const COVARIANCE_RATIOS: [f64; 7] = [1e2, 1e3, 3e3, 1e4, 1e5, 1e6, 1e7];
+/// Process/measurement covariance ratios W/V of the Kalman filter (V = I2).
+const COVARIANCE_RATIOS: [f64; 8] = [1e2, 3e2, 1e3, 3e3, 1e4, 1e5, 1e6, 1e7];
 
-/// The linear loops' largest real parts for estimators designed with other W/V (the rest of the
-/// design as the firmware's), on the plant of `params`.
+/// Beam stiffness factor of the robustness column of the covariance table (the softest plant
+/// of the sweep).
+const SOFT_BEAM: f64 = 0.7;
+
+/// The decentralized and coordinated runs (10 degrees, 10 s) on the plant of `params`, with a
+/// controller of `design` built at run time.
+fn dec_and_coord(params: &Params, design: &Design) -> anyhow::Result<(RunResult, RunResult)> {
+    let coeffs = crate::design::codegen::coefficients(design);
+    let run = |mode| -> anyhow::Result<RunResult> {
+        let scn = Scenario {
+            mode,
+            plant: PlantKind::Flexible,
+            params: params.clone(),
+            theta0_rad: 10f64.to_radians(),
+            duration_s: 10.0,
+            stop_on_divergence: true,
+        };
+        let mut link = InProcess::with_coefficients(mode, scn.controller_config(), coeffs);
+        closed_loop::run(&scn, &mut link)
+    };
+    Ok((
+        run(ControllerMode::Decentralized)?,
+        run(ControllerMode::Coordinated)?,
+    ))
+}
+
+/// The estimator's influence, for both process-noise structures over the W/V grid (the rest of
+/// the design as the firmware's): the linear loops' largest real parts on the plant of
+/// `params`, the 10 degree comparison of Fig. 4 on it, and whether the loops survive a beam
+/// 30 % softer.
 fn covariance_sensitivity(params: &Params, table: &mut String) -> anyhow::Result<Value> {
     writeln!(
         table,
-        "\n| Kalman W/V | LQG, rigid plant: max Re (1/s) | LQG, flexible: max Re (1/s) | decentralized: max Re (1/s) |"
+        "\n| Kalman W | W/V | LQG, rigid plant: max Re (1/s) | LQG, flexible: max Re (1/s) | decentralized: max Re (1/s) | 10 deg: decentralized / coordinated diverged | x err cut (%) | theta err cut (%) | y3 change (%) | EI x{SOFT_BEAM}: decentralized / coordinated diverged |"
     )?;
-    writeln!(table, "|---|---|---|---|")?;
+    writeln!(table, "|---|---|---|---|---|---|---|---|---|---|")?;
+    let mut soft = params.clone();
+    soft.beam.ei_nm2 *= SOFT_BEAM;
     let mut rows = Vec::new();
-    for ratio in COVARIANCE_RATIOS {
-        let config = DesignConfig {
-            w: ratio,
-            v: 1.0,
-            ..DesignConfig::default()
-        };
-        let design = Design::new(&Params::nominal(), &config)?;
-        let re = |kind, mode| linear_loop::max_real_part_with(params, kind, mode, &design);
-        let rigid = re(PlantKind::Rigid, ControllerMode::Lqg)?;
-        let lqg = re(PlantKind::Flexible, ControllerMode::Lqg)?;
-        let dec = re(PlantKind::Flexible, ControllerMode::Decentralized)?;
-        writeln!(
-            table,
-            "| {ratio:.0e} | {rigid:+.3} | {lqg:+.3} | {dec:+.3} |"
-        )?;
-        rows.push(json!({
-            "w_over_v": ratio,
-            "lqg_rigid_plant_max_real_1_s": rigid,
-            "lqg_only_max_real_1_s": lqg,
-            "decentralized_max_real_1_s": dec,
-        }));
+    for structure in [ProcessNoise::InputChannel, ProcessNoise::States] {
+        for ratio in COVARIANCE_RATIOS {
+            let config = DesignConfig {
+                process_noise: structure,
+                w: ratio,
+                v: 1.0,
+                ..DesignConfig::default()
+            };
+            let design = Design::new(&Params::nominal(), &config)?;
+            let re = |kind, mode| linear_loop::max_real_part_with(params, kind, mode, &design);
+            let rigid = re(PlantKind::Rigid, ControllerMode::Lqg)?;
+            let lqg = re(PlantKind::Flexible, ControllerMode::Lqg)?;
+            let dec_re = re(PlantKind::Flexible, ControllerMode::Decentralized)?;
+            let (dec, coord) = dec_and_coord(params, &design)?;
+            let cmp = comparison(&dec, &coord);
+            let (soft_dec, soft_coord) = dec_and_coord(&soft, &design)?;
+            let diverged = |r: &RunResult| if r.report.diverged { "yes" } else { "no" };
+            writeln!(
+                table,
+                "| {} | {ratio:.0e} | {rigid:+.3} | {lqg:+.3} | {dec_re:+.3} | {} / {} | {:.1} | {:.1} | {:+.1} | {} / {} |",
+                structure.name(),
+                diverged(&dec),
+                diverged(&coord),
+                cmp["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                cmp["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                cmp["y3_change_pct"].as_f64().unwrap_or(f64::NAN),
+                diverged(&soft_dec),
+                diverged(&soft_coord),
+            )?;
+            rows.push(json!({
+                "process_noise": structure.name(),
+                "w_over_v": ratio,
+                "lqg_rigid_plant_max_real_1_s": rigid,
+                "lqg_only_max_real_1_s": lqg,
+                "decentralized_max_real_1_s": dec_re,
+                "decentralized_diverged": dec.report.diverged,
+                "coordinated_diverged": coord.report.diverged,
+                "coordinated_vs_decentralized": cmp,
+                "soft_beam_ei_factor": SOFT_BEAM,
+                "soft_beam_decentralized_diverged": soft_dec.report.diverged,
+                "soft_beam_coordinated_diverged": soft_coord.report.diverged,
+            }));
+        }
     }
     Ok(Value::Array(rows))
 }

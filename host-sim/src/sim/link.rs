@@ -4,7 +4,7 @@
 //! the loop: a direct call (in-process, the reference for bit-identity), two processes over
 //! iceoryx2 (HIL) and the Cortex-M4F image under QEMU behind a bridge (PIL).
 
-use fip_firmware::{Config, Controller};
+use fip_firmware::{Coefficients, Config, Controller};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 
 /// Why a link could not deliver the command for a sample.
@@ -57,6 +57,14 @@ impl InProcess {
     pub fn with_config(mode: ControllerMode, config: Config) -> Self {
         Self {
             controller: Controller::with_config(mode, config),
+        }
+    }
+
+    /// A fresh controller in `mode` with `config` and other coefficients (a design made at run
+    /// time, see [`crate::design::codegen::coefficients`]).
+    pub fn with_coefficients(mode: ControllerMode, config: Config, coeffs: Coefficients) -> Self {
+        Self {
+            controller: Controller::with_coefficients(mode, config, coeffs),
         }
     }
 }
