@@ -310,16 +310,19 @@ fn controller_stays_bounded_on_adversarial_samples() {
 
 /// The 10 V amplifier limit on u1 from a 10 degree start (33 V asked): with the LQG's
 /// observer-based anti-windup (its Kalman filter predicts with the u1 really applied) the
-/// network cuts the x error against decentralized, as without limits; with the filter
-/// predicting with 33 V the plant never got, coordinated is several times worse.
+/// network cuts the x error against decentralized, as without limits. Without it, how badly the
+/// filter winds up depends on the estimator: with the default (noise on the u1 channel) hardly
+/// at all (coordinated 0.0129 m vs 0.0128 m with the fix), with the earlier W = 1e5 I4 the
+/// coordinated loop ends up several times worse than decentralized; that is checked here.
 #[test]
 fn ten_volt_limit_does_not_wind_up_the_coordinated_loop() {
+    use fip_host_sim::design::{codegen, Design, DesignConfig, ProcessNoise};
     use fip_host_sim::plant::PlantKind;
     use fip_host_sim::sim::closed_loop::{self, Scenario};
     use fip_host_sim::sim::link::InProcess;
     let mut p = fip_host_sim::params::Params::nominal();
     p.limits.u1_max_v = 10.0;
-    let rms_x = |mode: ControllerMode, lqg_aw: bool| -> f64 {
+    let rms_x = |mode: ControllerMode, lqg_aw: bool, design: &DesignConfig| -> f64 {
         let scn = Scenario {
             mode,
             plant: PlantKind::Flexible,
@@ -330,23 +333,36 @@ fn ten_volt_limit_does_not_wind_up_the_coordinated_loop() {
         };
         let mut cfg = scn.controller_config();
         cfg.lqg_sees_applied_u1 = lqg_aw;
-        let mut link = InProcess {
-            controller: Controller::with_config(mode, cfg),
-        };
+        let coeffs = codegen::coefficients(
+            &Design::new(&fip_host_sim::params::Params::nominal(), design).unwrap(),
+        );
+        let mut link = InProcess::with_coefficients(mode, cfg, coeffs);
         let r = closed_loop::run(&scn, &mut link).unwrap();
         assert!(!r.report.diverged, "{mode:?} diverged");
         r.report.rms_x_err_m
     };
-    let dec = rms_x(ControllerMode::Decentralized, true);
-    let coord = rms_x(ControllerMode::Coordinated, true);
+    let default = DesignConfig::default();
+    let dec = rms_x(ControllerMode::Decentralized, true, &default);
+    let coord = rms_x(ControllerMode::Coordinated, true, &default);
     assert!(
         coord < 0.8 * dec,
         "coordinated {coord} m vs decentralized {dec} m"
     );
-    let coord_windup = rms_x(ControllerMode::Coordinated, false);
-    let dec_windup = rms_x(ControllerMode::Decentralized, false);
+    let states = DesignConfig {
+        process_noise: ProcessNoise::States,
+        w: 1e5,
+        ..DesignConfig::default()
+    };
+    let coord = rms_x(ControllerMode::Coordinated, true, &states);
+    let dec = rms_x(ControllerMode::Decentralized, true, &states);
+    assert!(
+        coord < 0.8 * dec,
+        "W = 1e5 I4 with the anti-windup: coordinated {coord} m vs decentralized {dec} m"
+    );
+    let coord_windup = rms_x(ControllerMode::Coordinated, false, &states);
+    let dec_windup = rms_x(ControllerMode::Decentralized, false, &states);
     assert!(
         coord_windup > 2.0 * dec_windup,
-        "without the LQG's anti-windup: {coord_windup} m vs {dec_windup} m"
+        "W = 1e5 I4 without the LQG's anti-windup: {coord_windup} m vs {dec_windup} m"
     );
 }

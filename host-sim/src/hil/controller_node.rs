@@ -214,13 +214,16 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
         listener,
         wake: Wake::Event,
     };
-    eprintln!(
-        "controller: pid {} serving {:?}, mode {}{}",
-        std::process::id(),
-        opts.service,
-        opts.mode.name(),
-        if opts.echo { ", echo" } else { "" }
-    );
+    if !opts.once {
+        // A node started for one session is the plant's child: the plant reports for it.
+        eprintln!(
+            "controller: pid {} serving {:?}, mode {}{}",
+            std::process::id(),
+            opts.service,
+            opts.mode.name(),
+            if opts.echo { ", echo" } else { "" }
+        );
+    }
     let policy = ServePolicy {
         who: "controller",
         idle_slice: IDLE_SLICE,

@@ -37,6 +37,12 @@
 //! priority; with `--rt-priority 20` (SCHED_FIFO, both sides) 3-11 misses, lateness p99
 //! 0.1-0.4 us, round trip p50 99-104 us (an idle vCPU's wake-up).
 //!
+//! On a second machine (2-core AMD EPYC VM, idle, 2026-12-16) busy-poll gave iceoryx2 p50 /
+//! p99 / p99.9 1.16-1.19 / 1.32-1.55 / 10.1-11.1 us and UDP 7.58-7.66 / 11.4-14.3 / 21.2-24.5 us:
+//! 6.4x at p50 but 2.1-2.2x at p99.9. Its tails are the machine's: a spinning core there loses
+//! its CPU about 1,270 times a second for a median 7 us (`spinning_core_interruptions`), and
+//! each gap lands in some exchange, so both p99.9 figures are a round trip plus a gap.
+//!
 //! Lockstep real-time factor, link only (synthetic samples, controller node stepping the
 //! coordinated controller, no plant yet), `lockstep_realtime_factor`: median 483-501x over
 //! 5 x 5 000 periods (worst segment 389-415x), pinned; unpinned 12-342x.
