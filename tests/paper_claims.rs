@@ -7,7 +7,6 @@ use fip_host_sim::params::Params;
 use fip_host_sim::plant::PlantKind;
 use fip_host_sim::sim::closed_loop::{self, RunResult, Scenario};
 use fip_host_sim::sim::linear_loop::max_real_part;
-use fip_host_sim::sim::link::InProcess;
 use fip_host_sim::sim::paper::cut_pct;
 use fip_shared::ControllerMode;
 
@@ -30,14 +29,12 @@ fn run(mode: ControllerMode, plant: PlantKind, params: &Params, theta0_deg: f64)
     r
 }
 
-/// A 10 degree run on the nominal flexible plant with a controller designed now with `config`.
-fn run_designed(mode: ControllerMode, config: &DesignConfig) -> RunResult {
-    let p = Params::nominal();
-    let design = Design::new(&p, config).expect("design");
-    let scn = scenario(mode, PlantKind::Flexible, &p, 10.0);
-    let mut link =
-        InProcess::with_coefficients(mode, scn.controller_config(), coefficients(&design));
-    closed_loop::run(&scn, &mut link).expect("run")
+/// A 10 degree run on the flexible plant of `params` with a controller designed now, on the
+/// nominal plant, with `config`.
+fn run_designed(mode: ControllerMode, config: &DesignConfig, params: &Params) -> RunResult {
+    let design = Design::new(&Params::nominal(), config).expect("design");
+    let scn = scenario(mode, PlantKind::Flexible, params, 10.0);
+    closed_loop::run(&scn, &mut scn.in_process_link_with(coefficients(&design))).expect("run")
 }
 
 #[test]
@@ -124,8 +121,9 @@ fn the_first_half_second_of_angle_error_is_common_to_both_loops_and_bounds_the_c
 #[test]
 fn the_angle_cut_depends_on_the_estimator_structure() {
     let cut = |config: &DesignConfig| {
-        let dec = run_designed(ControllerMode::Decentralized, config);
-        let coord = run_designed(ControllerMode::Coordinated, config);
+        let nominal = Params::nominal();
+        let dec = run_designed(ControllerMode::Decentralized, config, &nominal);
+        let coord = run_designed(ControllerMode::Coordinated, config, &nominal);
         assert!(!dec.report.diverged && !coord.report.diverged, "{config:?}");
         cut_pct(dec.report.rms_theta_err_rad, coord.report.rms_theta_err_rad)
     };
@@ -148,16 +146,7 @@ fn the_angle_cut_depends_on_the_estimator_structure() {
         w: 3e3,
         ..DesignConfig::default()
     };
-    let design = Design::new(&Params::nominal(), &wider).expect("design");
-    let scn = scenario(
-        ControllerMode::Decentralized,
-        PlantKind::Flexible,
-        &soft,
-        10.0,
-    );
-    let mut link =
-        InProcess::with_coefficients(scn.mode, scn.controller_config(), coefficients(&design));
-    let r = closed_loop::run(&scn, &mut link).expect("run");
+    let r = run_designed(ControllerMode::Decentralized, &wider, &soft);
     assert!(r.report.diverged, "W/V = 3e3 on EI x0.7: {}", r.one_line());
 }
 

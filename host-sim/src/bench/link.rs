@@ -6,6 +6,7 @@ use super::Percentiles;
 use crate::hil::affinity;
 use crate::hil::run::synthetic_sample;
 use crate::hil::spawn::{spawn_exe, NodeCommand};
+use crate::hil::stats::Recorder;
 use crate::hil::udp::UdpLink;
 use crate::hil::{HilLink, LinkOptions, Wake, DEFAULT_WAKE};
 use crate::params::Params;
@@ -166,15 +167,13 @@ pub fn send_receive_same_thread(warmup: usize, n: usize) -> anyhow::Result<Perce
 /// `t` ns is hit with a probability of about `per_s * t * 1e-9` per core.
 pub fn interruptions(cpu: usize, duration: Duration) -> anyhow::Result<(f64, Percentiles)> {
     let _pin = affinity::Pin::to(cpu)?;
-    let mut gaps = Vec::with_capacity(1 << 16);
-    gaps.resize(1 << 16, 0.0);
-    gaps.clear();
+    let mut gaps = Recorder::with_capacity(1 << 16);
     let start = Instant::now();
     let mut last = start;
     loop {
         let now = Instant::now();
         let gap = now.duration_since(last).as_nanos() as f64;
-        if gap > GAP_NS && gaps.len() < gaps.capacity() {
+        if gap > GAP_NS {
             gaps.push(gap);
         }
         last = now;
@@ -183,7 +182,7 @@ pub fn interruptions(cpu: usize, duration: Duration) -> anyhow::Result<(f64, Per
         }
     }
     let per_s = gaps.len() as f64 / start.elapsed().as_secs_f64();
-    Ok((per_s, Percentiles::of(&mut gaps)))
+    Ok((per_s, gaps.percentiles_ns()))
 }
 
 /// A clock jump counted by [`interruptions`] (ns): far above two back-to-back clock reads.

@@ -2,13 +2,13 @@
 
 use super::csv::{ControllerColumns, Row};
 use super::plots::{self, Panel, Series};
-use crate::design::{Design, DesignConfig, ProcessNoise};
+use crate::design::{codegen, Design, DesignConfig, ProcessNoise};
 use crate::params::Params;
 use crate::plant::PlantKind;
 use crate::sim::closed_loop::{self, RunResult, Scenario};
 use crate::sim::linear_loop;
-use crate::sim::link::InProcess;
 use crate::sim::paper::{cut_pct, Case, Variant};
+use fip_firmware::Coefficients;
 use fip_shared::ControllerMode;
 use plotters::style::RGBColor;
 use serde_json::{json, Map, Value};
@@ -43,6 +43,11 @@ fn comparison(base: &RunResult, new: &RunResult) -> Value {
         "theta_err_cut_pct": cut_pct(b.rms_theta_err_rad, n.rms_theta_err_rad),
         "y3_change_pct": -cut_pct(b.rms_y3_m_s2, n.rms_y3_m_s2),
     })
+}
+
+/// A percentage of a [`comparison`] (NaN when missing).
+fn pct(cmp: &Value, key: &str) -> f64 {
+    cmp[key].as_f64().unwrap_or(f64::NAN)
 }
 
 impl Study {
@@ -109,9 +114,9 @@ impl Study {
             writeln!(
                 table,
                 "| {name} | {:.1} | {:.1} | {:+.1} |",
-                v["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                v["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                v["y3_change_pct"].as_f64().unwrap_or(f64::NAN)
+                pct(v, "x_err_cut_pct"),
+                pct(v, "theta_err_cut_pct"),
+                pct(v, "y3_change_pct")
             )?;
         }
 
@@ -143,11 +148,11 @@ impl Study {
                     v.name,
                     d.report.diverged,
                     c.report.diverged,
-                    cc["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                    cc["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                    cc["y3_change_pct"].as_f64().unwrap_or(f64::NAN),
-                    ci["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                    ci["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
+                    pct(&cc, "x_err_cut_pct"),
+                    pct(&cc, "theta_err_cut_pct"),
+                    pct(&cc, "y3_change_pct"),
+                    pct(&ci, "x_err_cut_pct"),
+                    pct(&ci, "theta_err_cut_pct"),
                 )?;
                 let runs_json: Map<String, Value> = runs
                     .iter()
@@ -231,9 +236,8 @@ const COVARIANCE_RATIOS: [f64; 8] = [1e2, 3e2, 1e3, 3e3, 1e4, 1e5, 1e6, 1e7];
 const SOFT_BEAM: f64 = 0.7;
 
 /// The decentralized and coordinated runs (10 degrees, 10 s) on the plant of `params`, with a
-/// controller of `design` built at run time.
-fn dec_and_coord(params: &Params, design: &Design) -> anyhow::Result<(RunResult, RunResult)> {
-    let coeffs = crate::design::codegen::coefficients(design);
+/// controller of coefficients `coeffs` (a design made at run time).
+fn dec_and_coord(params: &Params, coeffs: Coefficients) -> anyhow::Result<(RunResult, RunResult)> {
     let run = |mode| -> anyhow::Result<RunResult> {
         let scn = Scenario {
             mode,
@@ -243,8 +247,7 @@ fn dec_and_coord(params: &Params, design: &Design) -> anyhow::Result<(RunResult,
             duration_s: 10.0,
             stop_on_divergence: true,
         };
-        let mut link = InProcess::with_coefficients(mode, scn.controller_config(), coeffs);
-        closed_loop::run(&scn, &mut link)
+        closed_loop::run(&scn, &mut scn.in_process_link_with(coeffs))
     };
     Ok((
         run(ControllerMode::Decentralized)?,
@@ -278,9 +281,10 @@ fn covariance_sensitivity(params: &Params, table: &mut String) -> anyhow::Result
             let rigid = re(PlantKind::Rigid, ControllerMode::Lqg)?;
             let lqg = re(PlantKind::Flexible, ControllerMode::Lqg)?;
             let dec_re = re(PlantKind::Flexible, ControllerMode::Decentralized)?;
-            let (dec, coord) = dec_and_coord(params, &design)?;
+            let coeffs = codegen::coefficients(&design);
+            let (dec, coord) = dec_and_coord(params, coeffs)?;
             let cmp = comparison(&dec, &coord);
-            let (soft_dec, soft_coord) = dec_and_coord(&soft, &design)?;
+            let (soft_dec, soft_coord) = dec_and_coord(&soft, coeffs)?;
             let diverged = |r: &RunResult| if r.report.diverged { "yes" } else { "no" };
             writeln!(
                 table,
@@ -288,9 +292,9 @@ fn covariance_sensitivity(params: &Params, table: &mut String) -> anyhow::Result
                 structure.name(),
                 diverged(&dec),
                 diverged(&coord),
-                cmp["x_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                cmp["theta_err_cut_pct"].as_f64().unwrap_or(f64::NAN),
-                cmp["y3_change_pct"].as_f64().unwrap_or(f64::NAN),
+                pct(&cmp, "x_err_cut_pct"),
+                pct(&cmp, "theta_err_cut_pct"),
+                pct(&cmp, "y3_change_pct"),
                 diverged(&soft_dec),
                 diverged(&soft_coord),
             )?;

@@ -67,7 +67,13 @@ impl Scenario {
 
     /// The in-process link for this scenario: the firmware controller, configured like it.
     pub fn in_process_link(&self) -> InProcess {
-        InProcess::with_config(self.mode, self.controller_config())
+        self.in_process_link_with(fip_firmware::coefficients::COEFFICIENTS)
+    }
+
+    /// The same with other coefficients (a design made at run time,
+    /// [`crate::design::codegen::coefficients`]).
+    pub fn in_process_link_with(&self, coeffs: fip_firmware::Coefficients) -> InProcess {
+        InProcess::with_coefficients(self.mode, self.controller_config(), coeffs)
     }
 }
 
