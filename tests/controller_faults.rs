@@ -242,7 +242,7 @@ fn outputs_saturate_at_the_configured_limits() {
     let mut cfg2 = *limited.config();
     cfg2.u1_max_v = 1000.0;
     cfg2.u2_max_n = 1000.0;
-    limited.set_config(cfg2);
+    limited.set_config(cfg2).unwrap();
     let mut s1 = sample(1);
     s1.y2_rad = 0.17;
     assert_eq!(limited.step(&s1).status & status::SATURATED, 0);

@@ -11,10 +11,10 @@
 use fip_firmware::{ActuatorCommand, Controller, ControllerMode, SensorSample};
 
 const GOLDEN: [(ControllerMode, u64); 4] = [
-    (ControllerMode::Lqg, 0x787401f4c139460d),
-    (ControllerMode::Decentralized, 0xe0b1f715ae893bae),
-    (ControllerMode::Coordinated, 0x40031ef025ede51b),
-    (ControllerMode::Integral, 0xb18887264be02f29),
+    (ControllerMode::Lqg, 0x720d66f1b5d5d412),
+    (ControllerMode::Decentralized, 0xbb86b7cad46f0184),
+    (ControllerMode::Coordinated, 0x91586c2d3bbb1dd6),
+    (ControllerMode::Integral, 0xed319282dbb3290b),
 ];
 
 fn sequence() -> Vec<SensorSample> {

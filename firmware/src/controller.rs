@@ -17,7 +17,9 @@ use crate::input_guard::{GuardConfig, InputGuard};
 use crate::integral::{IntegralCoeffs, IntegralState};
 use crate::lqg::{LqgCoeffs, LqgState};
 use crate::reference_model::{ReferenceCoeffs, ReferenceState};
+use crate::settings::{self, SettingsError};
 use crate::shlnn::{self, Weights};
+use fip_shared::frame::ControllerSettings;
 use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample, Telemetry};
 
 /// Every designed coefficient (immutable; the nominal set is [`COEFFICIENTS`]).
@@ -41,7 +43,8 @@ pub struct Coefficients {
     pub integral: IntegralCoeffs,
 }
 
-/// Runtime configuration.
+/// Runtime configuration. A controller only ever runs a configuration that passed
+/// [`settings::validate`]: positive finite limits, a bounded hold.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Config {
     /// |u1| limit (V). The default (1000 V) does not bind; 10 V is the amplifier's.
@@ -59,6 +62,10 @@ pub struct Config {
     /// plant really receives, u_c1 + (sat(u1) - u1), instead of u_c1 alone (identical while
     /// no limit binds).
     pub lqg_sees_applied_u1: bool,
+    /// Over periods that had no accepted sample (lost frames, refused samples; up to the hold
+    /// limit), advance the model-based parts by their time update (the default), or leave
+    /// them where they were.
+    pub coast_unmeasured: bool,
 }
 
 impl Default for Config {
@@ -70,6 +77,7 @@ impl Default for Config {
             guard: GuardConfig::default(),
             anti_windup: AntiWindup::Off,
             lqg_sees_applied_u1: true,
+            coast_unmeasured: true,
         }
     }
 }
@@ -145,6 +153,10 @@ pub struct Controller {
     config: Config,
     guard: InputGuard,
     state: State,
+    /// Periods without a sample since the last accepted one ([`Controller::missing_sample`]).
+    missing: u32,
+    /// Configurations refused so far.
+    settings_refused: u32,
 }
 
 #[inline]
@@ -164,7 +176,8 @@ impl Controller {
         Self::with_config(mode, Config::default())
     }
 
-    /// A controller in `mode` with the generated coefficients and `config`.
+    /// A controller in `mode` with the generated coefficients and `config`; a `config` that
+    /// fails [`settings::validate`] is refused (counted) and the default runs instead.
     pub fn with_config(mode: ControllerMode, config: Config) -> Self {
         Self::with_coefficients(mode, config, COEFFICIENTS)
     }
@@ -172,13 +185,18 @@ impl Controller {
     /// A controller with other coefficients (for example designed on the host for other
     /// parameters).
     pub fn with_coefficients(mode: ControllerMode, config: Config, coeffs: Coefficients) -> Self {
-        Self {
+        let mut c = Self {
             mode,
             coeffs,
-            config,
+            config: Config::default(),
             guard: InputGuard::default(),
             state: State::default(),
-        }
+            missing: 0,
+            settings_refused: 0,
+        };
+        // A refusal keeps the default and is counted.
+        let _ = c.set_config(config);
+        c
     }
 
     /// The running mode.
@@ -200,9 +218,36 @@ impl Controller {
         &self.config
     }
 
-    /// Replaces the runtime configuration (limits apply from the next step).
-    pub fn set_config(&mut self, config: Config) {
-        self.config = config;
+    /// Replaces the runtime configuration (limits apply from the next step). A configuration
+    /// that fails [`settings::validate`] is refused and counted; the previous one stays.
+    pub fn set_config(&mut self, config: Config) -> Result<(), SettingsError> {
+        match settings::validate(&config) {
+            Ok(()) => {
+                self.config = config;
+                Ok(())
+            }
+            Err(e) => {
+                self.settings_refused = self.settings_refused.wrapping_add(1);
+                Err(e)
+            }
+        }
+    }
+
+    /// Applies the link's settings (see [`settings::config_from_settings`]); refused settings
+    /// are counted and the previous configuration stays.
+    pub fn configure(&mut self, s: &ControllerSettings) -> Result<(), SettingsError> {
+        match settings::config_from_settings(s) {
+            Ok(config) => self.set_config(config),
+            Err(e) => {
+                self.settings_refused = self.settings_refused.wrapping_add(1);
+                Err(e)
+            }
+        }
+    }
+
+    /// Configurations refused so far.
+    pub fn settings_refused(&self) -> u32 {
+        self.settings_refused
     }
 
     /// The coefficients in use.
@@ -222,25 +267,71 @@ impl Controller {
             .guard
             .check(&self.config.guard, self.coeffs.period_us, sample)
         {
-            Ok(()) => self.step_good(sample),
-            Err(_) => self.hold(sample),
+            Ok(accepted) => {
+                // Periods on the sample grid that went by unmeasured (the target's own stale
+                // periods are not among them: a late sample still lies one period after the
+                // one before it).
+                let unseen = accepted.missed;
+                self.missing = 0;
+                if unseen > self.config.guard.hold_limit {
+                    // Longer than the hold: the estimators' state is stale, start over.
+                    self.state.started = false;
+                } else if self.state.started && self.config.coast_unmeasured {
+                    for _ in 0..unseen {
+                        self.coast();
+                    }
+                }
+                self.step_good(sample)
+            }
+            Err(_) => {
+                let (seq, t_us) = (sample.seq, sample.t_us);
+                self.hold(self.guard.consecutive, seq, t_us)
+            }
         }
     }
 
-    /// The safe output for a refused sample: the last good command for up to `hold_limit`
-    /// refused samples in a row, zero beyond (and the estimators restart on the next good one).
-    fn hold(&mut self, sample: &SensorSample) -> ActuatorCommand {
+    /// A period in which no sample arrived (a free-running target's timer found none): the
+    /// safe output, as for a refused sample, stamped with the last command's seq and time.
+    pub fn missing_sample(&mut self) -> ActuatorCommand {
+        self.missing = self.missing.saturating_add(1);
+        let unseen = self.missing.saturating_add(self.guard.consecutive);
+        let (seq, t_us) = (self.state.last.seq, self.state.last.t_us);
+        self.hold(unseen, seq, t_us)
+    }
+
+    /// The safe output after `unseen` periods without an accepted sample: the last good
+    /// command for up to `hold_limit` of them, zero beyond (and the estimators restart on the
+    /// next good sample).
+    fn hold(&mut self, unseen: u32, seq: u32, t_us: u64) -> ActuatorCommand {
         let mut cmd = self.state.last;
-        if self.guard.consecutive > self.config.guard.hold_limit || !self.state.started {
+        if unseen > self.config.guard.hold_limit || !self.state.started {
             cmd.u1_v = 0.0;
             cmd.u2_n = 0.0;
             self.state.started = false;
         }
-        cmd.seq = sample.seq;
-        cmd.t_us = sample.t_us;
+        cmd.seq = seq;
+        cmd.t_us = t_us;
         cmd.status = status::SAFE_HOLD;
         cmd.telemetry.faults = self.guard.counters;
         cmd
+    }
+
+    /// One period without a measurement, the last command held by the plant: the model-based
+    /// parts advance by their time update alone (the Kalman filter and the error observer
+    /// predict, the reference model runs on); the acceleration filter, the delay line and the
+    /// adaptation wait for a measurement. Measured in `tests/controller_faults.rs`
+    /// (`coasting_over_lost_periods_measures_better_than_skipping_them`).
+    fn coast(&mut self) {
+        let c = &self.coeffs;
+        let st = &mut self.state;
+        let held = st.last;
+        // The LQG's own share of the held command: u_c1 = u1 + u_ad1.
+        let u_c1 = held.u1_v + held.telemetry.u_ad1;
+        st.lqg.coast(&c.observer.ad, &c.observer.bd, u_c1);
+        let rf = st.reference.step(&c.reference);
+        let du = input_difference(self.config.observer, rf.u1, u_c1, [held.u1_v, held.u2_n]);
+        let e = st.observer.e;
+        st.observer.advance(&c.observer, &e, du);
     }
 
     fn start(&mut self, y: [f32; 3]) {

@@ -5,6 +5,7 @@
 //! Designed coefficients come from the generated module [`coefficients`] (written by
 //! `host-sim design --emit`), mutable state lives apart from them.
 #![cfg_attr(not(test), no_std)]
+#![forbid(unsafe_code)]
 
 pub mod accel_loop;
 pub mod adaptation;
@@ -17,9 +18,11 @@ pub mod integral;
 pub mod linalg;
 pub mod lqg;
 pub mod reference_model;
+pub mod settings;
 pub mod shlnn;
 
 pub use controller::{AntiWindup, Coefficients, Config, Controller, State};
 pub use error_observer::ObserverVariant;
 pub use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 pub use input_guard::GuardConfig;
+pub use settings::SettingsError;

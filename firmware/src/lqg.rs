@@ -72,6 +72,16 @@ impl LqgState {
             self.z[i] += bd[i][0] * du1;
         }
     }
+
+    /// A period without a measurement: the time update alone from x_hat(k|k-1),
+    /// x_hat(k+1|k) = Ad x_hat(k|k-1) + Bd1 u_c1, with `u_c1` the LQG's share of the command
+    /// the plant held; `ad`, `bd` are the rigid model's.
+    pub fn coast(&mut self, ad: &Mat<4, 4>, bd: &Mat<4, 2>, u_c1: f32) {
+        let az = mat_vec(ad, &self.z);
+        for i in 0..4 {
+            self.z[i] = az[i] + bd[i][0] * u_c1;
+        }
+    }
 }
 
 #[cfg(test)]

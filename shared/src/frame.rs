@@ -46,6 +46,8 @@ pub mod settings_flags {
     pub const FREEZE_ADAPTATION_ON_SATURATION: u32 = 1 << 0;
     /// The LQG's Kalman filter is propagated with the u1 really applied.
     pub const LQG_SEES_APPLIED_U1: u32 = 1 << 1;
+    /// The estimators coast (time update only) over periods without an accepted sample.
+    pub const COAST_UNMEASURED: u32 = 1 << 2;
 }
 
 /// Per-step figures measured on the target, sent with each command.

@@ -9,8 +9,7 @@ pub mod link;
 pub mod qemu;
 
 use anyhow::{bail, Context};
-use fip_firmware::controller::AntiWindup;
-use fip_shared::frame::{settings_flags, ControllerSettings, FirmwareStats};
+use fip_shared::frame::{ControllerSettings, FirmwareStats};
 use fip_shared::ControllerMode;
 use link::{LinkCounters, PilLink};
 use qemu::Qemu;
@@ -27,29 +26,7 @@ pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 pub const EXIT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The link's form of the controller's runtime configuration.
-pub fn settings_of(c: &fip_firmware::Config) -> ControllerSettings {
-    ControllerSettings {
-        u1_max_v: c.u1_max_v,
-        u2_max_n: c.u2_max_n,
-        observer: match c.observer {
-            fip_firmware::ObserverVariant::Fixed => 0,
-            fip_firmware::ObserverVariant::Printed => 1,
-        },
-        y1_max_m: c.guard.y1_max_m,
-        y2_max_rad: c.guard.y2_max_rad,
-        y3_max_m_s2: c.guard.y3_max_m_s2,
-        time_tolerance_us: c.guard.time_tolerance_us,
-        hold_limit: c.guard.hold_limit,
-        flags: match c.anti_windup {
-            AntiWindup::Off => 0,
-            AntiWindup::Freeze => settings_flags::FREEZE_ADAPTATION_ON_SATURATION,
-        } | if c.lqg_sees_applied_u1 {
-            settings_flags::LQG_SEES_APPLIED_U1
-        } else {
-            0
-        },
-    }
-}
+pub use fip_firmware::settings::settings_of;
 
 /// The settings of a default-configured controller (as `Controller::new` makes it).
 pub fn default_settings() -> ControllerSettings {

@@ -10,13 +10,9 @@ use super::meter::Meter;
 use super::stack;
 use super::uart::Uart;
 use cortex_m_semihosting::{debug, hprintln};
-use fip_firmware::controller::AntiWindup;
-use fip_firmware::{
-    ActuatorCommand, Config, Controller, ControllerMode, GuardConfig, ObserverVariant,
-};
+use fip_firmware::{ActuatorCommand, Controller, ControllerMode};
 use fip_shared::frame::{
-    self, settings_flags, ControllerSettings, Deframer, FirmwareStats, Message, StepStats,
-    MAX_FRAME,
+    self, ControllerSettings, Deframer, FirmwareStats, Message, StepStats, MAX_FRAME,
 };
 
 /// Clock the budget is stated at (Hz): an STM32F4-class Cortex-M4F.
@@ -30,32 +26,15 @@ fn send(link: &Uart, msg: &Message) {
     link.put_all(&out[..n]);
 }
 
-/// A fresh controller in `mode`, configured by the host's settings (an unknown observer code
-/// falls back to the default observer, and the `config` log line says which one runs).
+/// A fresh controller in `mode`, configured by the host's settings; refused settings (see
+/// `fip_firmware::settings`) leave the default configuration running, and the `config` log
+/// line says so.
 fn make_controller(mode: ControllerMode, s: &ControllerSettings) -> Controller {
-    let observer = match s.observer {
-        1 => ObserverVariant::Printed,
-        _ => ObserverVariant::Fixed,
-    };
-    let config = Config {
-        u1_max_v: s.u1_max_v,
-        u2_max_n: s.u2_max_n,
-        observer,
-        guard: GuardConfig {
-            y1_max_m: s.y1_max_m,
-            y2_max_rad: s.y2_max_rad,
-            y3_max_m_s2: s.y3_max_m_s2,
-            time_tolerance_us: s.time_tolerance_us,
-            hold_limit: s.hold_limit,
-        },
-        anti_windup: if s.flags & settings_flags::FREEZE_ADAPTATION_ON_SATURATION != 0 {
-            AntiWindup::Freeze
-        } else {
-            AntiWindup::Off
-        },
-        lqg_sees_applied_u1: s.flags & settings_flags::LQG_SEES_APPLIED_U1 != 0,
-    };
-    Controller::with_config(mode, config)
+    let mut c = Controller::new(mode);
+    if let Err(_e) = c.configure(s) {
+        log_warn!("settings refused: {}", defmt::Display2Format(&_e));
+    }
+    c
 }
 
 /// Serves the link until `Stop`.
