@@ -366,7 +366,17 @@ impl Design {
     /// The controller in `mode` as a discrete LTI system (f64) from [y1, y2, y3] at sample k to
     /// [u1, u2] applied over [k, k+1] (see [`linear`] for the state and what is left out).
     pub fn controller_discrete_ss(&self, mode: ControllerMode) -> (Mat, Mat, Mat, Mat) {
-        linear::LinearController::new(self, mode, false).discrete_ss()
+        self.controller_discrete_ss_with(mode, false)
+    }
+
+    /// [`Self::controller_discrete_ss`] with the error observer as printed (`printed_observer`)
+    /// or fixed.
+    pub fn controller_discrete_ss_with(
+        &self,
+        mode: ControllerMode,
+        printed_observer: bool,
+    ) -> (Mat, Mat, Mat, Mat) {
+        linear::LinearController::new(self, mode, printed_observer).discrete_ss()
     }
 
     /// The design as JSON (matrices as arrays of rows), with the keys `host-sim design --json`

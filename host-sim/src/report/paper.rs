@@ -174,6 +174,10 @@ impl Study {
                 }));
             }
             summary.insert("sweep".into(), Value::Array(rows));
+            let variants: Vec<Variant> = sweep.iter().map(|(v, _)| v.clone()).collect();
+            let (lin_table, lin_json) = adaptive_linear_loops(params, &variants)?;
+            table.push_str(&lin_table);
+            summary.insert("linear_adaptive_loop".into(), lin_json);
         }
 
         if sensitivity {
@@ -501,4 +505,49 @@ fn draw_figures(dir: &Path, results: &[(Case, RunResult)]) -> anyhow::Result<()>
         )?;
     }
     Ok(())
+}
+
+/// The evidence for the fixed error observer, which the paper's Lyapunov argument (24)-(26)
+/// does not cover: the largest real part of the linearised sampled closed loop with the
+/// adaptation in it (the network linearised about M = 0, N = 0, see
+/// [`linear_loop::max_real_part_observer`]), with the fixed and with the printed observer, on
+/// the nominal plant and on every plant of the robustness sweep.
+pub fn adaptive_linear_loops(
+    params: &Params,
+    sweep: &[Variant],
+) -> anyhow::Result<(String, Value)> {
+    let design = Design::new(&Params::nominal(), &DesignConfig::default())?;
+    let mut plants = vec![("nominal".to_string(), params.clone())];
+    for v in sweep {
+        if v.params != *params {
+            plants.push((v.name.clone(), v.params.clone()));
+        }
+    }
+    let mut table = String::from(
+        "\n| plant | decentralized | coordinated, fixed observer | coordinated, printed observer | coordinated, fixed, rigid plant | coordinated, printed, rigid plant |\n|---|---|---|---|---|---|\n",
+    );
+    let mut rows = Vec::new();
+    for (name, p) in &plants {
+        let re = |kind, mode, printed| {
+            linear_loop::max_real_part_observer(p, kind, mode, &design, printed)
+        };
+        let dec = re(PlantKind::Flexible, ControllerMode::Decentralized, false)?;
+        let fixed = re(PlantKind::Flexible, ControllerMode::Coordinated, false)?;
+        let printed = re(PlantKind::Flexible, ControllerMode::Coordinated, true)?;
+        let rigid_fixed = re(PlantKind::Rigid, ControllerMode::Coordinated, false)?;
+        let rigid_printed = re(PlantKind::Rigid, ControllerMode::Coordinated, true)?;
+        writeln!(
+            table,
+            "| {name} | {dec:+.3} | {fixed:+.3} | {printed:+.3} | {rigid_fixed:+.3} | {rigid_printed:+.3} |"
+        )?;
+        rows.push(json!({
+            "plant": name,
+            "decentralized_max_real_1_s": dec,
+            "coordinated_fixed_observer_max_real_1_s": fixed,
+            "coordinated_printed_observer_max_real_1_s": printed,
+            "rigid_plant_coordinated_fixed_observer_max_real_1_s": rigid_fixed,
+            "rigid_plant_coordinated_printed_observer_max_real_1_s": rigid_printed,
+        }));
+    }
+    Ok((table, Value::Array(rows)))
 }

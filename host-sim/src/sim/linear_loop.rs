@@ -31,8 +31,23 @@ pub fn max_real_part_with(
     mode: ControllerMode,
     design: &Design,
 ) -> anyhow::Result<f64> {
+    max_real_part_observer(params, plant, mode, design, false)
+}
+
+/// [`max_real_part_with`] with the error observer as printed in Section VI
+/// (`printed_observer`) or fixed (the firmware's default). For `coordinated` the network is
+/// linearised about its initial weights M = 0, N = 0, where it is exactly the `integral` law
+/// with gain Gamma_M HIDDEN / 4 (every hidden neuron gets the same update there, so the ten act
+/// as one) and N does not enter the linear loop at all.
+pub fn max_real_part_observer(
+    params: &Params,
+    plant: PlantKind,
+    mode: ControllerMode,
+    design: &Design,
+    printed_observer: bool,
+) -> anyhow::Result<f64> {
     let lin = Plant::linearize(params, plant)?;
-    let (ac, bc, cc, dc) = design.controller_discrete_ss(mode);
+    let (ac, bc, cc, dc) = design.controller_discrete_ss_with(mode, printed_observer);
     let (phi, gamma) = zoh(&lin.a, &lin.b, SAMPLE_PERIOD_S);
     Ok(max_real_of_loop(
         &phi, &gamma, &lin.c, &lin.d, &ac, &bc, &cc, &dc,
