@@ -10,7 +10,9 @@ pub mod hil;
 pub mod params;
 pub mod pil;
 pub mod plant;
+pub mod provenance;
 pub mod report;
 pub mod sim;
+pub mod sweep;
 
 pub use params::Params;

@@ -12,6 +12,7 @@ pub mod paper;
 pub mod pil;
 pub mod plant_info;
 pub mod run;
+pub mod sweep;
 
 /// Flexible inverted pendulum rig: plant simulator, controller design, loop runners.
 #[derive(Parser, Debug)]
@@ -41,6 +42,10 @@ pub enum Command {
     Pil(pil::Args),
     /// Benchmarks, printed as figures.
     Bench(bench::Args),
+    /// Robustness maps: a grid or Monte Carlo sweep over plant parameters and the tilt.
+    Sweep(sweep::Args),
+    /// Joins the shards of a sweep (`sweep --shard K/N`) into one sweep.csv and its maps.
+    SweepMerge(sweep::MergeArgs),
 }
 
 /// Parses the command line, runs the command, and turns an error into a message and exit code 1.
@@ -55,6 +60,8 @@ pub fn main() -> ExitCode {
         Command::Controller(a) => controller::run(a),
         Command::Pil(a) => pil::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Sweep(a) => sweep::run(a),
+        Command::SweepMerge(a) => sweep::run_merge(a),
     };
     match result {
         Ok(code) => code,

@@ -41,7 +41,8 @@ pub const SECOND: RGBColor = RGBColor(31, 119, 180);
 /// A third run.
 pub const THIRD: RGBColor = RGBColor(44, 160, 44);
 
-fn ensure_font() -> Result<()> {
+/// Registers the plots' font once (DejaVu Sans, see the module doc).
+pub(crate) fn ensure_font() -> Result<()> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let path = FONT_PATHS
