@@ -365,6 +365,19 @@ fn series(label: &str, color: plotters::style::RGBColor, points: Vec<(f64, f64)>
         label: label.into(),
         color,
         points,
+        end_note: None,
+    }
+}
+
+/// The series of run `r`: its points, and where it was stopped if it diverged.
+fn run_series(label: &str, color: RGBColor, r: &RunResult, points: Vec<(f64, f64)>) -> Series {
+    let end_note = match (r.report.divergence, r.report.diverged_at_s) {
+        (Some(d), Some(t)) => Some(format!("stopped: {d:?} at {t:.2} s")),
+        _ => None,
+    };
+    Series {
+        end_note,
+        ..series(label, color, points)
     }
 }
 
@@ -375,16 +388,15 @@ type Shown<'a> = (&'a str, RGBColor, &'a RunResult);
 /// each run of `runs`.
 fn rigid_body_panels(reference: &RunResult, runs: &[Shown]) -> Vec<Panel> {
     let panel = |y_label: &str, truth: fn(&Row) -> f64, refm: fn(&ControllerColumns) -> f64| {
-        let mut series = vec![Series {
-            label: "reference model".into(),
-            color: plots::REFERENCE,
-            points: ctrl(reference, refm),
-        }];
-        series.extend(runs.iter().map(|&(label, color, r)| Series {
-            label: label.into(),
-            color,
-            points: column(r, truth),
-        }));
+        let mut series = vec![series(
+            "reference model",
+            plots::REFERENCE,
+            ctrl(reference, refm),
+        )];
+        series.extend(
+            runs.iter()
+                .map(|&(label, color, r)| run_series(label, color, r, column(r, truth))),
+        );
         Panel {
             y_label: y_label.into(),
             series,
@@ -406,11 +418,7 @@ fn y3_panel(runs: &[Shown]) -> Panel {
         y_label: "tip acceleration y3 (m/s^2)".into(),
         series: runs
             .iter()
-            .map(|&(label, color, r)| Series {
-                label: label.into(),
-                color,
-                points: column(r, |row| row.y3_m_s2),
-            })
+            .map(|&(label, color, r)| run_series(label, color, r, column(r, |row| row.y3_m_s2)))
             .collect(),
     }
 }
@@ -448,11 +456,7 @@ fn draw_figures(dir: &Path, results: &[(Case, RunResult)]) -> anyhow::Result<()>
                         row.ctrl
                             .map_or(f64::NAN, |c| (row.theta_rad - c.theta_ref_rad).to_degrees())
                     };
-                    Series {
-                        label: label.into(),
-                        color,
-                        points: column(r, err),
-                    }
+                    run_series(label, color, r, column(r, err))
                 })
                 .collect(),
         };

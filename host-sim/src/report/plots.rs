@@ -22,6 +22,9 @@ pub struct Series {
     pub color: RGBColor,
     /// (t, y) points.
     pub points: Vec<(f64, f64)>,
+    /// Where the run was stopped early (diverged): drawn as a marker at the last point, and
+    /// said in the legend.
+    pub end_note: Option<String>,
 }
 
 /// One panel: a y axis with its label (with units) and its lines.
@@ -63,20 +66,27 @@ pub(crate) fn ensure_font() -> Result<()> {
     .map_err(|e| anyhow!(e))
 }
 
-/// Draws `panels` stacked, over time `t_max_s`, into a PNG at `path`.
+/// Width of the legend column right of every panel (px): the legend never covers data, and the
+/// last time label stays inside the frame.
+const LEGEND_W: u32 = 250;
+
+/// Draws `panels` stacked, over time `t_max_s`, into a PNG at `path`. Every line is clipped to
+/// its own panel; a series stopped early ends in a cross.
 pub fn time_panels(path: &Path, title: &str, t_max_s: f64, panels: &[Panel]) -> Result<()> {
     ensure_font()?;
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
     let height = 60 + 260 * panels.len() as u32;
-    let root = BitMapBackend::new(path, (1000, height)).into_drawing_area();
+    let width = 1000 + LEGEND_W;
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let root = root
         .titled(title, ("sans-serif", 24))
         .map_err(|e| anyhow!("{e}"))?;
     let areas = root.split_evenly((panels.len(), 1));
     for (area, panel) in areas.iter().zip(panels) {
+        let (plot_area, legend_area) = area.split_horizontally(width - LEGEND_W);
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for s in &panel.series {
             for &(_, y) in &s.points {
@@ -90,11 +100,13 @@ pub fn time_panels(path: &Path, title: &str, t_max_s: f64, panels: &[Panel]) -> 
             (lo, hi) = (-1.0, 1.0);
         }
         let pad = ((hi - lo) * 0.05).max(1e-9);
-        let mut chart = ChartBuilder::on(area)
+        let (lo, hi) = (lo - pad, hi + pad);
+        let mut chart = ChartBuilder::on(&plot_area)
             .margin(10)
+            .margin_right(30)
             .x_label_area_size(40)
             .y_label_area_size(80)
-            .build_cartesian_2d(0.0..t_max_s, (lo - pad)..(hi + pad))
+            .build_cartesian_2d(0.0..t_max_s, lo..hi)
             .map_err(|e| anyhow!("{e}"))?;
         chart
             .configure_mesh()
@@ -103,26 +115,67 @@ pub fn time_panels(path: &Path, title: &str, t_max_s: f64, panels: &[Panel]) -> 
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(|e| anyhow!("{e}"))?;
+        // Clipped to the panel: a point outside the axes is drawn on its edge.
+        let clip = |(t, y): (f64, f64)| (t.clamp(0.0, t_max_s), y.clamp(lo, hi));
         for s in &panel.series {
             let color = s.color;
+            // Segment by segment: a wide polyline's miter joins spike far out of the panel at
+            // the sharp turns of a fast oscillation (y3 in a limit cycle).
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|p| p.1.is_finite())
+                .map(clip)
+                .collect();
             chart
-                .draw_series(LineSeries::new(
-                    s.points.iter().copied(),
-                    color.stroke_width(2),
-                ))
-                .map_err(|e| anyhow!("{e}"))?
-                .label(s.label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .draw_series(
+                    pts.windows(2)
+                        .map(|w| PathElement::new(vec![w[0], w[1]], color.stroke_width(2))),
+                )
+                .map_err(|e| anyhow!("{e}"))?;
+            if let (Some(_), Some(&last)) = (&s.end_note, s.points.last()) {
+                chart
+                    .draw_series(std::iter::once(Cross::new(
+                        clip(last),
+                        9,
+                        BLACK.stroke_width(3),
+                    )))
+                    .map_err(|e| anyhow!("{e}"))?;
+            }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
+        // The legend, in its own column.
+        let mut y = 30;
+        for s in &panel.series {
+            let color = s.color;
+            legend_area
+                .draw(&PathElement::new(
+                    vec![(5, y), (30, y)],
+                    color.stroke_width(3),
+                ))
+                .map_err(|e| anyhow!("{e}"))?;
+            legend_area
+                .draw(&Text::new(
+                    s.label.clone(),
+                    (38, y - 8),
+                    ("sans-serif", 15).into_font(),
+                ))
+                .map_err(|e| anyhow!("{e}"))?;
+            y += 22;
+            if let Some(note) = &s.end_note {
+                legend_area
+                    .draw(&Cross::new((17, y), 6, BLACK.stroke_width(2)))
+                    .map_err(|e| anyhow!("{e}"))?;
+                legend_area
+                    .draw(&Text::new(
+                        note.clone(),
+                        (38, y - 8),
+                        ("sans-serif", 14).into_font(),
+                    ))
+                    .map_err(|e| anyhow!("{e}"))?;
+                y += 22;
+            }
+        }
     }
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
