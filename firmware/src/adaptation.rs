@@ -7,9 +7,15 @@
 //! with r = [r1, r2] the training signal (22), sigma' = diag(sigma (1 - sigma)). Both updates use
 //! the weights of period k (M in Ndot is the old M). After the step, a matrix whose Frobenius
 //! norm exceeds its bound is scaled back onto the bound (flagged in the command's status).
+//!
+//! Each weight matrix gets one rank-1 update per period, written column by column of the
+//! stored transposes (see [`Weights`]) with nalgebra's iterators (no index, no bounds check):
+//! M'[:, j] -= gm (a_j r + k M'[:, j]) and N'[:, i] -= gn (mu_i rm + k N'[:, i]).
+//! `Matrix::ger` (W = alpha x y' + beta W) would fold the leak into beta = 1 - gamma d k, and
+//! 1 - 4e-6 rounded to f32 moves the leak rate by up to 0.75 %: the law is kept as (21) reads.
 
-use crate::linalg::{sqrt, sum_sq};
-use crate::shlnn::{Forward, Weights, HIDDEN, INPUTS, OUTPUTS};
+use crate::linalg::{sqrt, sum_sq, Mat, Vector};
+use crate::shlnn::{Forward, Weights, INPUTS, OUTPUTS};
 
 /// Designed gains (generated).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,33 +50,25 @@ pub fn update(
     c: &AdaptationCoeffs,
     w: &mut Weights,
     f: &Forward,
-    mu: &[f32; INPUTS],
+    mu: &Vector<INPUTS>,
     r: [f32; OUTPUTS],
 ) -> UpdateOut {
     let gm = c.gamma_m * c.dt_s;
     let gn = c.gamma_n * c.dt_s;
-    // (r M')_j sigma'_j with the old M.
-    let mut rm = [0.0f32; HIDDEN];
-    for j in 0..HIDDEN {
-        let mut acc = 0.0f32;
-        for o in 0..OUTPUTS {
-            acc += r[o] * w.m[j][o];
-        }
-        rm[j] = acc * f.dsigma[j];
+    let k = c.sigma_k;
+    let r = Vector::from(r);
+    // (M r)_j sigma'_j with the old M: M r = (M')' r, a dot product of two per neuron.
+    let rm = w.m_t.tr_mul(&r).component_mul(&f.dsigma);
+    // sigma - sigma' N' mu.
+    let a = f.sigma - f.dsigma.component_mul(&f.z);
+    for (mut col, a_j) in w.m_t.column_iter_mut().zip(a.as_slice()) {
+        col.zip_apply(&r, |m, r_o| *m -= gm * (a_j * r_o + k * *m));
     }
-    for j in 0..HIDDEN {
-        let a = f.sigma[j] - f.dsigma[j] * f.z[j];
-        for o in 0..OUTPUTS {
-            w.m[j][o] -= gm * (a * r[o] + c.sigma_k * w.m[j][o]);
-        }
+    for (mut col, mu_i) in w.n_t.column_iter_mut().zip(mu.as_slice()) {
+        col.zip_apply(&rm, |n, rm_j| *n -= gn * (mu_i * rm_j + k * *n));
     }
-    for i in 0..INPUTS {
-        for j in 0..HIDDEN {
-            w.n[i][j] -= gn * (mu[i] * rm[j] + c.sigma_k * w.n[i][j]);
-        }
-    }
-    let (cm, norm_m) = clip(&mut w.m, c.m_max);
-    let (cn, norm_n) = clip(&mut w.n, c.n_max);
+    let (cm, norm_m) = clip(&mut w.m_t, c.m_max);
+    let (cn, norm_n) = clip(&mut w.n_t, c.n_max);
     UpdateOut {
         clipped: cm || cn,
         norm_m,
@@ -79,15 +77,10 @@ pub fn update(
 }
 
 /// Scales `m` onto the Frobenius ball of radius `max`; returns (clipped, norm after).
-fn clip<const R: usize, const C: usize>(m: &mut [[f32; C]; R], max: f32) -> (bool, f32) {
+fn clip<const R: usize, const C: usize>(m: &mut Mat<R, C>, max: f32) -> (bool, f32) {
     let sq = sum_sq(m);
     if sq > max * max {
-        let s = max / sqrt(sq);
-        for row in m.iter_mut() {
-            for v in row.iter_mut() {
-                *v *= s;
-            }
-        }
+        m.scale_mut(max / sqrt(sq));
         (true, sqrt(sum_sq(m)))
     } else {
         (false, sqrt(sq))
@@ -97,7 +90,7 @@ fn clip<const R: usize, const C: usize>(m: &mut [[f32; C]; R], max: f32) -> (boo
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shlnn::{forward, input_vector};
+    use crate::shlnn::{forward, input_vector, HIDDEN};
 
     const C: AdaptationCoeffs = AdaptationCoeffs {
         gamma_m: 0.1,
@@ -116,11 +109,12 @@ mod tests {
         let mu = input_vector(&[[0.1, -0.2, 3.0]; 3], [2.0, -1.0]);
         let f = forward(&w, &mu);
         let out = update(&C, &mut w, &f, &mu, [2.0, -4.0]);
+        let m = w.m();
         for j in 0..HIDDEN {
-            assert!((w.m[j][0] - -2e-4).abs() < 1e-10);
-            assert!((w.m[j][1] - 4e-4).abs() < 1e-10);
+            assert!((m[(j, 0)] - -2e-4).abs() < 1e-10);
+            assert!((m[(j, 1)] - 4e-4).abs() < 1e-10);
         }
-        assert_eq!(w.n, [[0.0; HIDDEN]; INPUTS]);
+        assert_eq!(w.n(), Mat::<INPUTS, HIDDEN>::zeros());
         assert!(!out.clipped);
         assert!((out.norm_m - (10.0f32 * (4e-8 + 16e-8)).sqrt()).abs() < 1e-8);
     }
@@ -131,34 +125,36 @@ mod tests {
     fn general_step_by_hand() {
         let mut w = Weights::default();
         let ln3 = 3f32.ln();
-        w.n[0][0] = ln3; // mu[0] = 1 (bias), so z_0 = ln 3
-        w.m[0] = [1.0, 2.0];
+        w.n_t[(0, 0)] = ln3; // mu[0] = 1 (bias), so z_0 = ln 3
+        w.m_t[(0, 0)] = 1.0;
+        w.m_t[(1, 0)] = 2.0;
         let mu = input_vector(&[[0.5, 0.0, 0.0], [0.0; 3], [0.0; 3]], [0.0, 0.0]);
         let f = forward(&w, &mu);
         let r = [0.4f32, -0.1];
         let old = w;
         update(&C, &mut w, &f, &mu, r);
+        let (m, n, old_m) = (w.m(), w.n(), old.m());
         let (s, ds, z) = (0.75f64, 0.1875f64, ln3 as f64);
         let a = s - ds * z;
         for o in 0..2 {
-            let m0 = old.m[0][o] as f64;
+            let m0 = old_m[(0, o)] as f64;
             let expect = m0 - 0.002 * 0.1 * (a * r[o] as f64 + 0.02 * m0);
-            assert!((w.m[0][o] as f64 - expect).abs() < 1e-6, "M[0][{o}]");
+            assert!((m[(0, o)] as f64 - expect).abs() < 1e-6, "M[0][{o}]");
         }
         let rm = (r[0] as f64 * 1.0 + r[1] as f64 * 2.0) * ds;
         let n00 = ln3 as f64 - 0.002 * 0.5 * (1.0 * rm + 0.02 * ln3 as f64);
-        assert!((w.n[0][0] as f64 - n00).abs() < 1e-6);
+        assert!((n[(0, 0)] as f64 - n00).abs() < 1e-6);
         let n10 = -0.002 * 0.5 * (0.5 * rm);
-        assert!((w.n[1][0] as f64 - n10).abs() < 1e-8);
+        assert!((n[(1, 0)] as f64 - n10).abs() < 1e-8);
         // Neuron 1 (z = 0, M = 0): only the sigma term on M, nothing on N.
-        assert!((w.m[1][0] as f64 - -0.002 * 0.1 * 0.5 * 0.4).abs() < 1e-9);
-        assert_eq!(w.n[1][1], 0.0);
+        assert!((m[(1, 0)] as f64 - -0.002 * 0.1 * 0.5 * 0.4).abs() < 1e-9);
+        assert_eq!(n[(1, 1)], 0.0);
     }
 
     #[test]
     fn norm_bound_clips_onto_the_ball() {
         let mut w = Weights {
-            m: [[100.0; OUTPUTS]; HIDDEN],
+            m_t: Mat::repeat(100.0),
             ..Weights::default()
         };
         let mu = input_vector(&[[0.0; 3]; 3], [0.0, 0.0]);

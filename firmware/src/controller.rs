@@ -15,6 +15,7 @@ use crate::error_observer::{
 };
 use crate::input_guard::{GuardConfig, InputGuard};
 use crate::integral::{IntegralCoeffs, IntegralState};
+use crate::linalg::Vector;
 use crate::lqg::{LqgCoeffs, LqgState};
 use crate::reference_model::{ReferenceCoeffs, ReferenceState};
 use crate::shlnn::{self, Weights};
@@ -272,13 +273,11 @@ impl Controller {
         let e_kk = st
             .observer
             .correct(&c.observer, [rf.x[0] - y[0], rf.x[1] - y[1]]);
-        let mut e_hat = [0.0f32; 9];
-        for i in 0..4 {
-            e_hat[i] = e_kk[i];
-            e_hat[4 + i] = rf.x[i] - lqg.z[i];
-        }
-        e_hat[8] = st.accel.f;
-        let r = training_signal(&c.observer, &e_hat);
+        let ex = rf.x - lqg.z;
+        let e_hat = Vector::from([
+            e_kk.x, e_kk.y, e_kk.z, e_kk.w, ex.x, ex.y, ex.z, ex.w, st.accel.f,
+        ]);
+        let r: [f32; 2] = training_signal(&c.observer, &e_hat).into();
         st.y_hist.push(y);
 
         // u_ad(k) comes from the weights (integrators) of period k; they are updated below,
@@ -286,8 +285,8 @@ impl Controller {
         let mu = shlnn::input_vector(&st.y_hist.newest_first(), st.u_prev);
         let fwd = shlnn::forward(&st.weights, &mu);
         let u_ad = match self.mode {
-            ControllerMode::Coordinated => fwd.u_ad,
-            ControllerMode::Integral => st.integral.u_ad,
+            ControllerMode::Coordinated => fwd.u_ad.into(),
+            ControllerMode::Integral => st.integral.u_ad.into(),
             ControllerMode::Lqg | ControllerMode::Decentralized => [0.0; 2],
         };
         let u_cmd = [lqg.u_c1 - u_ad[0], u_c2 - u_ad[1]];
@@ -315,7 +314,7 @@ impl Controller {
                 norm_n = out.norm_n;
             }
             ControllerMode::Integral => {
-                let (_, clipped) = st.integral.step(&c.integral, r);
+                let (_, clipped) = st.integral.step(&c.integral, &r.into());
                 if clipped {
                     status_bits |= status::WEIGHTS_CLIPPED;
                 }

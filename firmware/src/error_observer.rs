@@ -13,9 +13,9 @@
 //!   training signal's steady-state gain (host-sim design: `training_gain_steady_state`).
 //!
 //! The training signal is r = e_hat' P B-bar H-hat, one row-vector-matrix product with the
-//! designed `training` = P B-bar H-hat (9x2).
+//! designed P B-bar H-hat (9x2), stored transposed as `training_t` (2x9).
 
-use crate::linalg::{mat_vec, vec_mat, Mat};
+use crate::linalg::{Mat, Vector};
 
 /// Designed coefficients (generated).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,8 +26,9 @@ pub struct ObserverCoeffs {
     pub bd: Mat<4, 2>,
     /// Observer gain K (4x2).
     pub l: Mat<4, 2>,
-    /// P B-bar H-hat (9x2) over e_hat = [e_p (4), x_m - x_hat (4), f (1)].
-    pub training: Mat<9, 2>,
+    /// (P B-bar H-hat)' (2x9, stored transposed: r = training_t e_hat by `gemv`) over
+    /// e_hat = [e_p (4), x_m - x_hat (4), f (1)].
+    pub training_t: Mat<2, 9>,
 }
 
 /// Which error observer drives the training signal.
@@ -44,28 +45,19 @@ pub enum ObserverVariant {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ObserverState {
     /// e_p(k|k-1) = estimate of x_m - x.
-    pub e: [f32; 4],
+    pub e: Vector<4>,
 }
 
 impl ObserverState {
     /// Measurement update with s = [y_m1 - y1, y_m2 - y2]: returns e_p(k|k).
-    pub fn correct(&self, c: &ObserverCoeffs, s: [f32; 2]) -> [f32; 4] {
-        let inn = [s[0] - self.e[0], s[1] - self.e[1]];
-        let k = mat_vec(&c.l, &inn);
-        let mut e = self.e;
-        for i in 0..4 {
-            e[i] += k[i];
-        }
-        e
+    pub fn correct(&self, c: &ObserverCoeffs, s: [f32; 2]) -> Vector<4> {
+        let inn = Vector::from([s[0] - self.e.x, s[1] - self.e.y]);
+        self.e + c.l * inn
     }
 
     /// Time update from e_p(k|k) with the input difference du (see the module doc).
-    pub fn advance(&mut self, c: &ObserverCoeffs, e_kk: &[f32; 4], du: [f32; 2]) {
-        let a = mat_vec(&c.ad, e_kk);
-        let b = mat_vec(&c.bd, &du);
-        for i in 0..4 {
-            self.e[i] = a[i] + b[i];
-        }
+    pub fn advance(&mut self, c: &ObserverCoeffs, e_kk: &Vector<4>, du: [f32; 2]) {
+        self.e = c.ad * e_kk + c.bd * Vector::from(du);
     }
 }
 
@@ -78,9 +70,9 @@ pub fn input_difference(variant: ObserverVariant, u_m1: f32, u_c1: f32, u: [f32;
     }
 }
 
-/// Training signal r = e_hat' P B-bar H-hat (eq. 22), [r1, r2].
-pub fn training_signal(c: &ObserverCoeffs, e_hat: &[f32; 9]) -> [f32; 2] {
-    vec_mat(e_hat, &c.training)
+/// Training signal r = e_hat' P B-bar H-hat (eq. 22), [r1, r2], as (P B-bar H-hat)' e_hat.
+pub fn training_signal(c: &ObserverCoeffs, e_hat: &Vector<9>) -> Vector<2> {
+    c.training_t * e_hat
 }
 
 #[cfg(test)]
@@ -93,7 +85,7 @@ mod tests {
     #[test]
     fn observer_tracks_the_rigid_error() {
         let c = &COEFFICIENTS.observer;
-        let mut e_true = [0.01f32, -0.05, 0.0, 0.0];
+        let mut e_true = Vector::from([0.01f32, -0.05, 0.0, 0.0]);
         let mut o = ObserverState::default();
         for k in 0..3000 {
             let du = [
@@ -102,11 +94,7 @@ mod tests {
             ];
             let e_kk = o.correct(c, [e_true[0], e_true[1]]);
             o.advance(c, &e_kk, du);
-            let a = mat_vec(&c.ad, &e_true);
-            let b = mat_vec(&c.bd, &du);
-            for i in 0..4 {
-                e_true[i] = a[i] + b[i];
-            }
+            e_true = c.ad * e_true + c.bd * Vector::from(du);
         }
         for i in 0..4 {
             assert!((o.e[i] - e_true[i]).abs() < 1e-3 * (1.0 + e_true[i].abs()));

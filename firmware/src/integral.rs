@@ -7,7 +7,7 @@
 //! what the network does at its initial weights (N = 0, every sigma = 1/2), so the comparison
 //! isolates what the hidden layer adds. |u_ad| is bounded by `u_max` (flagged like the weights).
 
-use crate::linalg::sqrt;
+use crate::linalg::{sqrt, Vector};
 
 /// Designed gains (generated).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,30 +26,26 @@ pub struct IntegralCoeffs {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct IntegralState {
     /// u_ad = [V, N].
-    pub u_ad: [f32; 2],
+    pub u_ad: Vector<2>,
 }
 
 impl IntegralState {
     /// Returns u_ad(k) and whether the bound was applied to u_ad(k+1).
-    pub fn step(&mut self, c: &IntegralCoeffs, r: [f32; 2]) -> ([f32; 2], bool) {
+    pub fn step(&mut self, c: &IntegralCoeffs, r: &Vector<2>) -> (Vector<2>, bool) {
         let out = self.u_ad;
-        let mut sq = 0.0f32;
-        for i in 0..2 {
-            self.u_ad[i] -= c.dt_s * (c.gain * r[i] + c.leak * self.u_ad[i]);
-            sq += self.u_ad[i] * self.u_ad[i];
-        }
+        self.u_ad
+            .zip_apply(r, |u, r_i| *u -= c.dt_s * (c.gain * r_i + c.leak * *u));
+        let sq = self.u_ad.norm_squared();
         let clipped = sq > c.u_max * c.u_max;
         if clipped {
-            let s = c.u_max / sqrt(sq);
-            self.u_ad[0] *= s;
-            self.u_ad[1] *= s;
+            self.u_ad.scale_mut(c.u_max / sqrt(sq));
         }
         (out, clipped)
     }
 
     /// |u_ad|.
     pub fn norm(&self) -> f32 {
-        sqrt(self.u_ad[0] * self.u_ad[0] + self.u_ad[1] * self.u_ad[1])
+        sqrt(self.u_ad.norm_squared())
     }
 }
 
@@ -67,12 +63,12 @@ mod tests {
     #[test]
     fn integrates_by_hand_and_saturates() {
         let mut s = IntegralState::default();
-        let (u0, _) = s.step(&C, [1.0, -2.0]);
-        assert_eq!(u0, [0.0, 0.0]);
+        let (u0, _) = s.step(&C, &Vector::from([1.0, -2.0]));
+        assert_eq!(u0, Vector::<2>::zeros());
         assert!((s.u_ad[0] - -5e-4).abs() < 1e-9 && (s.u_ad[1] - 1e-3).abs() < 1e-9);
         let mut clipped = false;
         for _ in 0..100_000 {
-            clipped |= s.step(&C, [100.0, 0.0]).1;
+            clipped |= s.step(&C, &Vector::from([100.0, 0.0])).1;
         }
         assert!(clipped);
         assert!((s.norm() - 5.0).abs() < 1e-4);

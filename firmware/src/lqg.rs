@@ -10,13 +10,13 @@
 //! so the filter predicts with the input the plant really received. While no limit binds the
 //! deficit is zero and the LQG is the LTI map above.
 
-use crate::linalg::{mat_vec, Mat};
+use crate::linalg::{Mat, Row, Vector};
 
 /// Designed coefficients (generated).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LqgCoeffs {
-    /// LQR gain K (V per state unit): u_c1 = -K x.
-    pub k: [f32; 4],
+    /// LQR gain K (1x4, V per state unit): u_c1 = -K x.
+    pub k: Row<4>,
     /// Kalman gain L (4x2), current-estimate form.
     pub l: Mat<4, 2>,
     /// Ad - Bd1 K (4x4).
@@ -27,7 +27,7 @@ pub struct LqgCoeffs {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LqgState {
     /// x_hat(k|k-1).
-    pub z: [f32; 4],
+    pub z: Vector<4>,
 }
 
 /// What one LQG update gives.
@@ -36,7 +36,7 @@ pub struct LqgOut {
     /// u_c1 (V).
     pub u_c1: f32,
     /// The prediction x_hat(k|k-1) used (the controller state x_c of the paper).
-    pub z: [f32; 4],
+    pub z: Vector<4>,
 }
 
 impl LqgState {
@@ -44,33 +44,24 @@ impl LqgState {
     /// measurement (starting at zero needs 88 V instead of 33 V at a 10 degree tilt).
     pub fn from_measurement(y1: f32, y2: f32) -> Self {
         Self {
-            z: [y1, y2, 0.0, 0.0],
+            z: Vector::from([y1, y2, 0.0, 0.0]),
         }
     }
 
     /// One period: measurement update with y = [y1, y2], u_c1, and the time update.
     pub fn step(&mut self, c: &LqgCoeffs, y: [f32; 2]) -> LqgOut {
         let z = self.z;
-        let nu = [y[0] - z[0], y[1] - z[1]];
-        let lnu = mat_vec(&c.l, &nu);
-        let mut xh = [0.0f32; 4];
-        for i in 0..4 {
-            xh[i] = z[i] + lnu[i];
-        }
-        let mut u = 0.0f32;
-        for i in 0..4 {
-            u -= c.k[i] * xh[i];
-        }
-        self.z = mat_vec(&c.acl, &xh);
+        let nu = Vector::from([y[0] - z.x, y[1] - z.y]);
+        let xh = z + c.l * nu;
+        let u = -(c.k * xh).x;
+        self.z = c.acl * xh;
         LqgOut { u_c1: u, z }
     }
 
     /// Adds Bd1 du1 to x_hat(k+1|k): du1 = u1 applied - u1 commanded (V), the saturation
     /// deficit of period k; `bd` is the rigid Bd (4x2), column 0 is u1's.
     pub fn add_input_deficit(&mut self, bd: &Mat<4, 2>, du1: f32) {
-        for i in 0..4 {
-            self.z[i] += bd[i][0] * du1;
-        }
+        self.z += bd.column(0) * du1;
     }
 }
 
@@ -86,7 +77,7 @@ mod tests {
     fn input_deficit_keeps_the_prediction_on_the_saturated_plant() {
         let c = &COEFFICIENTS;
         let run = |aw: bool| -> f32 {
-            let mut x = [0.0f32, 0.1745, 0.0, 0.0];
+            let mut x = Vector::from([0.0f32, 0.1745, 0.0, 0.0]);
             let mut s = LqgState::from_measurement(x[0], x[1]);
             let mut worst = 0.0f32;
             for k in 0..500 {
@@ -95,11 +86,7 @@ mod tests {
                 if aw {
                     s.add_input_deficit(&c.observer.bd, u1 - out.u_c1);
                 }
-                let ax = mat_vec(&c.observer.ad, &x);
-                let bu = mat_vec(&c.observer.bd, &[u1, 0.0]);
-                for i in 0..4 {
-                    x[i] = ax[i] + bu[i];
-                }
+                x = c.observer.ad * x + c.observer.bd * Vector::from([u1, 0.0]);
                 if k < 10 {
                     assert!(u1.abs() == 10.0, "the limit binds at the start");
                 }
@@ -119,19 +106,15 @@ mod tests {
     #[test]
     fn lqg_regulates_the_rigid_linear_model() {
         let c = &COEFFICIENTS;
-        let mut x = [0.0f32, 0.1745, 0.0, 0.0];
+        let mut x = Vector::from([0.0f32, 0.1745, 0.0, 0.0]);
         let mut s = LqgState::from_measurement(x[0], x[1]);
         let mut peak = 0.0f32;
         for _ in 0..5000 {
             let out = s.step(&c.lqg, [x[0], x[1]]);
             peak = peak.max(out.u_c1.abs());
-            let ax = mat_vec(&c.observer.ad, &x);
-            let bu = mat_vec(&c.observer.bd, &[out.u_c1, 0.0]);
-            for i in 0..4 {
-                x[i] = ax[i] + bu[i];
-            }
+            x = c.observer.ad * x + c.observer.bd * Vector::from([out.u_c1, 0.0]);
         }
-        let n: f32 = x.iter().map(|v| v * v).sum();
+        let n: f32 = x.norm_squared();
         assert!(n < 1e-8, "state after 10 s: {x:?}");
         // The first command is -K x_hat(0|0) with x_hat(0|0) = the measurement.
         assert!(peak > 10.0 && peak < 100.0, "peak u1 = {peak} V");

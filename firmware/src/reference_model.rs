@@ -6,17 +6,17 @@
 //! u_m1 = -K x_m and x_c^m = x_m. The model's tip acceleration is read like the sensor's y3:
 //! y_m3(k) = c3 x_m(k) + d3[u1] u_m1(k-1) (the input held from the previous period).
 
-use crate::linalg::{mat_vec, Mat};
+use crate::linalg::{Mat, Row, Vector};
 
 /// Designed coefficients (generated).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceCoeffs {
     /// Ad - Bd1 K (4x4).
     pub acl: Mat<4, 4>,
-    /// LQR gain K.
-    pub k: [f32; 4],
-    /// Tip acceleration row c3 ((m/s^2) per state unit).
-    pub c3: [f32; 4],
+    /// LQR gain K (1x4).
+    pub k: Row<4>,
+    /// Tip acceleration row c3 (1x4, (m/s^2) per state unit).
+    pub c3: Row<4>,
     /// Tip acceleration per volt of u1 ((m/s^2)/V).
     pub d3_u1: f32,
 }
@@ -25,7 +25,7 @@ pub struct ReferenceCoeffs {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ReferenceState {
     /// x_m = [x, theta, xdot, thetadot] of the model.
-    pub x: [f32; 4],
+    pub x: Vector<4>,
     /// u_m1(k-1) (V).
     pub u1_prev: f32,
 }
@@ -34,7 +34,7 @@ pub struct ReferenceState {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceOut {
     /// x_m(k).
-    pub x: [f32; 4],
+    pub x: Vector<4>,
     /// u_m1(k) (V).
     pub u1: f32,
     /// y_m3(k) = y_d3 (m/s^2).
@@ -45,7 +45,7 @@ impl ReferenceState {
     /// Started at the first measurement.
     pub fn from_measurement(y1: f32, y2: f32) -> Self {
         Self {
-            x: [y1, y2, 0.0, 0.0],
+            x: Vector::from([y1, y2, 0.0, 0.0]),
             u1_prev: 0.0,
         }
     }
@@ -53,13 +53,12 @@ impl ReferenceState {
     /// The model's signals at k, then advance to k+1.
     pub fn step(&mut self, c: &ReferenceCoeffs) -> ReferenceOut {
         let x = self.x;
-        let mut u1 = 0.0f32;
-        let mut y3 = c.d3_u1 * self.u1_prev;
-        for i in 0..4 {
-            u1 -= c.k[i] * x[i];
-            y3 += c.c3[i] * x[i];
-        }
-        self.x = mat_vec(&c.acl, &x);
+        let u1 = -(c.k * x).x;
+        // y3 = d3 u_m1(k-1) + c3 x, summed from the input term on (gemv with beta = 1).
+        let mut y3 = nalgebra::Vector1::new(c.d3_u1 * self.u1_prev);
+        y3.gemv(1.0, &c.c3, &x, 1.0);
+        let y3 = y3.x;
+        self.x = c.acl * x;
         self.u1_prev = u1;
         ReferenceOut { x, u1, y3 }
     }
@@ -77,7 +76,7 @@ mod tests {
     fn reference_model_is_the_rigid_plant_closed_by_the_lqg() {
         let c = &COEFFICIENTS;
         let mut m = ReferenceState::from_measurement(0.02, 0.1);
-        let mut x = [0.02f32, 0.1, 0.0, 0.0];
+        let mut x = Vector::from([0.02f32, 0.1, 0.0, 0.0]);
         let mut lqg = LqgState::from_measurement(x[0], x[1]);
         for _ in 0..2000 {
             let out = m.step(&c.reference);
@@ -86,11 +85,7 @@ mod tests {
                 assert!((out.x[i] - x[i]).abs() < 1e-4, "{:?} vs {:?}", out.x, x);
             }
             assert!((out.u1 - l.u_c1).abs() < 1e-3);
-            let ax = mat_vec(&c.observer.ad, &x);
-            let bu = mat_vec(&c.observer.bd, &[l.u_c1, 0.0]);
-            for i in 0..4 {
-                x[i] = ax[i] + bu[i];
-            }
+            x = c.observer.ad * x + c.observer.bd * Vector::from([l.u_c1, 0.0]);
         }
     }
 }

@@ -7,7 +7,7 @@
 //! is itself a linear function of the delayed outputs and inputs already in mu (as the prototype
 //! did). Units are raw SI (m, rad, m/s^2, V, N).
 
-use crate::linalg::{exp, Mat};
+use crate::linalg::{exp, Mat, Vector};
 
 /// Hidden neurons.
 pub const HIDDEN: usize = 10;
@@ -16,26 +16,51 @@ pub const INPUTS: usize = 12;
 /// Network outputs [u_ad1 (V), u_ad2 (N)].
 pub const OUTPUTS: usize = 2;
 
-/// The network's weights (the adapted estimates M-hat, N-hat).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// The network's weights (the adapted estimates M-hat, N-hat), stored transposed: both enter
+/// the forward pass as M' and N' (u_ad = M' sigma, z = N' mu), and `A * x` is nalgebra's
+/// cheap, in-order product (see [`crate::linalg`]). Column j of `n_t` is hidden neuron j's input
+/// weights (row j of N-hat'), column j of `m_t` its output weights.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights {
-    /// Output weights M-hat (HIDDEN x OUTPUTS).
-    pub m: Mat<HIDDEN, OUTPUTS>,
-    /// Input weights N-hat (INPUTS x HIDDEN).
-    pub n: Mat<INPUTS, HIDDEN>,
+    /// M-hat' (OUTPUTS x HIDDEN): M-hat is HIDDEN x OUTPUTS.
+    pub m_t: Mat<OUTPUTS, HIDDEN>,
+    /// N-hat' (HIDDEN x INPUTS): N-hat is INPUTS x HIDDEN.
+    pub n_t: Mat<HIDDEN, INPUTS>,
+}
+
+impl Default for Weights {
+    /// M-hat(0) = 0, N-hat(0) = 0.
+    fn default() -> Self {
+        Self {
+            m_t: Mat::zeros(),
+            n_t: Mat::zeros(),
+        }
+    }
+}
+
+impl Weights {
+    /// M-hat (HIDDEN x OUTPUTS), as the paper writes it.
+    pub fn m(&self) -> Mat<HIDDEN, OUTPUTS> {
+        self.m_t.transpose()
+    }
+
+    /// N-hat (INPUTS x HIDDEN), as the paper writes it.
+    pub fn n(&self) -> Mat<INPUTS, HIDDEN> {
+        self.n_t.transpose()
+    }
 }
 
 /// One forward pass, with what the adaptation law needs.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Forward {
     /// Hidden pre-activations N' mu.
-    pub z: [f32; HIDDEN],
+    pub z: Vector<HIDDEN>,
     /// sigma(N' mu).
-    pub sigma: [f32; HIDDEN],
+    pub sigma: Vector<HIDDEN>,
     /// Diagonal of the Jacobian sigma'(N' mu) = sigma (1 - sigma).
-    pub dsigma: [f32; HIDDEN],
+    pub dsigma: Vector<HIDDEN>,
     /// u_ad = M' sigma.
-    pub u_ad: [f32; OUTPUTS],
+    pub u_ad: Vector<OUTPUTS>,
 }
 
 /// The logistic sigmoid 1/(1 + exp(-x)) through the pinned exp; 0 or 1 at the extremes.
@@ -45,38 +70,19 @@ pub fn sigmoid(x: f32) -> f32 {
 }
 
 /// The input vector mu from y at k, k-1, k-2 (newest first) and u at k-1.
-pub fn input_vector(y: &[[f32; 3]; 3], u_prev: [f32; 2]) -> [f32; INPUTS] {
-    let mut mu = [0.0f32; INPUTS];
-    mu[0] = 1.0;
-    for (lag, yk) in y.iter().enumerate() {
-        for (j, v) in yk.iter().enumerate() {
-            mu[1 + 3 * lag + j] = *v;
-        }
-    }
-    mu[10] = u_prev[0];
-    mu[11] = u_prev[1];
-    mu
+pub fn input_vector(y: &[[f32; 3]; 3], u_prev: [f32; 2]) -> Vector<INPUTS> {
+    let [[a0, a1, a2], [b0, b1, b2], [c0, c1, c2]] = *y;
+    Vector::from([
+        1.0, a0, a1, a2, b0, b1, b2, c0, c1, c2, u_prev[0], u_prev[1],
+    ])
 }
 
 /// The forward pass u_ad = M' sigma(N' mu).
-pub fn forward(w: &Weights, mu: &[f32; INPUTS]) -> Forward {
-    let mut z = [0.0f32; HIDDEN];
-    for i in 0..INPUTS {
-        for j in 0..HIDDEN {
-            z[j] += w.n[i][j] * mu[i];
-        }
-    }
-    let mut sigma = [0.0f32; HIDDEN];
-    let mut dsigma = [0.0f32; HIDDEN];
-    let mut u_ad = [0.0f32; OUTPUTS];
-    for j in 0..HIDDEN {
-        let s = sigmoid(z[j]);
-        sigma[j] = s;
-        dsigma[j] = s * (1.0 - s);
-        for o in 0..OUTPUTS {
-            u_ad[o] += w.m[j][o] * s;
-        }
-    }
+pub fn forward(w: &Weights, mu: &Vector<INPUTS>) -> Forward {
+    let z = w.n_t * mu;
+    let sigma = z.map(sigmoid);
+    let dsigma = sigma.map(|s| s * (1.0 - s));
+    let u_ad = w.m_t * sigma;
     Forward {
         z,
         sigma,
@@ -100,13 +106,18 @@ mod tests {
     #[test]
     fn forward_at_zero_input_weights_is_half_the_column_sums() {
         let mut w = Weights::default();
-        for j in 0..HIDDEN {
-            w.m[j] = [j as f32, 1.0];
+        for (j, mut col) in w.m_t.column_iter_mut().enumerate() {
+            col[0] = j as f32;
+            col[1] = 1.0;
         }
+        assert_eq!(w.m()[(3, 0)], 3.0);
         let mu = input_vector(&[[0.1, 0.2, 0.3]; 3], [1.0, -1.0]);
         let f = forward(&w, &mu);
-        assert_eq!(f.u_ad, [22.5, 5.0]);
-        assert_eq!(f.dsigma, [0.25; HIDDEN]);
+        assert_eq!(f.u_ad, Vector::from([22.5, 5.0]));
+        assert_eq!(f.dsigma, Vector::<HIDDEN>::repeat(0.25));
+        assert_eq!(mu[3], 0.3);
+        assert_eq!(mu[9], 0.3);
+        assert_eq!(mu[10], 1.0);
         assert_eq!(mu[0], 1.0);
         assert_eq!(mu[11], -1.0);
     }

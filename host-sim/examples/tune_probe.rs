@@ -43,9 +43,8 @@ fn main() -> Result<()> {
     let mut c = COEFFICIENTS;
     c.adaptation.gamma_m *= scale(0);
     c.integral.gain *= scale(1);
-    for row in c.observer.training.iter_mut() {
-        row[0] *= scale(2);
-    }
+    // r1's column of P B-bar H-hat: row 0 of the stored transpose.
+    c.observer.training_t.row_mut(0).scale_mut(scale(2));
     c.adaptation.gamma_n *= scale(3);
     for th in tilts {
         let mut res = Vec::new();

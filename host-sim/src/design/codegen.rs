@@ -7,6 +7,7 @@ use fip_firmware::accel_loop::AccelCoeffs;
 use fip_firmware::adaptation::AdaptationCoeffs;
 use fip_firmware::error_observer::ObserverCoeffs;
 use fip_firmware::integral::IntegralCoeffs;
+use fip_firmware::linalg::{Mat as FMat, Row};
 use fip_firmware::lqg::LqgCoeffs;
 use fip_firmware::reference_model::ReferenceCoeffs;
 use fip_firmware::Coefficients;
@@ -29,12 +30,20 @@ fn vec_lit(v: &[f32]) -> String {
     format!("[{}]", items.join(", "))
 }
 
-fn mat_lit<const C: usize>(m: &[[f32; C]], indent: &str) -> String {
-    let mut s = String::from("[\n");
-    for row in m {
-        let _ = writeln!(s, "{indent}    {},", vec_lit(row));
+/// A firmware row as `row([...])` (the const constructor of `fip_firmware::linalg`).
+fn row_lit<const N: usize>(v: &Row<N>) -> String {
+    format!("row({})", vec_lit(v.as_slice()))
+}
+
+/// A firmware matrix as `mat([[row 0], [row 1], ...])`: printed row by row (as the equations
+/// read); `fip_firmware::linalg::mat` puts them into nalgebra's column-major storage.
+fn mat_lit<const R: usize, const C: usize>(m: &FMat<R, C>, indent: &str) -> String {
+    let mut s = String::from("mat([\n");
+    for row in m.row_iter() {
+        let row: Vec<f32> = row.iter().copied().collect();
+        let _ = writeln!(s, "{indent}    {},", vec_lit(&row));
     }
-    let _ = write!(s, "{indent}]");
+    let _ = write!(s, "{indent}])");
     s
 }
 
@@ -49,13 +58,14 @@ pub fn emit(design: &Design) -> String {
          //! parameters (host-sim/params/nominal.toml) and the default design choices. Do not edit:\n\
          //! regenerate; the test `coefficients_are_up_to_date` fails when this file is stale.\n\
          //!\n\
-         //! Sample period d = {} s. Matrices are row-major [row][column].\n\
+         //! Sample period d = {} s. Matrices are written row by row: `mat([[row 0], ...])`.\n\
          \n\
          use crate::accel_loop::AccelCoeffs;\n\
          use crate::adaptation::AdaptationCoeffs;\n\
          use crate::controller::Coefficients;\n\
          use crate::error_observer::ObserverCoeffs;\n\
          use crate::integral::IntegralCoeffs;\n\
+         use crate::linalg::{{mat, row}};\n\
          use crate::lqg::LqgCoeffs;\n\
          use crate::reference_model::ReferenceCoeffs;\n\
          \n\
@@ -68,14 +78,14 @@ pub fn emit(design: &Design) -> String {
     let _ = writeln!(s, "    period_s: {},", lit(c.period_s));
     let _ = writeln!(s, "    period_us: {},", c.period_us);
     let _ = writeln!(s, "    lqg: LqgCoeffs {{");
-    let _ = writeln!(s, "        k: {},", vec_lit(&c.lqg.k));
+    let _ = writeln!(s, "        k: {},", row_lit(&c.lqg.k));
     let _ = writeln!(s, "        l: {},", mat_lit(&c.lqg.l, i3));
     let _ = writeln!(s, "        acl: {},", mat_lit(&c.lqg.acl, i3));
     let _ = writeln!(s, "    }},");
     let _ = writeln!(s, "    reference: ReferenceCoeffs {{");
     let _ = writeln!(s, "        acl: {},", mat_lit(&c.reference.acl, i3));
-    let _ = writeln!(s, "        k: {},", vec_lit(&c.reference.k));
-    let _ = writeln!(s, "        c3: {},", vec_lit(&c.reference.c3));
+    let _ = writeln!(s, "        k: {},", row_lit(&c.reference.k));
+    let _ = writeln!(s, "        c3: {},", row_lit(&c.reference.c3));
     let _ = writeln!(s, "        d3_u1: {},", lit(c.reference.d3_u1));
     let _ = writeln!(s, "    }},");
     let a = &c.accel;
@@ -89,7 +99,7 @@ pub fn emit(design: &Design) -> String {
     let _ = writeln!(s, "        ad: {},", mat_lit(&o.ad, i3));
     let _ = writeln!(s, "        bd: {},", mat_lit(&o.bd, i3));
     let _ = writeln!(s, "        l: {},", mat_lit(&o.l, i3));
-    let _ = writeln!(s, "        training: {},", mat_lit(&o.training, i3));
+    let _ = writeln!(s, "        training_t: {},", mat_lit(&o.training_t, i3));
     let _ = writeln!(s, "    }},");
     let ad = &c.adaptation;
     let _ = writeln!(s, "    adaptation: AdaptationCoeffs {{");
@@ -111,14 +121,14 @@ pub fn emit(design: &Design) -> String {
     s
 }
 
-fn arr<const N: usize>(m: &Mat) -> [f32; N] {
+fn arr<const N: usize>(m: &Mat) -> Row<N> {
     assert_eq!(m.len(), N, "coefficient vector length");
-    core::array::from_fn(|i| m[i] as f32)
+    Row::from_fn(|_, j| m[j] as f32)
 }
 
-fn arr2<const R: usize, const C: usize>(m: &Mat) -> [[f32; C]; R] {
+fn arr2<const R: usize, const C: usize>(m: &Mat) -> FMat<R, C> {
     assert_eq!((m.nrows(), m.ncols()), (R, C), "coefficient matrix shape");
-    core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)] as f32))
+    FMat::from_fn(|i, j| m[(i, j)] as f32)
 }
 
 /// The design rounded to the firmware's f32 coefficients: what [`emit`] prints, and what a
@@ -150,7 +160,7 @@ pub fn coefficients(design: &Design) -> Coefficients {
             ad: arr2(&d.rigid.ad),
             bd: arr2(&d.rigid.bd),
             l: arr2(&d.observer_l),
-            training: arr2(&d.training),
+            training_t: arr2(&d.training.transpose()),
         },
         adaptation: AdaptationCoeffs {
             gamma_m: c.gamma_m as f32,
