@@ -65,9 +65,41 @@ pub fn sqrt(x: f32) -> f32 {
 }
 
 /// The pinned exponential (libm's software expf: the same bits on host and target).
+///
+/// libm against micromath (`micromath::F32(x).exp()`, feature `micromath-exp`), measured with
+/// both on host and target (PIL run.csv byte-identical to the in-process run either way):
+///
+/// | | libm `expf` (this) | micromath `F32::exp` |
+/// |---|---|---|
+/// | instructions per step, coordinated (mean / max, PIL paper run) | 2,917.4 / 3,036 | 3,695.6 / 3,696 |
+/// | instructions per step, lqg (mean / max; N-hat = 0, so z = 0) | 1,473.4 / 1,488 | 1,293.4 / 1,308 |
+/// | plain image text | 18,960 B | 18,856 B |
+/// | coordinated, 10 deg: rms x err / theta err / y3 | 0.00718 m / 0.00177 rad / 0.455 m/s^2 | 0.00731 m / 0.00178 rad / 0.420 m/s^2 |
+/// | paper cuts vs decentralized, x / theta / y3 change | 70.3 / 33.2 / +7.3 % | 69.7 / 32.8 / -1.0 % |
+/// | coordinated-10v vs decentralized-10v | 39.8 / 0.2 / -35.3 % | 39.5 / 0.1 / -11.1 % |
+/// | ||M-hat|| at 1 / 2 / 5 / 10 s | 7.657e-3 / 8.480e-3 / 1.753e-3 / 3.236e-3 | 7.657e-3 / 8.480e-3 / 1.460e-3 / 3.243e-3 |
+/// | ||N-hat|| at 1 / 5 / 10 s | 1.232e-4 / 1.143e-4 / 1.485e-4 | 1.232e-4 / 1.137e-4 / 1.115e-4 |
+///
+/// micromath's exp returns 1 at once for x = 0 (the lqg and decentralized modes, whose network
+/// stays at N-hat = 0), 18 instructions a call less; for x != 0 (the coordinated step) it costs
+/// about 78 instructions a call more than libm (a 4-term series with four divisions after a
+/// range reduction by fract/trunc), i.e. +27 % per coordinated step, and it is accurate to about
+/// 1e-3 instead of an ulp. The weights follow the libm run to 5-6 digits for the first 2 s and
+/// drift apart after (||M-hat|| 17 % off at 5 s, u1 up to 1.3 V apart), which moves the
+/// y3 figures of the table by up to 38 % (the coordinated-10v y3 rms 0.240 -> 0.330 m/s^2).
+/// libm is faster where the exp matters and correct to an ulp: it stays the implementation.
+#[cfg(not(feature = "micromath-exp"))]
 #[inline]
 pub fn exp(x: f32) -> f32 {
     libm::expf(x)
+}
+
+/// The exponential from micromath (feature `micromath-exp`), called as `micromath::F32(x).exp()`
+/// so that std's `f32::exp` cannot shadow it on the host: the same bits on host and target.
+#[cfg(feature = "micromath-exp")]
+#[inline]
+pub fn exp(x: f32) -> f32 {
+    micromath::F32(x).exp().0
 }
 
 #[cfg(test)]

@@ -98,7 +98,13 @@ mod tests {
     #[test]
     fn sigmoid_values() {
         assert_eq!(sigmoid(0.0), 0.5);
-        assert!((sigmoid(3f32.ln()) - 0.75).abs() < 1e-7);
+        // libm's expf is within an ulp; micromath's exp within about 1e-3 relative.
+        let tol = if cfg!(feature = "micromath-exp") {
+            5e-4
+        } else {
+            1e-7
+        };
+        assert!((sigmoid(3f32.ln()) - 0.75).abs() < tol);
         assert_eq!(sigmoid(200.0), 1.0);
         assert_eq!(sigmoid(-200.0), 0.0);
     }
