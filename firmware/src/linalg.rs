@@ -6,11 +6,15 @@
 //! shapes the host's `std` feature does not switch them to matrixmultiply (it does that for
 //! `Dyn` shapes only). The step uses `A * x` (`gemv`: y = sum_j A[:, j] x_j, column by column,
 //! i.e. each entry summed in index order, one multiply-accumulate per term) and not `A.tr_mul`
-//! or `dot` (8 partial sums for long vectors, pairwise for 4): matrices that multiply from the
-//! left in a row-vector product (the gain rows, the training matrix, the network's weights) are
-//! stored transposed. That keeps the sums in the order of the hand-written loops this replaced
+//! or `dot` (8 partial sums for long vectors, pairwise for 4): the gains are 1 x N rows, and
+//! the matrices that enter transposed (the training matrix, the network's weights) are stored
+//! transposed. That keeps the sums in the order of the hand-written loops this replaced
 //! (the controller's outputs did not change by a bit) and is the cheaper form on the
-//! Cortex-M4F (`vmla` chains; `tr_mul` cost about 400 more instructions per coordinated step).
+//! Cortex-M4F (`vmla` chains). Measured on the target (PIL, instructions per coordinated step):
+//! the first port (weights untransposed, `tr_mul`/`dot`/`norm_squared`) cost 412 more (3,313
+//! vs 2,901; lqg, without the weight update, 1,652 vs 1,452), nalgebra's strided matrix
+//! iterator (`m.iter()`) another 1,216, so sums and loops run over `as_slice()`. The one
+//! `tr_mul` left (M-hat r in the adaptation) is a dot of two terms, the same sum.
 //! Runtime-indexed `m[(i, j)]` is avoided on the step path: whole-matrix operations and zipped
 //! iterators have no bounds checks left.
 
@@ -51,7 +55,7 @@ pub const fn row<const N: usize>(v: [f32; N]) -> Row<N> {
 
 /// The sum of squares of the entries in storage order (the squared Frobenius norm), one by
 /// one over the contiguous storage: nalgebra's `norm_squared` goes through its 8-way unrolled
-/// `dot` (another rounding), and its strided matrix iterator (`m.iter()`) cost about 1,000
+/// `dot` (another rounding), and its strided matrix iterator (`m.iter()`) cost 1,084
 /// instructions per coordinated step more on the target than the slice.
 #[inline]
 pub fn sum_sq<const R: usize, const C: usize>(m: &Mat<R, C>) -> f32 {
