@@ -12,8 +12,9 @@
 //!
 //! `HistoryBuf::write` indexes its storage slice with the runtime cursor `write_at`, which the
 //! compiler cannot prove in range, so the bounds checks stay; `Deque`'s push/pop/iter use
-//! unchecked accesses behind its own invariants and leave no panic path, for 16-21
-//! instructions a step more than the plain array (the ring position varies, hence mean < max).
+//! unchecked accesses behind its own invariants and leave no panic path, for 16 (coordinated
+//! mean) to 36 (lqg max) instructions a step more than the plain array (the ring position
+//! varies, hence mean < max).
 
 use heapless::Deque;
 
