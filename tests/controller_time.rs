@@ -187,6 +187,8 @@ fn settings_that_would_switch_the_safety_off_are_refused_and_the_previous_kept()
         }),
         Err(SettingsError::UnknownObserver(7))
     );
+    // The wire form of a valid configuration is taken as it is.
+    assert_eq!(c.configure(&wire), Ok(()));
     assert_eq!(c.settings_refused(), 9);
     assert_eq!(*c.config(), good, "the previous settings stay");
     // And they are the ones in force: a 10 degree start (33 V asked) is clipped at 10 V.

@@ -132,8 +132,9 @@ pub fn config_from_settings(s: &ControllerSettings) -> Result<Config, SettingsEr
         1 => ObserverVariant::Printed,
         c => return Err(SettingsError::UnknownObserver(c)),
     };
-    let known =
-        settings_flags::FREEZE_ADAPTATION_ON_SATURATION | settings_flags::LQG_SEES_APPLIED_U1;
+    let known = settings_flags::FREEZE_ADAPTATION_ON_SATURATION
+        | settings_flags::LQG_SEES_APPLIED_U1
+        | settings_flags::COAST_UNMEASURED;
     if s.flags & !known != 0 {
         return Err(SettingsError::UnknownFlags(s.flags & !known));
     }
