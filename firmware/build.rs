@@ -5,7 +5,9 @@ use std::{env, fs, path::PathBuf};
 fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("OUT_DIR"));
     fs::copy("memory.x", out.join("memory.x")).expect("copy memory.x");
-    println!("cargo:rustc-link-search={}", out.display());
+    // For this package's binaries only: a plain link-search line would reach every crate that
+    // links the library too (the STM32 board brings its own memory.x).
+    println!("cargo:rustc-link-arg-bins=-L{}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     let bare_metal = env::var("CARGO_CFG_TARGET_OS").is_ok_and(|os| os == "none");
     if bare_metal && env::var_os("CARGO_FEATURE_DEFMT").is_some() {

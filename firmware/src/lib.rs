@@ -17,6 +17,8 @@ pub mod integral;
 pub mod linalg;
 pub mod lqg;
 pub mod reference_model;
+pub mod service;
+pub mod settings;
 pub mod shlnn;
 
 pub use controller::{AntiWindup, Coefficients, Config, Controller, State};

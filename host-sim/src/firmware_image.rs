@@ -127,17 +127,31 @@ pub fn elf_path(bin: &str) -> PathBuf {
         .join(bin)
 }
 
-/// Builds the firmware's binaries (up to date: about a second) and returns the path of `bin`.
+/// Builds the mps2-an386 firmware's binaries (up to date: about a second) and returns the path
+/// of `bin`.
 pub fn build(bin: &str) -> anyhow::Result<PathBuf> {
+    build_package("fip-firmware", bin, FEATURES)
+}
+
+/// Builds `bin` of `package` alone (`-p`, `--bin`) with `features` and returns its path. Each
+/// image of the STM32 board is its own feature set, so each build names one binary: their
+/// outputs share a file name only within one feature set.
+pub fn build_package(package: &str, bin: &str, features: &str) -> anyhow::Result<PathBuf> {
     let tc = Toolchain::detect()?;
-    let out = tc
-        .cargo("build")
-        .args(["-p", "fip-firmware", "--bins", "--features", FEATURES])
-        .output()
-        .context("running cargo for the cross build")?;
+    let mut cmd = tc.cargo("build");
+    cmd.args(["-p", package]);
+    if package == "fip-firmware" {
+        cmd.arg("--bins");
+    } else {
+        cmd.args(["--bin", bin]);
+    }
+    if !features.is_empty() {
+        cmd.args(["--features", features]);
+    }
+    let out = cmd.output().context("running cargo for the cross build")?;
     if !out.status.success() {
         bail!(
-            "cross build of fip-firmware ({tc:?} toolchain) failed:\n{}",
+            "cross build of {package} ({tc:?} toolchain) failed:\n{}",
             String::from_utf8_lossy(&out.stderr)
         );
     }
@@ -148,15 +162,42 @@ pub fn build(bin: &str) -> anyhow::Result<PathBuf> {
     Ok(elf)
 }
 
+/// The STM32F405 board package (firmware/boards/stm32f405).
+pub const STM32_PACKAGE: &str = "fip-board-stm32f405";
+/// The STM32F405 application binary.
+pub const STM32_BIN: &str = "fip-stm32f405";
+/// Features of the STM32 PIL image: QEMU's clocks (no RCC set-up, 1 GHz timer clock, TIM5 as
+/// the instruction meter) and semihosting for the end of the run (a test feature).
+pub const STM32_PIL_FEATURES: &str = "qemu,semihosting";
+/// Environment variable naming a prebuilt STM32 PIL image.
+pub const STM32_ELF_ENV: &str = "FIP_STM32_ELF";
+
 /// The PIL image: `explicit` if given, else `$FIP_FIRMWARE_ELF`, else freshly built.
 pub fn locate(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
+    locate_for(crate::pil::qemu::Machine::Mps2An386, explicit)
+}
+
+/// The PIL image of `machine`: `explicit` if given, else the board's environment variable
+/// (`$FIP_FIRMWARE_ELF`, `$FIP_STM32_ELF`), else freshly built.
+pub fn locate_for(
+    machine: crate::pil::qemu::Machine,
+    explicit: Option<&Path>,
+) -> anyhow::Result<PathBuf> {
+    use crate::pil::qemu::Machine;
+    let env = match machine {
+        Machine::Mps2An386 => ELF_ENV,
+        Machine::Stm32f405 => STM32_ELF_ENV,
+    };
     let given = explicit
         .map(Path::to_path_buf)
-        .or_else(|| std::env::var_os(ELF_ENV).map(PathBuf::from));
+        .or_else(|| std::env::var_os(env).map(PathBuf::from));
     match given {
         Some(p) if p.is_file() => Ok(p),
         Some(p) => bail!("firmware image {} does not exist", p.display()),
-        None => build("fip-firmware"),
+        None => match machine {
+            Machine::Mps2An386 => build("fip-firmware"),
+            Machine::Stm32f405 => build_package(STM32_PACKAGE, STM32_BIN, STM32_PIL_FEATURES),
+        },
     }
 }
 

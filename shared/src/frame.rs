@@ -10,7 +10,7 @@
 use crate::{ActuatorCommand, ControllerMode, FaultCounters, SensorSample, Telemetry};
 
 /// Longest payload (bytes) of any message, without kind and CRC.
-pub const MAX_PAYLOAD: usize = 96;
+pub const MAX_PAYLOAD: usize = 64;
 /// Longest raw frame (kind + payload + CRC) before COBS.
 pub const MAX_RAW: usize = 1 + MAX_PAYLOAD + 4;
 /// Longest encoded frame on the wire, with COBS overhead and the closing zero.
@@ -19,6 +19,7 @@ pub const MAX_FRAME: usize = MAX_RAW + MAX_RAW / 254 + 2;
 /// The controller's runtime configuration as the link carries it (mirrors
 /// `fip_firmware::Config`; the firmware and the host convert to and from it).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ControllerSettings {
     /// |u1| limit (V).
     pub u1_max_v: f32,
@@ -48,69 +49,200 @@ pub mod settings_flags {
     pub const LQG_SEES_APPLIED_U1: u32 = 1 << 1;
 }
 
-/// Per-step figures measured on the target, sent with each command.
+/// Who sets the pace of the controller on the target.
+#[repr(u32)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct StepStats {
-    /// Instructions executed by `Controller::step` for this sample (SysTick under QEMU icount).
-    pub instructions: u32,
-    /// Steps so far whose instructions exceeded the period's budget.
-    pub overruns: u32,
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum LinkMode {
+    /// The target computes command k only after sample k (at its next timer tick, or at once on
+    /// a board without a control timer); a tick without a new sample does nothing. The host
+    /// waits for each command: deterministic, for bit-identical runs and metering.
+    #[default]
+    Lockstep = 0,
+    /// The target's timer sets the pace: each tick steps on the newest sample; a tick without
+    /// a new one is counted stale and the controller's input guard sees the last sample again
+    /// (and holds, then zeroes, the output).
+    FreeRunning = 1,
 }
 
-/// Whole-run figures of the target, sent on request.
+impl LinkMode {
+    /// The mode with that wire code.
+    pub const fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(LinkMode::Lockstep),
+            1 => Some(LinkMode::FreeRunning),
+            _ => None,
+        }
+    }
+}
+
+/// Boards that answer on the link ([`Message::Hello`]).
+pub mod board {
+    /// QEMU mps2-an386 (CMSDK UART, no control timer): the instruction-metering image.
+    pub const MPS2_AN386: u32 = 1;
+    /// STM32F405 (QEMU netduinoplus2, or silicon): RTIC, TIM2 at 500 Hz, USART1.
+    pub const STM32F405: u32 = 2;
+}
+
+/// The per-period command, as compact as run.csv allows: what the controller computed for the
+/// sample `seq` and what the step cost. The host rebuilds the [`ActuatorCommand`] from it with
+/// the sample's time and the fault counters of the latest [`Message::Status`]
+/// ([`CommandFrame::to_command`]); `faults_total` tells it whether that status is current.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CommandFrame {
+    /// Number of the sample this answers.
+    pub seq: u32,
+    /// Bits from [`crate::status`].
+    pub status: u32,
+    /// u1 (V).
+    pub u1_v: f32,
+    /// u2 (N).
+    pub u2_n: f32,
+    /// Telemetry: x_m (m).
+    pub x_ref_m: f32,
+    /// Telemetry: theta_m (rad).
+    pub theta_ref_rad: f32,
+    /// Telemetry: y_m3 (m/s^2).
+    pub y3_ref_m_s2: f32,
+    /// Telemetry: u_ad1 (V).
+    pub u_ad1: f32,
+    /// Telemetry: u_ad2 (N).
+    pub u_ad2: f32,
+    /// Telemetry: ||M-hat||.
+    pub norm_m: f32,
+    /// Telemetry: ||N-hat||.
+    pub norm_n: f32,
+    /// Instructions (cycles on silicon) of this step.
+    pub instructions: u32,
+    /// `FaultCounters::total()` after this step.
+    pub faults_total: u32,
+}
+
+impl CommandFrame {
+    /// The compact form of `c`, measured at `instructions`.
+    pub fn of(c: &ActuatorCommand, instructions: u32) -> Self {
+        let t = &c.telemetry;
+        Self {
+            seq: c.seq,
+            status: c.status,
+            u1_v: c.u1_v,
+            u2_n: c.u2_n,
+            x_ref_m: t.x_ref_m,
+            theta_ref_rad: t.theta_ref_rad,
+            y3_ref_m_s2: t.y3_ref_m_s2,
+            u_ad1: t.u_ad1,
+            u_ad2: t.u_ad2,
+            norm_m: t.norm_m,
+            norm_n: t.norm_n,
+            instructions,
+            faults_total: t.faults.total(),
+        }
+    }
+
+    /// The full command, with the time of the sample it answers and the fault counters of the
+    /// status in force (the caller checks `faults.total() == self.faults_total`).
+    pub fn to_command(&self, t_us: u64, faults: FaultCounters) -> ActuatorCommand {
+        ActuatorCommand {
+            seq: self.seq,
+            status: self.status,
+            t_us,
+            u1_v: self.u1_v,
+            u2_n: self.u2_n,
+            telemetry: Telemetry {
+                x_ref_m: self.x_ref_m,
+                theta_ref_rad: self.theta_ref_rad,
+                y3_ref_m_s2: self.y3_ref_m_s2,
+                u_ad1: self.u_ad1,
+                u_ad2: self.u_ad2,
+                norm_m: self.norm_m,
+                norm_n: self.norm_n,
+                reserved: 0.0,
+                faults,
+            },
+        }
+    }
+}
+
+/// The target's figures and the controller's fault counters, sent at a low rate (every
+/// `status_every` ticks), whenever the fault counters changed, after a repeated sample and on
+/// request: the bulky part of the telemetry, off the per-period frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct FirmwareStats {
+    /// Sample number of the last step run (the counters below are as after it).
+    pub last_seq: u32,
+    /// The controller's refused-sample counters.
+    pub faults: FaultCounters,
+    /// Control timer ticks since the configuration (0 on a board without a control timer).
+    pub ticks: u32,
     /// Controller steps run.
     pub steps: u32,
-    /// Frames refused by the target (COBS, length, CRC, kind).
-    pub bad_frames: u32,
-    /// Steps whose instruction count exceeded the budget.
+    /// Free-running: ticks that found no new sample.
+    pub stale: u32,
+    /// Steps over the instruction budget, or still running at the next tick.
     pub overruns: u32,
+    /// Frames refused by the target (COBS, length, CRC, kind), or lost for a full queue.
+    pub bad_frames: u32,
+    /// Samples answered again from the last command (repeated seq), without a new step.
+    pub repeats: u32,
     /// Largest instruction count of one step.
     pub max_step_instructions: u32,
     /// Deepest stack use seen (bytes, from the painted stack).
     pub stack_peak_bytes: u32,
     /// Size of the painted stack window (bytes): a peak equal to it means "at least".
     pub stack_painted_bytes: u32,
-    /// Samples answered again from the last command (repeated seq), without a new step.
-    pub repeats: u32,
+    /// Time from the first tick to the last on the board's free-running clock (ns; TIM5
+    /// under QEMU, whose 1 GHz clock is the virtual time); 0 without a control timer.
+    pub tick_span_ns: u64,
 }
 
 /// The messages of the link. Host to target: `Config`, `Sample`, `StatsRequest`, `Stop`.
-/// Target to host: `ConfigAck`, `Command`, `Stats`, `Nack`.
+/// Target to host: `Hello`, `ConfigAck`, `Command`, `Status`, `Nack`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Message {
+    /// The target is up and listening (sent once at start; bytes sent earlier may be lost).
+    Hello {
+        /// The board (a code of [`board`]).
+        board: u32,
+        /// The line rate the target's UART is set to (baud).
+        uart_baud: u32,
+    },
     /// Start over: a fresh controller in `mode`.
     Config {
         /// The controller configuration to run.
         mode: ControllerMode,
+        /// Who sets the pace.
+        link: LinkMode,
+        /// A status frame every this many ticks (0: only on change and on request).
+        status_every: u32,
         /// Instruction budget of one step; 0 keeps the target's own (period times its clock).
         /// A test lowers it to provoke overruns.
         budget_instructions: u32,
         /// The controller's configuration.
         settings: ControllerSettings,
     },
-    /// The target runs `mode` now.
+    /// The target's answer to `Config`.
     ConfigAck {
         /// The mode the controller was created in.
         mode: ControllerMode,
+        /// The pace in force.
+        link: LinkMode,
         /// Instruction budget of one step (period times the stated clock).
         budget_instructions: u32,
+        /// 0: the settings were accepted; else why they were refused (the previous ones stay).
+        refused: u32,
     },
-    /// One sensor sample: run a step.
+    /// One sensor sample.
     Sample(SensorSample),
-    /// The command answering the sample with the same seq, and what the step cost.
-    Command {
-        /// The controller's output.
-        command: ActuatorCommand,
-        /// Figures of this step.
-        stats: StepStats,
-    },
-    /// Ask for [`Message::Stats`].
+    /// The compact command answering the sample with the same seq.
+    Command(CommandFrame),
+    /// Ask for [`Message::Status`].
     StatsRequest,
-    /// Whole-run figures.
-    Stats(FirmwareStats),
-    /// End the run (the target exits QEMU with success).
+    /// The target's figures and the controller's fault counters.
+    Status(FirmwareStats),
+    /// End the run (outputs to zero; a test image exits QEMU with success).
     Stop,
     /// The target refused a frame; the host may send it again.
     Nack {
@@ -126,13 +258,15 @@ mod kind {
     pub const SAMPLE: u8 = 3;
     pub const COMMAND: u8 = 4;
     pub const STATS_REQUEST: u8 = 5;
-    pub const STATS: u8 = 6;
+    pub const STATUS: u8 = 6;
     pub const STOP: u8 = 7;
     pub const NACK: u8 = 8;
+    pub const HELLO: u8 = 9;
 }
 
 /// Why a frame was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum FrameError {
     /// More bytes than [`MAX_FRAME`] before the closing zero.
     TooLong,
@@ -153,6 +287,8 @@ pub enum FrameError {
     },
     /// A controller mode code no mode has.
     BadMode(u32),
+    /// A link mode code no mode has.
+    BadLinkMode(u32),
 }
 
 impl core::fmt::Display for FrameError {
@@ -167,6 +303,7 @@ impl core::fmt::Display for FrameError {
                 write!(f, "payload of {len} bytes does not fit kind {kind}")
             }
             FrameError::BadMode(m) => write!(f, "unknown controller mode code {m}"),
+            FrameError::BadLinkMode(m) => write!(f, "unknown link mode code {m}"),
         }
     }
 }
@@ -207,51 +344,61 @@ pub fn crc32(data: &[u8]) -> u32 {
 // ---------------------------------------------------------------------------------------------
 // COBS
 
+/// Stores `v` at `dst[i]` if it is there (callers size `dst` so that it always is; a write
+/// past the end is dropped rather than panicking).
+fn put(dst: &mut [u8], i: usize, v: u8) {
+    if let Some(d) = dst.get_mut(i) {
+        *d = v;
+    }
+}
+
 /// COBS-encodes `src` into `dst` (no closing zero); returns the encoded length. `dst` must hold
-/// `src.len() + src.len() / 254 + 1` bytes.
+/// `src.len() + src.len() / 254 + 1` bytes (bytes beyond it are dropped).
 fn cobs_encode(src: &[u8], dst: &mut [u8]) -> usize {
     let mut code_at = 0;
     let mut out = 1;
     let mut code = 1u8;
     for &b in src {
         if b == 0 {
-            dst[code_at] = code;
+            put(dst, code_at, code);
             code_at = out;
             out += 1;
             code = 1;
         } else {
-            dst[out] = b;
+            put(dst, out, b);
             out += 1;
             code += 1;
             if code == 0xFF {
-                dst[code_at] = code;
+                put(dst, code_at, code);
                 code_at = out;
                 out += 1;
                 code = 1;
             }
         }
     }
-    dst[code_at] = code;
-    out
+    put(dst, code_at, code);
+    out.min(dst.len())
 }
 
 /// Decodes COBS in place; returns the decoded length.
 fn cobs_decode_in_place(buf: &mut [u8]) -> Result<usize, FrameError> {
     let mut read = 0;
     let mut write = 0;
-    while read < buf.len() {
-        let code = buf[read] as usize;
+    while let Some(&c) = buf.get(read) {
+        let code = c as usize;
         if code == 0 || read + code > buf.len() {
             return Err(FrameError::Cobs);
         }
         read += 1;
         for _ in 1..code {
-            buf[write] = buf[read];
+            // write < read <= buf.len() always: the decoded text never outruns the encoded.
+            let v = buf.get(read).copied().ok_or(FrameError::Cobs)?;
+            put(buf, write, v);
             write += 1;
             read += 1;
         }
         if code != 0xFF && read < buf.len() {
-            buf[write] = 0;
+            put(buf, write, 0);
             write += 1;
         }
     }
@@ -259,7 +406,8 @@ fn cobs_decode_in_place(buf: &mut [u8]) -> Result<usize, FrameError> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Fields
+// Fields (no panic path: an access past the buffer writes nothing or reads zero; the callers
+// size the buffers for the longest message and check the payload length before reading)
 
 struct Writer<'a> {
     buf: &'a mut [u8],
@@ -267,17 +415,20 @@ struct Writer<'a> {
 }
 
 impl Writer<'_> {
+    fn bytes<const N: usize>(&mut self, v: [u8; N]) {
+        if let Some(d) = self.buf.get_mut(self.pos..self.pos + N) {
+            d.copy_from_slice(&v);
+        }
+        self.pos += N;
+    }
     fn u8(&mut self, v: u8) {
-        self.buf[self.pos] = v;
-        self.pos += 1;
+        self.bytes([v]);
     }
     fn u32(&mut self, v: u32) {
-        self.buf[self.pos..self.pos + 4].copy_from_slice(&v.to_le_bytes());
-        self.pos += 4;
+        self.bytes(v.to_le_bytes());
     }
     fn u64(&mut self, v: u64) {
-        self.buf[self.pos..self.pos + 8].copy_from_slice(&v.to_le_bytes());
-        self.pos += 8;
+        self.bytes(v.to_le_bytes());
     }
     fn f32(&mut self, v: f32) {
         self.u32(v.to_bits());
@@ -290,17 +441,19 @@ struct Reader<'a> {
 }
 
 impl Reader<'_> {
+    fn bytes<const N: usize>(&mut self) -> [u8; N] {
+        let mut b = [0u8; N];
+        if let Some(s) = self.buf.get(self.pos..self.pos + N) {
+            b.copy_from_slice(s);
+        }
+        self.pos += N;
+        b
+    }
     fn u32(&mut self) -> u32 {
-        let mut b = [0u8; 4];
-        b.copy_from_slice(&self.buf[self.pos..self.pos + 4]);
-        self.pos += 4;
-        u32::from_le_bytes(b)
+        u32::from_le_bytes(self.bytes())
     }
     fn u64(&mut self) -> u64 {
-        let mut b = [0u8; 8];
-        b.copy_from_slice(&self.buf[self.pos..self.pos + 8]);
-        self.pos += 8;
-        u64::from_le_bytes(b)
+        u64::from_le_bytes(self.bytes())
     }
     fn f32(&mut self) -> f32 {
         f32::from_bits(self.u32())
@@ -309,35 +462,58 @@ impl Reader<'_> {
         let code = self.u32();
         ControllerMode::from_code(code).ok_or(FrameError::BadMode(code))
     }
+    fn link_mode(&mut self) -> Result<LinkMode, FrameError> {
+        let code = self.u32();
+        LinkMode::from_code(code).ok_or(FrameError::BadLinkMode(code))
+    }
 }
 
-const SAMPLE_LEN: usize = 32;
-const CONFIG_LEN: usize = 8 + 10 * 4;
-const COMMAND_LEN: usize = 72 + 8;
-const STATS_LEN: usize = 7 * 4;
+/// Sample: seq, t_us, y1..y3 (the record's reserved words do not travel).
+const SAMPLE_LEN: usize = 4 + 8 + 3 * 4;
+const CONFIG_LEN: usize = 4 * 4 + 10 * 4;
+const CONFIG_ACK_LEN: usize = 4 * 4;
+const COMMAND_LEN: usize = 13 * 4;
+const STATUS_LEN: usize = 14 * 4 + 8;
+const HELLO_LEN: usize = 8;
 
 fn payload_len(kind: u8) -> Result<usize, FrameError> {
     Ok(match kind {
         kind::CONFIG => CONFIG_LEN,
-        kind::CONFIG_ACK => 8,
+        kind::CONFIG_ACK => CONFIG_ACK_LEN,
         kind::SAMPLE => SAMPLE_LEN,
         kind::COMMAND => COMMAND_LEN,
         kind::STATS_REQUEST | kind::STOP => 0,
-        kind::STATS => STATS_LEN,
+        kind::STATUS => STATUS_LEN,
         kind::NACK => 4,
+        kind::HELLO => HELLO_LEN,
         k => return Err(FrameError::UnknownKind(k)),
     })
 }
 
+/// Bytes of `msg` on the wire, framing included (kind, CRC, COBS, closing zero).
+pub fn wire_len(msg: &Message) -> usize {
+    let mut out = [0u8; MAX_FRAME];
+    encode(msg, &mut out)
+}
+
 fn write_payload(msg: &Message, w: &mut Writer<'_>) {
     match msg {
+        Message::Hello { board, uart_baud } => {
+            w.u8(kind::HELLO);
+            w.u32(*board);
+            w.u32(*uart_baud);
+        }
         Message::Config {
             mode,
+            link,
+            status_every,
             budget_instructions,
             settings: c,
         } => {
             w.u8(kind::CONFIG);
             w.u32(*mode as u32);
+            w.u32(*link as u32);
+            w.u32(*status_every);
             w.u32(*budget_instructions);
             w.f32(c.u1_max_v);
             w.f32(c.u2_max_n);
@@ -351,63 +527,67 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
         }
         Message::ConfigAck {
             mode,
+            link,
             budget_instructions,
+            refused,
         } => {
             w.u8(kind::CONFIG_ACK);
             w.u32(*mode as u32);
+            w.u32(*link as u32);
             w.u32(*budget_instructions);
+            w.u32(*refused);
         }
         Message::Sample(s) => {
             w.u8(kind::SAMPLE);
             w.u32(s.seq);
-            w.u32(s.reserved);
             w.u64(s.t_us);
             w.f32(s.y1_m);
             w.f32(s.y2_rad);
             w.f32(s.y3_m_s2);
-            w.f32(s.reserved2);
         }
-        Message::Command { command: c, stats } => {
+        Message::Command(c) => {
             w.u8(kind::COMMAND);
             w.u32(c.seq);
             w.u32(c.status);
-            w.u64(c.t_us);
-            w.f32(c.u1_v);
-            w.f32(c.u2_n);
-            let t = &c.telemetry;
             for v in [
-                t.x_ref_m,
-                t.theta_ref_rad,
-                t.y3_ref_m_s2,
-                t.u_ad1,
-                t.u_ad2,
-                t.norm_m,
-                t.norm_n,
-                t.reserved,
+                c.u1_v,
+                c.u2_n,
+                c.x_ref_m,
+                c.theta_ref_rad,
+                c.y3_ref_m_s2,
+                c.u_ad1,
+                c.u_ad2,
+                c.norm_m,
+                c.norm_n,
             ] {
                 w.f32(v);
             }
-            let f = &t.faults;
-            for v in [f.non_finite, f.out_of_range, f.time_jump, f.time_repeat] {
-                w.u32(v);
-            }
-            w.u32(stats.instructions);
-            w.u32(stats.overruns);
+            w.u32(c.instructions);
+            w.u32(c.faults_total);
         }
         Message::StatsRequest => w.u8(kind::STATS_REQUEST),
-        Message::Stats(s) => {
-            w.u8(kind::STATS);
+        Message::Status(s) => {
+            w.u8(kind::STATUS);
+            let f = &s.faults;
             for v in [
+                s.last_seq,
+                f.non_finite,
+                f.out_of_range,
+                f.time_jump,
+                f.time_repeat,
+                s.ticks,
                 s.steps,
-                s.bad_frames,
+                s.stale,
                 s.overruns,
+                s.bad_frames,
+                s.repeats,
                 s.max_step_instructions,
                 s.stack_peak_bytes,
                 s.stack_painted_bytes,
-                s.repeats,
             ] {
                 w.u32(v);
             }
+            w.u64(s.tick_span_ns);
         }
         Message::Stop => w.u8(kind::STOP),
         Message::Nack { bad_frames } => {
@@ -419,8 +599,14 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
 
 fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
     Ok(match kind {
+        kind::HELLO => Message::Hello {
+            board: r.u32(),
+            uart_baud: r.u32(),
+        },
         kind::CONFIG => Message::Config {
             mode: r.mode()?,
+            link: r.link_mode()?,
+            status_every: r.u32(),
             budget_instructions: r.u32(),
             settings: ControllerSettings {
                 u1_max_v: r.f32(),
@@ -436,62 +622,53 @@ fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
         },
         kind::CONFIG_ACK => Message::ConfigAck {
             mode: r.mode()?,
+            link: r.link_mode()?,
             budget_instructions: r.u32(),
+            refused: r.u32(),
         },
         kind::SAMPLE => Message::Sample(SensorSample {
             seq: r.u32(),
-            reserved: r.u32(),
+            reserved: 0,
             t_us: r.u64(),
             y1_m: r.f32(),
             y2_rad: r.f32(),
             y3_m_s2: r.f32(),
-            reserved2: r.f32(),
+            reserved2: 0.0,
         }),
-        kind::COMMAND => {
-            let seq = r.u32();
-            let status = r.u32();
-            let t_us = r.u64();
-            let u1_v = r.f32();
-            let u2_n = r.f32();
-            let telemetry = Telemetry {
-                x_ref_m: r.f32(),
-                theta_ref_rad: r.f32(),
-                y3_ref_m_s2: r.f32(),
-                u_ad1: r.f32(),
-                u_ad2: r.f32(),
-                norm_m: r.f32(),
-                norm_n: r.f32(),
-                reserved: r.f32(),
-                faults: FaultCounters {
-                    non_finite: r.u32(),
-                    out_of_range: r.u32(),
-                    time_jump: r.u32(),
-                    time_repeat: r.u32(),
-                },
-            };
-            let command = ActuatorCommand {
-                seq,
-                status,
-                t_us,
-                u1_v,
-                u2_n,
-                telemetry,
-            };
-            let stats = StepStats {
-                instructions: r.u32(),
-                overruns: r.u32(),
-            };
-            Message::Command { command, stats }
-        }
+        kind::COMMAND => Message::Command(CommandFrame {
+            seq: r.u32(),
+            status: r.u32(),
+            u1_v: r.f32(),
+            u2_n: r.f32(),
+            x_ref_m: r.f32(),
+            theta_ref_rad: r.f32(),
+            y3_ref_m_s2: r.f32(),
+            u_ad1: r.f32(),
+            u_ad2: r.f32(),
+            norm_m: r.f32(),
+            norm_n: r.f32(),
+            instructions: r.u32(),
+            faults_total: r.u32(),
+        }),
         kind::STATS_REQUEST => Message::StatsRequest,
-        kind::STATS => Message::Stats(FirmwareStats {
+        kind::STATUS => Message::Status(FirmwareStats {
+            last_seq: r.u32(),
+            faults: FaultCounters {
+                non_finite: r.u32(),
+                out_of_range: r.u32(),
+                time_jump: r.u32(),
+                time_repeat: r.u32(),
+            },
+            ticks: r.u32(),
             steps: r.u32(),
-            bad_frames: r.u32(),
+            stale: r.u32(),
             overruns: r.u32(),
+            bad_frames: r.u32(),
+            repeats: r.u32(),
             max_step_instructions: r.u32(),
             stack_peak_bytes: r.u32(),
             stack_painted_bytes: r.u32(),
-            repeats: r.u32(),
+            tick_span_ns: r.u64(),
         }),
         kind::STOP => Message::Stop,
         kind::NACK => Message::Nack {
@@ -509,11 +686,15 @@ pub fn encode(msg: &Message, out: &mut [u8; MAX_FRAME]) -> usize {
         pos: 0,
     };
     write_payload(msg, &mut w);
-    let n = w.pos;
-    let crc = crc32(&raw[..n]);
-    raw[n..n + 4].copy_from_slice(&crc.to_le_bytes());
-    let len = cobs_encode(&raw[..n + 4], &mut out[..]);
-    out[len] = 0;
+    let n = w.pos.min(MAX_RAW - 4);
+    let crc = crc32(raw.get(..n).unwrap_or(&[]));
+    w = Writer {
+        buf: &mut raw,
+        pos: n,
+    };
+    w.u32(crc);
+    let len = cobs_encode(raw.get(..n + 4).unwrap_or(&[]), &mut out[..MAX_FRAME - 1]);
+    put(out, len, 0);
     len + 1
 }
 
@@ -524,24 +705,28 @@ pub fn decode(frame: &mut [u8]) -> Result<Message, FrameError> {
         return Err(FrameError::TooLong);
     }
     let n = cobs_decode_in_place(frame)?;
-    if n < 5 {
+    let decoded = frame.get(..n).ok_or(FrameError::Cobs)?;
+    let Some((&kind, rest)) = decoded.split_first() else {
+        return Err(FrameError::TooShort);
+    };
+    if rest.len() < 4 {
         return Err(FrameError::TooShort);
     }
-    let (body, crc_bytes) = frame[..n].split_at(n - 4);
+    let (payload, crc_bytes) = rest.split_at(rest.len() - 4);
     let mut c = [0u8; 4];
     c.copy_from_slice(crc_bytes);
+    let body = decoded.get(..n - 4).unwrap_or(&[]);
     if crc32(body) != u32::from_le_bytes(c) {
         return Err(FrameError::Crc);
     }
-    let kind = body[0];
-    let len = body.len() - 1;
+    let len = payload.len();
     if payload_len(kind)? != len {
         return Err(FrameError::Length { kind, len });
     }
     read_payload(
         kind,
         &mut Reader {
-            buf: &body[1..],
+            buf: payload,
             pos: 0,
         },
     )
@@ -575,11 +760,12 @@ impl Deframer {
     /// was refused. Zeros with nothing before them (idle line) return `None`.
     pub fn push(&mut self, byte: u8) -> Option<Result<Message, FrameError>> {
         if byte != 0 {
-            if self.len < self.buf.len() {
-                self.buf[self.len] = byte;
-                self.len += 1;
-            } else {
-                self.overflow = true;
+            match self.buf.get_mut(self.len) {
+                Some(slot) => {
+                    *slot = byte;
+                    self.len += 1;
+                }
+                None => self.overflow = true,
             }
             return None;
         }
@@ -592,7 +778,7 @@ impl Deframer {
         if len == 0 {
             return None;
         }
-        Some(decode(&mut self.buf[..len]))
+        Some(decode(self.buf.get_mut(..len).unwrap_or(&mut [])))
     }
 }
 
@@ -626,10 +812,16 @@ mod tests {
         c
     }
 
-    fn all_messages() -> [Message; 8] {
+    fn all_messages() -> [Message; 9] {
         [
+            Message::Hello {
+                board: board::STM32F405,
+                uart_baud: 2_000_000,
+            },
             Message::Config {
                 mode: ControllerMode::Integral,
+                link: LinkMode::FreeRunning,
+                status_every: 50,
                 budget_instructions: 0,
                 settings: ControllerSettings {
                     u1_max_v: 10.0,
@@ -645,25 +837,31 @@ mod tests {
             },
             Message::ConfigAck {
                 mode: ControllerMode::Lqg,
+                link: LinkMode::Lockstep,
                 budget_instructions: 336_000,
+                refused: 2,
             },
             Message::Sample(sample(0)),
-            Message::Command {
-                command: command(),
-                stats: StepStats {
-                    instructions: 1234,
-                    overruns: 1,
-                },
-            },
+            Message::Command(CommandFrame::of(&command(), 1234)),
             Message::StatsRequest,
-            Message::Stats(FirmwareStats {
+            Message::Status(FirmwareStats {
+                last_seq: 9,
+                faults: FaultCounters {
+                    non_finite: 1,
+                    out_of_range: 2,
+                    time_jump: 3,
+                    time_repeat: 4,
+                },
+                ticks: 10,
                 steps: 1,
-                bad_frames: 2,
+                stale: 11,
                 overruns: 3,
+                bad_frames: 2,
+                repeats: 7,
                 max_step_instructions: 4,
                 stack_peak_bytes: 5,
                 stack_painted_bytes: 6,
-                repeats: 7,
+                tick_span_ns: 1 << 40,
             }),
             Message::Stop,
             Message::Nack { bad_frames: 0 },
@@ -697,11 +895,9 @@ mod tests {
         }
         // -0.0 keeps its sign bit.
         let mut out = [0u8; MAX_FRAME];
-        let n = encode(&all_messages()[3], &mut out);
+        let n = encode(&all_messages()[4], &mut out);
         match feed(&mut d, &out[..n]) {
-            Some(Ok(Message::Command { command, .. })) => {
-                assert_eq!(command.u2_n.to_bits(), 0x8000_0000)
-            }
+            Some(Ok(Message::Command(c))) => assert_eq!(c.u2_n.to_bits(), 0x8000_0000),
             other => panic!("{other:?}"),
         }
     }
@@ -795,8 +991,39 @@ mod tests {
 
     #[test]
     fn the_longest_message_fits() {
-        const { assert!(COMMAND_LEN <= MAX_PAYLOAD) };
-        assert_eq!(core::mem::size_of::<ActuatorCommand>(), 72);
-        assert_eq!(core::mem::size_of::<SensorSample>(), SAMPLE_LEN);
+        for len in [
+            SAMPLE_LEN,
+            CONFIG_LEN,
+            CONFIG_ACK_LEN,
+            COMMAND_LEN,
+            STATUS_LEN,
+            HELLO_LEN,
+        ] {
+            assert!(len <= MAX_PAYLOAD);
+        }
+        assert_eq!(STATUS_LEN, MAX_PAYLOAD);
+    }
+
+    #[test]
+    fn the_compact_command_rebuilds_the_full_one() {
+        let c = command();
+        let f = CommandFrame::of(&c, 77);
+        assert_eq!(f.faults_total, 9);
+        assert_eq!(f.to_command(c.t_us, c.telemetry.faults), c);
+    }
+
+    /// The per-period bytes of a real line: sample + command every period, plus a status
+    /// frame in the worst period; at 2 Mbaud (10 bits a byte) within half a 2 ms period.
+    #[test]
+    fn a_period_fits_half_a_period_at_2_mbaud() {
+        let msgs = all_messages();
+        let sample = wire_len(&msgs[3]);
+        let command = wire_len(&msgs[4]);
+        let status = wire_len(&msgs[6]);
+        assert_eq!((sample, command, status), (31, 59, 71));
+        let worst = (sample + command + status) as f64;
+        assert!(worst * 10.0 / 2.0e6 <= 0.001, "{worst} B");
+        // ...while 115,200 baud would not carry even the steady-state pair.
+        assert!((sample + command) as f64 * 10.0 / 115_200.0 > 0.002);
     }
 }

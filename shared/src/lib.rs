@@ -3,10 +3,16 @@
 //! Everything here is plain data: `#[repr(C)]`, `Copy`, no pointers, so a record can be placed in
 //! iceoryx2 shared memory as it is (feature `zero-copy`, host only) or framed over a UART.
 #![cfg_attr(not(test), no_std)]
+// No unsafe code in the records and the codec: forbidden outright in every build the target
+// sees; the host-only `zero-copy` feature's marker impls (iceoryx2's unsafe ZeroCopySend) are
+// the one exception, allowed in that module alone.
+#![cfg_attr(not(feature = "zero-copy"), forbid(unsafe_code))]
+#![cfg_attr(feature = "zero-copy", deny(unsafe_code))]
 
 pub mod frame;
 pub mod records;
 #[cfg(feature = "zero-copy")]
+#[allow(unsafe_code)]
 pub mod zero_copy;
 
 pub use records::*;

@@ -3,6 +3,7 @@
 /// One sample of the plant's sensors, taken at `t_us` and numbered `seq` (k = 0, 1, 2, ...).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct SensorSample {
     /// Sample number k; the command answering it carries the same number.
     pub seq: u32,
@@ -33,6 +34,7 @@ pub mod status {
 /// Counters of refused samples, by cause. They only count up (wrapping).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct FaultCounters {
     /// Samples with a NaN or infinite measurement.
     pub non_finite: u32,
@@ -57,6 +59,7 @@ impl FaultCounters {
 /// What the controller exposes besides the command, for logs and plots (SI units).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Telemetry {
     /// Reference model cart position x_m (m).
     pub x_ref_m: f32,
@@ -81,6 +84,7 @@ pub struct Telemetry {
 /// The controller's answer to the sample with the same `seq`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ActuatorCommand {
     /// Number of the sample this answers.
     pub seq: u32,
@@ -99,6 +103,7 @@ pub struct ActuatorCommand {
 /// The controller configurations the paper compares.
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum ControllerMode {
     /// LQG designed on the rigid model, u1 only (Fig. 3).
     Lqg = 0,

@@ -1,11 +1,16 @@
-//! `host-sim pil --controller MODE [scenario options]`: the scenario with the controller running
-//! in the Cortex-M4F image under QEMU (`-icount shift=0`), in lockstep over the emulated UART.
-//! Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints the
-//! firmware's decoded defmt log.
+//! `host-sim pil --controller MODE [--board mps2-an386|stm32f405] [--mode lockstep|realtime]
+//! [scenario options]`: the scenario with the controller running in the Cortex-M4F image under
+//! QEMU, over the emulated UART. Lockstep (default): `-icount shift=0,sleep=off`, the target
+//! computes command k only after sample k, run.csv bit-identical to `run`. Realtime (STM32
+//! only): QEMU without icount, the plant paced at 500 Hz on the host, the target on its own
+//! timer. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
+//! the firmware's decoded defmt log.
 
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
-use crate::pil::{PilReport, PilSession};
+use crate::pil::qemu::{Clock, Machine};
+use crate::pil::{PilOptions, PilReport, PilSession};
+use fip_shared::frame::LinkMode;
 use crate::sim::closed_loop::Scenario;
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
@@ -13,6 +18,15 @@ use serde_json::{json, Map, Value};
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+/// The pace of a PIL run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PilMode {
+    /// The target computes command k only after sample k (QEMU icount: deterministic).
+    Lockstep,
+    /// The target on its own timer, the plant paced at 500 Hz on the host (no icount).
+    Realtime,
+}
 
 /// Arguments.
 #[derive(clap::Args, Debug)]
@@ -23,10 +37,19 @@ pub struct Args {
     /// Scenario options, as for `run`.
     #[command(flatten)]
     pub scenario: ScenarioArgs,
-    /// A prebuilt image to run instead of building one (default: $FIP_FIRMWARE_ELF, else
-    /// `cargo build` of fip-firmware for thumbv7em-none-eabihf).
+    /// A prebuilt image to run instead of building one (default: $FIP_FIRMWARE_ELF for
+    /// mps2-an386, $FIP_STM32_ELF for stm32f405, else a `cargo build` for
+    /// thumbv7em-none-eabihf).
     #[arg(long)]
     pub firmware: Option<PathBuf>,
+    /// The emulated board.
+    #[arg(long, value_enum, default_value = "mps2-an386")]
+    pub board: Machine,
+    /// Who sets the pace: the host, one sample per command (lockstep, deterministic), or the
+    /// target's own 500 Hz timer against a plant paced at 500 Hz on the host (realtime;
+    /// stm32f405 only).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: PilMode,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -98,14 +121,45 @@ fn run_bridge(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The session's link, shared with the closure that ends the session after the last period.
-struct SharedLink<'a>(&'a RefCell<Option<PilSession>>);
+/// The session's link, shared with the closure that ends the session after the last period;
+/// in real time it paces the plant at 500 Hz on the host's clock.
+struct SharedLink<'a> {
+    session: &'a RefCell<Option<PilSession>>,
+    realtime: Option<Realtime>,
+}
+
+/// The host's side of a real-time run.
+struct Realtime {
+    pacer: crate::hil::pacer::Pacer,
+    counters: crate::pil::link::RealtimeCounters,
+    newest: Option<ActuatorCommand>,
+    sent: std::collections::VecDeque<(u32, u64)>,
+}
 
 impl ControllerLink for SharedLink<'_> {
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
-        match self.0.borrow_mut().as_mut() {
-            Some(pil) => pil.link.exchange(sample),
-            None => Err(LinkError::Disconnected("the PIL session has ended".into())),
+        let mut guard = self.session.borrow_mut();
+        let Some(pil) = guard.as_mut() else {
+            return Err(LinkError::Disconnected("the PIL session has ended".into()));
+        };
+        match self.realtime.as_mut() {
+            None => pil.link.exchange(sample),
+            Some(rt) => {
+                let (due, late_ns) = rt.pacer.wait_release(sample.seq);
+                if late_ns > 500_000.0 {
+                    rt.counters.late_releases += 1;
+                }
+                // The command must be in before the next release (the plant's own step is
+                // microseconds): the target's tick falls somewhere in the period.
+                let deadline = due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US * 9 / 10);
+                pil.link.exchange_until(
+                    sample,
+                    deadline,
+                    &mut rt.counters,
+                    &mut rt.newest,
+                    &mut rt.sent,
+                )
+            }
         }
     }
 }
@@ -132,7 +186,31 @@ pub fn extras(
         }),
     );
     let mut m = Map::new();
-    m.insert("instructions_per_step".into(), Value::Object(per_mode));
+    // The issue's keys: instructions per step of this run's mode, flat.
+    m.insert("instructions_per_step".into(), json!({ "mean": mean, "max": max, "min": min }));
+    m.insert("instructions_per_step_by_mode".into(), Value::Object(per_mode));
+    m.insert("board".into(), json!(report.machine.name()));
+    m.insert("target_ticks".into(), json!(report.firmware.ticks));
+    m.insert(
+        "target_tick_span_s".into(),
+        json!(report.firmware.tick_span_ns as f64 * 1e-9),
+    );
+    m.insert("target_steps".into(), json!(report.firmware.steps));
+    m.insert("overruns".into(), json!(report.firmware.overruns));
+    m.insert("stale_samples".into(), json!(report.firmware.stale));
+    let (bytes_mean, bytes_max) = report.period_bytes_mean_max();
+    m.insert("uart_bytes_per_period".into(), json!(bytes_max));
+    m.insert("uart_bytes_per_period_mean".into(), json!(bytes_mean));
+    m.insert("uart_baud".into(), json!(report.uart_baud));
+    let time = |bytes: f64| {
+        if report.uart_baud == 0 {
+            Value::Null
+        } else {
+            json!(bytes * 10.0 / report.uart_baud as f64)
+        }
+    };
+    m.insert("uart_time_per_period_s".into(), time(bytes_max as f64));
+    m.insert("uart_time_per_period_mean_s".into(), time(bytes_mean));
     m.insert("firmware_elf".into(), json!(elf.display().to_string()));
     m.insert("flash_bytes".into(), json!(sizes.flash_bytes()));
     m.insert("static_ram_bytes".into(), json!(sizes.static_ram_bytes()));
@@ -159,24 +237,50 @@ pub fn extras(
 pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     args.scenario.validate()?;
     let mode = ControllerMode::from(args.controller);
-    let elf = firmware_image::locate(args.firmware.as_deref())?;
+    let realtime = args.mode == PilMode::Realtime;
+    if realtime && args.board != Machine::Stm32f405 {
+        anyhow::bail!("--mode realtime needs a board with a control timer: --board stm32f405");
+    }
+    let elf = firmware_image::locate_for(args.board, args.firmware.as_deref())?;
     let sizes = Sizes::of(&elf)?;
-    println!("firmware {}: {sizes}", elf.display());
+    println!("firmware {} ({}): {sizes}", elf.display(), args.board.name());
+    let opts = PilOptions {
+        link_mode: if realtime {
+            LinkMode::FreeRunning
+        } else {
+            LinkMode::Lockstep
+        },
+        clock: if realtime { Clock::Host } else { Clock::Icount },
+        ..PilOptions::lockstep(args.board)
+    };
 
     let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
     let files = args.scenario.out.join("pil");
     // The target's controller is configured like the in-process one of this scenario.
     let config = Scenario::from_args(mode, &args.scenario)?.controller_config();
-    let session = RefCell::new(Some(PilSession::start(
+    let session = RefCell::new(Some(PilSession::start_with(
+        &opts,
         &elf,
         &files,
         mode,
         crate::pil::settings_of(&config),
         steps,
     )?));
+    let mut shared = SharedLink {
+        session: &session,
+        realtime: realtime.then(|| Realtime {
+            pacer: crate::hil::pacer::Pacer::new(std::time::Duration::from_micros(
+                fip_shared::SAMPLE_PERIOD_US,
+            )),
+            counters: Default::default(),
+            newest: None,
+            sent: Default::default(),
+        }),
+    };
+    let rt_counters = std::cell::Cell::new(None);
     let outcome: RefCell<Option<anyhow::Result<PilReport>>> = RefCell::new(None);
     // After the last period: stats, stop, QEMU's exit, the log; their figures go to the summary.
-    let mut end_session = || {
+    let end_session = || {
         let report = match session.borrow_mut().take() {
             Some(pil) => pil.finish(),
             None => Err(anyhow::anyhow!("the PIL session had already ended")),
@@ -193,12 +297,31 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         *outcome.borrow_mut() = Some(report);
         extra
     };
-    let code = runner(
-        mode,
-        &args.scenario,
-        &mut SharedLink(&session),
-        &mut end_session,
-    )?;
+    let code = {
+        let mut end = || {
+            let mut m = end_session();
+            if let Some(rt) = rt_counters.get() {
+                let rt: crate::pil::link::RealtimeCounters = rt;
+                m.insert("pil_mode".into(), json!("realtime"));
+                m.insert(
+                    "realtime_host".into(),
+                    json!({
+                        "commands_on_time": rt.on_time,
+                        "commands_held": rt.held,
+                        "late_releases": rt.late_releases,
+                    }),
+                );
+            } else {
+                m.insert("pil_mode".into(), json!("lockstep"));
+            }
+            m
+        };
+        let mut link = RtLink {
+            inner: &mut shared,
+            counters: &rt_counters,
+        };
+        runner(mode, &args.scenario, &mut link, &mut end)?
+    };
     let report = match outcome.into_inner() {
         Some(r) => r?,
         None => anyhow::bail!("the scenario runner did not end the PIL session"),
@@ -210,15 +333,38 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     }
     std::fs::write(files.join("defmt.log"), log.join("\n") + "\n")?;
     let (mean, max) = report.instructions_mean_max();
+    let (_, bytes) = report.period_bytes_mean_max();
     println!(
-        "PIL {}: {mean:.1} mean, {max} max instructions per step (budget {} at 168 MHz, {} \
-         overruns); stack peak {} B; refused frames: target {}, host {}",
+        "PIL {} on {}: {mean:.1} mean, {max} max instructions per step (budget {} at 168 MHz, \
+         {} overruns, {} stale samples, {} ticks); stack peak {} B; {} B per period at {} baud; \
+         refused frames: target {}, host {}",
         mode.name(),
+        report.machine.name(),
         report.budget_instructions,
         report.firmware.overruns,
+        report.firmware.stale,
+        report.firmware.ticks,
         report.firmware.stack_peak_bytes,
+        bytes,
+        report.uart_baud,
         report.firmware.bad_frames,
         report.counters.host_bad_frames
     );
     Ok(code)
+}
+
+/// Passes exchanges through and publishes the real-time counters for the end-of-run closure.
+struct RtLink<'a, 'b> {
+    inner: &'a mut SharedLink<'b>,
+    counters: &'a std::cell::Cell<Option<crate::pil::link::RealtimeCounters>>,
+}
+
+impl ControllerLink for RtLink<'_, '_> {
+    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        let r = self.inner.exchange(sample);
+        if let Some(rt) = &self.inner.realtime {
+            self.counters.set(Some(rt.counters));
+        }
+        r
+    }
 }

@@ -1,14 +1,22 @@
-//! [`PilLink`]: the [`ControllerLink`] to the image under QEMU, over the UART0 byte stream.
+//! [`PilLink`]: the [`ControllerLink`] to the image under QEMU, over the link UART's byte stream.
 //!
-//! Lockstep: one `Sample` frame out, one `Command` frame back. A `Nack` (the target refused our
-//! frame) or a refused incoming frame makes the host send the sample again; the target answers a
-//! repeated seq from its last command without stepping, so resending never runs a step twice.
-//! A `Command` for an older seq (a duplicate answer) is skipped. Every refusal is counted.
+//! The target says `Hello` first (bytes sent before its UART is on would be lost); then
+//! `Config`, and in lockstep one `Sample` frame out and the compact `Command` frame back, with a
+//! `Status` frame before it when the controller's fault counters changed (and every
+//! `status_every` periods). The full [`ActuatorCommand`] is rebuilt from the compact one, the
+//! sample's time and the latest status's fault counters, which the command's `faults_total`
+//! confirms. A `Nack` (the target refused our frame) or a refused incoming frame makes the host
+//! send the sample again; the target answers a repeated seq with its status and last command
+//! without stepping, so resending never runs a step twice. A `Command` for an older seq (a
+//! duplicate answer) is skipped. Every refusal is counted, and so are the bytes of each period.
 
 use crate::sim::link::{ControllerLink, LinkError};
-use fip_shared::frame::{self, ControllerSettings, Deframer, FirmwareStats, Message, MAX_FRAME};
+use fip_shared::frame::{
+    self, ControllerSettings, Deframer, FirmwareStats, LinkMode, Message, MAX_FRAME,
+};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use std::io::{ErrorKind, Read, Write};
+use std::time::Duration;
 
 /// Times a sample is sent again before the link gives up on it.
 pub const MAX_RESENDS: u32 = 4;
@@ -36,6 +44,9 @@ pub struct Injection {
     pub every: u32,
 }
 
+/// Status frames per second of sample time asked from the target (one every 50 periods).
+pub const STATUS_EVERY: u32 = 50;
+
 /// The link to the firmware over a byte stream (a `TcpStream` with a read timeout set).
 pub struct PilLink<S: Read + Write> {
     stream: S,
@@ -45,12 +56,19 @@ pub struct PilLink<S: Read + Write> {
     rx_pos: usize,
     /// Instructions of each step, in order (from the command frames).
     pub instructions: Vec<u32>,
+    /// Bytes on the line (both directions, framing included) in each exchange, in order.
+    pub period_bytes: Vec<u32>,
     /// Host-side counters.
     pub counters: LinkCounters,
-    /// Overruns reported by the target with the last command.
-    pub overruns: u32,
+    /// The latest status from the target (its fault counters complete the commands).
+    pub status: FirmwareStats,
+    /// What the target said at start: (board code, line rate in baud).
+    pub hello: Option<(u32, u32)>,
+    /// The pace asked for at the next `configure`.
+    pub link_mode: LinkMode,
     injection: Option<Injection>,
     exchanges: u32,
+    bytes: u32,
 }
 
 /// Maps an I/O failure to the link's error.
@@ -71,10 +89,14 @@ impl<S: Read + Write> PilLink<S> {
             rx_len: 0,
             rx_pos: 0,
             instructions: Vec::with_capacity(expected_steps),
+            period_bytes: Vec::with_capacity(expected_steps),
             counters: LinkCounters::default(),
-            overruns: 0,
+            status: FirmwareStats::default(),
+            hello: None,
+            link_mode: LinkMode::Lockstep,
             injection: None,
             exchanges: 0,
+            bytes: 0,
         }
     }
 
@@ -99,6 +121,7 @@ impl<S: Read + Write> PilLink<S> {
 
     /// Sends bytes as they are (for fault injection).
     pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.bytes = self.bytes.wrapping_add(bytes.len() as u32);
         self.stream
             .write_all(bytes)
             .and_then(|_| self.stream.flush())
@@ -111,6 +134,7 @@ impl<S: Read + Write> PilLink<S> {
             while self.rx_pos < self.rx_len {
                 let b = self.rx[self.rx_pos];
                 self.rx_pos += 1;
+                self.bytes = self.bytes.wrapping_add(1);
                 match self.deframer.push(b) {
                     None => {}
                     Some(Ok(m)) => return Ok(Ok(m)),
@@ -134,25 +158,56 @@ impl<S: Read + Write> PilLink<S> {
         }
     }
 
-    /// Starts a fresh controller in `mode` with `settings` on the target, with the budget
-    /// `budget_instructions` per step (0: the target's own); returns the budget in force.
+    /// Waits for the target's `Hello` (once per link); returns (board code, baud).
+    pub fn wait_hello(&mut self) -> Result<(u32, u32), LinkError> {
+        if let Some(h) = self.hello {
+            return Ok(h);
+        }
+        loop {
+            match self.recv(0)? {
+                Ok(Message::Hello { board, uart_baud }) => {
+                    self.hello = Some((board, uart_baud));
+                    return Ok((board, uart_baud));
+                }
+                Ok(_) => self.counters.skipped += 1,
+                Err(()) => {}
+            }
+        }
+    }
+
+    /// Starts a fresh controller in `mode` with `settings` on the target, paced as
+    /// [`PilLink::link_mode`] says, with the budget `budget_instructions` per step (0: the
+    /// target's own); returns the budget in force.
     pub fn configure(
         &mut self,
         mode: ControllerMode,
         settings: ControllerSettings,
         budget_instructions: u32,
     ) -> Result<u32, LinkError> {
+        self.wait_hello()?;
         for _ in 0..=MAX_RESENDS {
             self.send(&Message::Config {
                 mode,
+                link: self.link_mode,
+                status_every: STATUS_EVERY,
                 budget_instructions,
                 settings,
             })?;
             match self.recv(0)? {
                 Ok(Message::ConfigAck {
                     mode: m,
+                    link,
                     budget_instructions,
-                }) if m == mode => return Ok(budget_instructions),
+                    refused,
+                }) if m == mode && link == self.link_mode => {
+                    if refused != 0 {
+                        return Err(LinkError::Protocol(format!(
+                            "the target refused the settings (code {refused}): {settings:?}"
+                        )));
+                    }
+                    self.status = FirmwareStats::default();
+                    return Ok(budget_instructions);
+                }
                 Ok(Message::Nack { .. }) => self.counters.nacks += 1,
                 Ok(other) => {
                     return Err(LinkError::Protocol(format!(
@@ -168,13 +223,16 @@ impl<S: Read + Write> PilLink<S> {
         ))
     }
 
-    /// The target's whole-run figures.
+    /// The target's whole-run figures (a `Status` on request).
     pub fn stats(&mut self) -> Result<FirmwareStats, LinkError> {
         for _ in 0..=MAX_RESENDS {
             self.send(&Message::StatsRequest)?;
             loop {
                 match self.recv(0)? {
-                    Ok(Message::Stats(s)) => return Ok(s),
+                    Ok(Message::Status(s)) => {
+                        self.status = s;
+                        return Ok(s);
+                    }
                     Ok(Message::Command { .. }) => self.counters.skipped += 1,
                     Ok(Message::Nack { .. }) => {
                         self.counters.nacks += 1;
@@ -229,6 +287,7 @@ impl<S: Read + Write> ControllerLink for PilLink<S> {
                 self.inject_now(sample)?;
             }
         }
+        self.bytes = 0;
         for attempt in 0..=MAX_RESENDS {
             if attempt > 0 {
                 self.counters.resends += 1;
@@ -236,10 +295,17 @@ impl<S: Read + Write> ControllerLink for PilLink<S> {
             self.send(&Message::Sample(*sample))?;
             loop {
                 match self.recv(sample.seq) {
-                    Ok(Ok(Message::Command { command, stats })) if command.seq == sample.seq => {
-                        self.instructions.push(stats.instructions);
-                        self.overruns = stats.overruns;
-                        return Ok(command);
+                    Ok(Ok(Message::Status(s))) => self.status = s,
+                    Ok(Ok(Message::Command(c))) if c.seq == sample.seq => {
+                        if c.faults_total != self.status.faults.total() {
+                            // The status of this step was lost (its frame was refused and a
+                            // resend is on its way): wait for the repeated status + command.
+                            self.counters.skipped += 1;
+                            continue;
+                        }
+                        self.instructions.push(c.instructions);
+                        self.period_bytes.push(self.bytes);
+                        return Ok(c.to_command(sample.t_us, self.status.faults));
                     }
                     Ok(Ok(Message::Command { .. })) => self.counters.skipped += 1,
                     Ok(Ok(Message::Nack { .. })) => {
@@ -259,5 +325,80 @@ impl<S: Read + Write> ControllerLink for PilLink<S> {
             }
         }
         Err(LinkError::Timeout { seq: sample.seq })
+    }
+}
+
+/// Counters of a real-time PIL run on the host side.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RealtimeCounters {
+    /// Periods whose own command arrived before the next release.
+    pub on_time: u32,
+    /// Periods that applied an older command (the target's tick had not come yet).
+    pub held: u32,
+    /// Release lateness of the host's pacing above 0.5 ms.
+    pub late_releases: u32,
+}
+
+impl PilLink<std::net::TcpStream> {
+    /// Real time: sends `sample` now and takes the command for it if it arrives before
+    /// `deadline`; otherwise returns the newest command received so far (held, counted), or
+    /// zero output if none came yet. The target runs free on its own timer.
+    pub fn exchange_until(
+        &mut self,
+        sample: &SensorSample,
+        deadline: std::time::Instant,
+        rt: &mut RealtimeCounters,
+        newest: &mut Option<ActuatorCommand>,
+        sent_t_us: &mut std::collections::VecDeque<(u32, u64)>,
+    ) -> Result<ActuatorCommand, LinkError> {
+        self.bytes = 0;
+        self.send(&Message::Sample(*sample))?;
+        sent_t_us.push_back((sample.seq, sample.t_us));
+        while sent_t_us.len() > 64 {
+            sent_t_us.pop_front();
+        }
+        loop {
+            let now = std::time::Instant::now();
+            if now >= deadline && self.rx_pos >= self.rx_len {
+                break;
+            }
+            let wait = deadline.saturating_duration_since(now).max(Duration::from_micros(50));
+            self.stream.set_read_timeout(Some(wait)).map_err(|e| {
+                LinkError::Disconnected(format!("setting the link's read timeout: {e}"))
+            })?;
+            match self.recv(sample.seq) {
+                Ok(Ok(Message::Status(s))) => self.status = s,
+                Ok(Ok(Message::Command(c))) => {
+                    let t_us = sent_t_us
+                        .iter()
+                        .find(|(seq, _)| *seq == c.seq)
+                        .map_or(0, |(_, t)| *t);
+                    let cmd = c.to_command(t_us, self.status.faults);
+                    self.instructions.push(c.instructions);
+                    *newest = Some(cmd);
+                    if c.seq == sample.seq {
+                        rt.on_time += 1;
+                        self.period_bytes.push(self.bytes);
+                        return Ok(cmd);
+                    }
+                }
+                Ok(Ok(Message::Nack { .. })) => self.counters.nacks += 1,
+                Ok(Ok(_)) => self.counters.skipped += 1,
+                Ok(Err(())) => {}
+                Err(LinkError::Timeout { .. }) => {}
+                Err(e) => return Err(e),
+            }
+        }
+        rt.held += 1;
+        self.period_bytes.push(self.bytes);
+        Ok(match newest {
+            // The held command keeps the seq of the sample it answered.
+            Some(c) => *c,
+            None => ActuatorCommand {
+                seq: sample.seq,
+                t_us: sample.t_us,
+                ..Default::default()
+            },
+        })
     }
 }

@@ -9,11 +9,10 @@ pub mod link;
 pub mod qemu;
 
 use anyhow::{bail, Context};
-use fip_firmware::controller::AntiWindup;
-use fip_shared::frame::{settings_flags, ControllerSettings, FirmwareStats};
+use fip_shared::frame::{ControllerSettings, FirmwareStats, LinkMode};
 use fip_shared::ControllerMode;
 use link::{LinkCounters, PilLink};
-use qemu::Qemu;
+use qemu::{Clock, Machine, Qemu};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
@@ -28,27 +27,7 @@ pub const EXIT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The link's form of the controller's runtime configuration.
 pub fn settings_of(c: &fip_firmware::Config) -> ControllerSettings {
-    ControllerSettings {
-        u1_max_v: c.u1_max_v,
-        u2_max_n: c.u2_max_n,
-        observer: match c.observer {
-            fip_firmware::ObserverVariant::Fixed => 0,
-            fip_firmware::ObserverVariant::Printed => 1,
-        },
-        y1_max_m: c.guard.y1_max_m,
-        y2_max_rad: c.guard.y2_max_rad,
-        y3_max_m_s2: c.guard.y3_max_m_s2,
-        time_tolerance_us: c.guard.time_tolerance_us,
-        hold_limit: c.guard.hold_limit,
-        flags: match c.anti_windup {
-            AntiWindup::Off => 0,
-            AntiWindup::Freeze => settings_flags::FREEZE_ADAPTATION_ON_SATURATION,
-        } | if c.lqg_sees_applied_u1 {
-            settings_flags::LQG_SEES_APPLIED_U1
-        } else {
-            0
-        },
-    }
+    fip_firmware::settings::settings_of(c)
 }
 
 /// The settings of a default-configured controller (as `Controller::new` makes it).
@@ -66,6 +45,36 @@ pub struct PilSession {
     pub elf: PathBuf,
     /// The target's instruction budget per step.
     pub budget_instructions: u32,
+    /// The board.
+    pub machine: Machine,
+}
+
+/// How to start a PIL session.
+#[derive(Clone, Debug)]
+pub struct PilOptions {
+    /// The emulated board.
+    pub machine: Machine,
+    /// Who sets the pace on the target.
+    pub link_mode: LinkMode,
+    /// QEMU's virtual time.
+    pub clock: Clock,
+    /// Instruction budget of a step (0: the target's own).
+    pub budget_instructions: u32,
+    /// Extra QEMU arguments (e.g. a monitor socket).
+    pub qemu_args: Vec<String>,
+}
+
+impl PilOptions {
+    /// Lockstep on `machine` under icount, the target's own budget.
+    pub fn lockstep(machine: Machine) -> Self {
+        Self {
+            machine,
+            link_mode: LinkMode::Lockstep,
+            clock: Clock::Icount,
+            budget_instructions: 0,
+            qemu_args: Vec::new(),
+        }
+    }
 }
 
 /// What a finished PIL run reports.
@@ -87,6 +96,12 @@ pub struct PilReport {
     pub log: Vec<defmt_log::LogLine>,
     /// defmt frames that did not decode.
     pub log_malformed: usize,
+    /// Bytes on the line in each exchange (both directions, framing included).
+    pub period_bytes: Vec<u32>,
+    /// The target's line rate (baud, from its `Hello`).
+    pub uart_baud: u32,
+    /// The board.
+    pub machine: Machine,
 }
 
 impl PilReport {
@@ -100,6 +115,19 @@ impl PilReport {
         (
             sum as f64 / n as f64,
             self.instructions.iter().copied().max().unwrap_or(0),
+        )
+    }
+
+    /// Mean and largest bytes per exchange (0 without exchanges).
+    pub fn period_bytes_mean_max(&self) -> (f64, u32) {
+        let n = self.period_bytes.len();
+        if n == 0 {
+            return (0.0, 0);
+        }
+        let sum: u64 = self.period_bytes.iter().map(|&b| b as u64).sum();
+        (
+            sum as f64 / n as f64,
+            self.period_bytes.iter().copied().max().unwrap_or(0),
         )
     }
 }
@@ -126,22 +154,48 @@ impl PilSession {
         expected_steps: usize,
         budget_instructions: u32,
     ) -> anyhow::Result<Self> {
-        let (qemu, stream) = Qemu::start_with_link(elf, files, CONNECT_TIMEOUT)?;
+        let opts = PilOptions {
+            budget_instructions,
+            ..PilOptions::lockstep(Machine::Mps2An386)
+        };
+        Self::start_with(&opts, elf, files, mode, settings, expected_steps)
+    }
+
+    /// Starts `elf` on the board and with the pace of `opts`.
+    pub fn start_with(
+        opts: &PilOptions,
+        elf: &Path,
+        files: &Path,
+        mode: ControllerMode,
+        settings: ControllerSettings,
+        expected_steps: usize,
+    ) -> anyhow::Result<Self> {
+        let (qemu, stream) = Qemu::start_on(
+            opts.machine,
+            opts.clock,
+            elf,
+            files,
+            CONNECT_TIMEOUT,
+            &opts.qemu_args,
+        )?;
         stream.set_read_timeout(Some(REPLY_TIMEOUT))?;
         let mut link = PilLink::new(stream, expected_steps);
+        link.link_mode = opts.link_mode;
         let budget_instructions = link
-            .configure(mode, settings, budget_instructions)
+            .configure(mode, settings, opts.budget_instructions)
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
         Ok(Self {
             qemu,
             link,
             elf: elf.to_path_buf(),
             budget_instructions,
+            machine: opts.machine,
         })
     }
 
     /// Fetches the target's figures, stops it, waits for QEMU and decodes the log.
     pub fn finish(mut self) -> anyhow::Result<PilReport> {
+        self.link.stream().set_read_timeout(Some(REPLY_TIMEOUT))?;
         let firmware = self
             .link
             .stats()
@@ -152,8 +206,13 @@ impl PilSession {
         if !exit.success() {
             bail!("QEMU ended with {exit}; console:\n{console}");
         }
-        let (log, log_malformed) = defmt_log::decode(&self.elf, &self.qemu.defmt_bytes())
-            .context("decoding the defmt log")?;
+        let bytes = self.qemu.defmt_bytes();
+        // An image built without defmt (the STM32 board's) logs nothing.
+        let (log, log_malformed) = if bytes.is_empty() && self.machine != Machine::Mps2An386 {
+            (Vec::new(), 0)
+        } else {
+            defmt_log::decode(&self.elf, &bytes).context("decoding the defmt log")?
+        };
         Ok(PilReport {
             firmware,
             counters: self.link.counters,
@@ -163,6 +222,9 @@ impl PilSession {
             console,
             log,
             log_malformed,
+            period_bytes: std::mem::take(&mut self.link.period_bytes),
+            uart_baud: self.link.hello.map_or(0, |(_, baud)| baud),
+            machine: self.machine,
         })
     }
 }

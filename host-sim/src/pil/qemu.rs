@@ -1,7 +1,8 @@
-//! QEMU running the image: `qemu-system-arm -machine mps2-an386 -cpu cortex-m4` with
-//! `-icount shift=0,sleep=off` (virtual time counts instructions, 1 ns each; idle time is
-//! skipped), semihosting for start-up and exit, UART0 on a TCP socket to this process (the
-//! link) and UART1 into a file (the defmt log).
+//! QEMU running the image: `qemu-system-arm -machine mps2-an386 -cpu cortex-m4` (or
+//! `-machine netduinoplus2`, the STM32F405) with `-icount shift=0,sleep=off` (virtual time counts
+//! instructions, 1 ns each; idle time is skipped) unless a real-time run asks for none,
+//! semihosting for start-up and exit, the first UART (mps2 UART0, STM32 USART1) on a TCP socket
+//! to this process (the link) and the second into a file (the defmt log).
 //!
 //! The host listens on an ephemeral port of 127.0.0.1 and QEMU connects as a client at start-up,
 //! so there is no port race. The child is killed when [`Qemu`] is dropped unasked.
@@ -17,23 +18,66 @@ use std::time::{Duration, Instant};
 /// The QEMU binary.
 pub const QEMU: &str = "qemu-system-arm";
 
-/// The machine options shared by every run of the image.
+/// The emulated boards.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Machine {
+    /// mps2-an386 (Cortex-M4F, CMSDK UART; no control timer): the instruction-metering image.
+    #[default]
+    #[value(name = "mps2-an386")]
+    Mps2An386,
+    /// netduinoplus2 (STM32F405): the RTIC image on its own 500 Hz TIM2.
+    #[value(name = "stm32f405")]
+    Stm32f405,
+}
+
+impl Machine {
+    /// The `--board` name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Machine::Mps2An386 => "mps2-an386",
+            Machine::Stm32f405 => "stm32f405",
+        }
+    }
+}
+
+/// How QEMU keeps virtual time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clock {
+    /// `-icount shift=0,sleep=off`: one instruction is 1 ns, idle time is skipped
+    /// (deterministic).
+    Icount,
+    /// No icount: virtual time follows the host's clock (real-time runs).
+    Host,
+}
+
+/// The machine options of every run of an image on `machine`.
+pub fn machine_args_for(machine: Machine, clock: Clock) -> Vec<String> {
+    let mut a: Vec<String> = match machine {
+        Machine::Mps2An386 => ["-machine", "mps2-an386", "-cpu", "cortex-m4"].as_slice(),
+        Machine::Stm32f405 => ["-machine", "netduinoplus2"].as_slice(),
+    }
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    a.extend(
+        [
+            "-semihosting-config",
+            "enable=on,target=native",
+            "-nographic",
+        ]
+        .map(String::from),
+    );
+    if clock == Clock::Icount {
+        a.extend(["-icount".into(), "shift=0,sleep=off".into()]);
+    }
+    a
+}
+
+/// The machine options of the mps2-an386 image under icount (monitor off).
 pub fn machine_args() -> Vec<String> {
-    [
-        "-machine",
-        "mps2-an386",
-        "-cpu",
-        "cortex-m4",
-        "-semihosting-config",
-        "enable=on,target=native",
-        "-nographic",
-        "-monitor",
-        "none",
-        "-icount",
-        "shift=0,sleep=off",
-    ]
-    .map(String::from)
-    .to_vec()
+    let mut a = machine_args_for(Machine::Mps2An386, Clock::Icount);
+    a.extend(["-monitor".into(), "none".into()]);
+    a
 }
 
 /// A QEMU process running an image.
@@ -53,11 +97,28 @@ impl Qemu {
         files: &Path,
         connect_timeout: Duration,
     ) -> anyhow::Result<(Self, TcpStream)> {
+        Self::start_on(Machine::Mps2An386, Clock::Icount, elf, files, connect_timeout, &[])
+    }
+
+    /// As [`Qemu::start_with_link`] on `machine` with `clock`; `extra` goes to QEMU as it is
+    /// (e.g. a `-monitor` socket).
+    pub fn start_on(
+        machine: Machine,
+        clock: Clock,
+        elf: &Path,
+        files: &Path,
+        connect_timeout: Duration,
+        extra: &[String],
+    ) -> anyhow::Result<(Self, TcpStream)> {
         std::fs::create_dir_all(files).with_context(|| format!("creating {}", files.display()))?;
         let listener = TcpListener::bind("127.0.0.1:0").context("binding the link socket")?;
         let port = listener.local_addr()?.port();
         let defmt_path = files.join("defmt.bin");
-        let mut args = machine_args();
+        let mut args = machine_args_for(machine, clock);
+        if !extra.iter().any(|a| a == "-monitor") {
+            args.extend(["-monitor".into(), "none".into()]);
+        }
+        args.extend(extra.iter().cloned());
         args.extend([
             "-chardev".into(),
             format!("socket,id=link,host=127.0.0.1,port={port},nodelay=on"),
@@ -94,8 +155,22 @@ impl Qemu {
 
     /// Starts `elf` with no link (UARTs unconnected), e.g. for an image that exits by itself.
     pub fn start_alone(elf: &Path, files: &Path) -> anyhow::Result<Self> {
+        Self::start_alone_on(Machine::Mps2An386, elf, files, &[])
+    }
+
+    /// As [`Qemu::start_alone`] on `machine` (icount), `extra` to QEMU as it is.
+    pub fn start_alone_on(
+        machine: Machine,
+        elf: &Path,
+        files: &Path,
+        extra: &[String],
+    ) -> anyhow::Result<Self> {
         std::fs::create_dir_all(files)?;
-        let mut args = machine_args();
+        let mut args = machine_args_for(machine, Clock::Icount);
+        if !extra.iter().any(|a| a == "-monitor") {
+            args.extend(["-monitor".into(), "none".into()]);
+        }
+        args.extend(extra.iter().cloned());
         args.extend(["-serial".into(), "null".into()]);
         Self::spawn(
             elf,

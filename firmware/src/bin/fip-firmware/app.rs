@@ -1,68 +1,49 @@
-//! The link protocol on the target: frames in, controller steps, frames out.
-//!
-//! Host to target: `Config` (fresh controller in a mode), `Sample` (one step), `StatsRequest`,
-//! `Stop`. A sample whose seq equals the last one answered is answered again from the stored
-//! command without a new step (the host resends when an answer was lost), so a step never runs
-//! twice for one sample. A refused frame is counted and answered with `Nack`.
+//! The mps2-an386 board behind the link service ([`fip_firmware::service`]): UART0 bytes in,
+//! frames to the service, its frames out; the SysTick meter around each step. No control timer
+//! here: a period runs as soon as a sample has arrived (lockstep only), which is what the
+//! instruction metering needs. Start-up and end of run are printed over semihosting.
 
 use super::log::{log_info, log_warn};
 use super::meter::Meter;
 use super::stack;
 use super::uart::Uart;
 use cortex_m_semihosting::{debug, hprintln};
-use fip_firmware::controller::AntiWindup;
-use fip_firmware::{
-    ActuatorCommand, Config, Controller, ControllerMode, GuardConfig, ObserverVariant,
-};
-use fip_shared::frame::{
-    self, settings_flags, ControllerSettings, Deframer, FirmwareStats, Message, StepStats,
-    MAX_FRAME,
-};
+use fip_firmware::service::{Board, Event, Service};
+use fip_firmware::{Config, ControllerMode};
+use fip_shared::frame::{self, board, Deframer, Message, MAX_FRAME};
 
 /// Clock the budget is stated at (Hz): an STM32F4-class Cortex-M4F.
 const CLOCK_HZ: u32 = 168_000_000;
 /// Instructions (cycles at one per instruction) in one 2 ms period at [`CLOCK_HZ`].
 const BUDGET_INSTRUCTIONS: u32 = CLOCK_HZ / fip_shared::SAMPLE_RATE_HZ;
 
-fn send(link: &Uart, msg: &Message) {
-    let mut out = [0u8; MAX_FRAME];
-    let n = frame::encode(msg, &mut out);
-    link.put_all(&out[..n]);
+/// The board's side of the service: the link UART, the meter, the painted stack.
+struct Mps2 {
+    link: Uart,
+    meter: Meter,
 }
 
-/// A fresh controller in `mode`, configured by the host's settings (an unknown observer code
-/// falls back to the default observer, and the `config` log line says which one runs).
-fn make_controller(mode: ControllerMode, s: &ControllerSettings) -> Controller {
-    let observer = match s.observer {
-        1 => ObserverVariant::Printed,
-        _ => ObserverVariant::Fixed,
-    };
-    let config = Config {
-        u1_max_v: s.u1_max_v,
-        u2_max_n: s.u2_max_n,
-        observer,
-        guard: GuardConfig {
-            y1_max_m: s.y1_max_m,
-            y2_max_rad: s.y2_max_rad,
-            y3_max_m_s2: s.y3_max_m_s2,
-            time_tolerance_us: s.time_tolerance_us,
-            hold_limit: s.hold_limit,
-        },
-        anti_windup: if s.flags & settings_flags::FREEZE_ADAPTATION_ON_SATURATION != 0 {
-            AntiWindup::Freeze
-        } else {
-            AntiWindup::Off
-        },
-        lqg_sees_applied_u1: s.flags & settings_flags::LQG_SEES_APPLIED_U1 != 0,
-    };
-    Controller::with_config(mode, config)
+impl Board for Mps2 {
+    fn measure(&mut self, f: &mut dyn FnMut()) -> u32 {
+        self.meter.measure(f)
+    }
+
+    fn send(&mut self, msg: &Message) {
+        let mut out = [0u8; MAX_FRAME];
+        let n = frame::encode(msg, &mut out);
+        self.link.put_all(out.get(..n).unwrap_or(&[]));
+    }
+
+    fn stack_peak_bytes(&mut self) -> u32 {
+        stack::peak_bytes()
+    }
 }
 
 /// Serves the link until `Stop`.
 pub fn run() -> ! {
-    let link = Uart::UART0;
+    let link = Uart::link();
     link.init();
-    Uart::UART1.init();
+    Uart::log().init();
     let meter = Meter::new();
     let check = meter.check();
     hprintln!(
@@ -77,145 +58,89 @@ pub fn run() -> ! {
         check,
         Meter::KNOWN_BLOCK
     );
-
-    let mut controller = Controller::new(ControllerMode::default());
-    let mut deframer = Deframer::new();
-    let mut stats = FirmwareStats {
-        stack_painted_bytes: stack::PAINTED_BYTES,
-        ..Default::default()
+    let mut board = Mps2 { link, meter };
+    // The amplifier's 10 V until the host configures the controller.
+    let safe = Config {
+        u1_max_v: 10.0,
+        ..Config::default()
     };
-    let mut last: Option<(ActuatorCommand, StepStats)> = None;
-    let mut budget = BUDGET_INSTRUCTIONS;
+    let mut service = Service::new(
+        ControllerMode::default(),
+        safe,
+        BUDGET_INSTRUCTIONS,
+        stack::PAINTED_BYTES,
+    );
+    board.send(&Message::Hello {
+        board: board::MPS2_AN386,
+        uart_baud: super::uart::BAUD,
+    });
+    let mut deframer = Deframer::new();
     loop {
-        let Some(result) = deframer.push(link.get()) else {
+        let Some(frame) = deframer.push(board.link.get()) else {
             continue;
         };
-        let msg = match result {
-            Ok(m) => m,
+        match &frame {
             Err(_e) => {
-                stats.bad_frames = stats.bad_frames.wrapping_add(1);
                 log_warn!(
                     "refused frame #{=u32}: {}",
-                    stats.bad_frames,
-                    defmt::Debug2Format(&_e)
+                    service.stats().bad_frames + 1,
+                    _e
                 );
-                send(
-                    &link,
-                    &Message::Nack {
-                        bad_frames: stats.bad_frames,
-                    },
-                );
-                continue;
             }
-        };
-        match msg {
-            Message::Config {
-                mode,
-                budget_instructions,
-                settings,
-            } => {
-                controller = make_controller(mode, &settings);
-                last = None;
-                budget = if budget_instructions == 0 {
-                    BUDGET_INSTRUCTIONS
-                } else {
-                    budget_instructions
-                };
+            Ok(Message::Config {
+                mode: _mode,
+                budget_instructions: _b,
+                settings: _s,
+                ..
+            }) => {
                 log_info!(
                     "config: mode {=str}, budget {=u32} instructions, u1 limit {=f32} V, u2 limit {=f32} N, observer {=u32}, refused frames so far {=u32}",
-                    mode.name(),
-                    budget,
-                    settings.u1_max_v,
-                    settings.u2_max_n,
-                    settings.observer,
-                    stats.bad_frames
-                );
-                send(
-                    &link,
-                    &Message::ConfigAck {
-                        mode,
-                        budget_instructions: budget,
-                    },
+                    _mode.name(),
+                    if *_b == 0 { BUDGET_INSTRUCTIONS } else { *_b },
+                    _s.u1_max_v,
+                    _s.u2_max_n,
+                    _s.observer,
+                    service.stats().bad_frames
                 );
             }
-            Message::Sample(sample) => {
-                if let Some((command, step)) = last.filter(|(c, _)| c.seq == sample.seq) {
-                    stats.repeats = stats.repeats.wrapping_add(1);
-                    send(
-                        &link,
-                        &Message::Command {
-                            command,
-                            stats: step,
-                        },
-                    );
-                    continue;
-                }
-                let mut command = ActuatorCommand::default();
-                let instructions = meter.measure(&mut || command = controller.step(&sample));
-                stats.steps = stats.steps.wrapping_add(1);
-                stats.max_step_instructions = stats.max_step_instructions.max(instructions);
-                if instructions > budget {
-                    stats.overruns = stats.overruns.wrapping_add(1);
-                    log_warn!(
-                        "overrun: step {=u32} took {=u32} instructions (budget {=u32})",
-                        sample.seq,
-                        instructions,
-                        budget
-                    );
-                }
-                let faults = command.telemetry.faults.total();
-                if faults != last.map_or(0, |(c, _)| c.telemetry.faults.total()) {
-                    log_info!("controller fault counters: {=u32} refused samples", faults);
-                }
-                let step = StepStats {
-                    instructions,
-                    overruns: stats.overruns,
-                };
-                last = Some((command, step));
-                send(
-                    &link,
-                    &Message::Command {
-                        command,
-                        stats: step,
-                    },
+            Ok(_) => {}
+        }
+        if service.handle(frame, &mut board) == Event::Stop {
+            let st = *service.stats();
+            let uart_overruns = board.link.take_overruns();
+            log_info!(
+                "stop: {=u32} steps, {=u32} refused frames, {=u32} overruns, max {=u32} instructions, stack peak {=u32} B, uart overruns {=u32}",
+                st.steps,
+                st.bad_frames,
+                st.overruns,
+                st.max_step_instructions,
+                st.stack_peak_bytes,
+                uart_overruns
+            );
+            hprintln!(
+                "fip-firmware: stop after {} steps, {} refused frames, stack peak {} bytes, uart overruns {}",
+                st.steps,
+                st.bad_frames,
+                st.stack_peak_bytes,
+                uart_overruns
+            );
+            debug::exit(debug::EXIT_SUCCESS);
+        }
+        if service.has_sample() {
+            let (overruns, faults) = (service.stats().overruns, service.stats().faults.total());
+            service.run_period(&mut board);
+            let st = service.stats();
+            if st.overruns != overruns {
+                log_warn!(
+                    "overrun: step {=u32} took {=u32} instructions",
+                    st.last_seq,
+                    st.max_step_instructions
                 );
             }
-            Message::StatsRequest => {
-                stats.stack_peak_bytes = stack::peak_bytes();
-                send(&link, &Message::Stats(stats));
-            }
-            Message::Stop => {
-                stats.stack_peak_bytes = stack::peak_bytes();
-                let uart_overruns = link.take_overruns();
+            if st.faults.total() != faults {
                 log_info!(
-                    "stop: {=u32} steps, {=u32} refused frames, {=u32} overruns, max {=u32} instructions, stack peak {=u32} B, uart overruns {=u32}",
-                    stats.steps,
-                    stats.bad_frames,
-                    stats.overruns,
-                    stats.max_step_instructions,
-                    stats.stack_peak_bytes,
-                    uart_overruns
-                );
-                hprintln!(
-                    "fip-firmware: stop after {} steps, {} refused frames, stack peak {} bytes, uart overruns {}",
-                    stats.steps,
-                    stats.bad_frames,
-                    stats.stack_peak_bytes,
-                    uart_overruns
-                );
-                debug::exit(debug::EXIT_SUCCESS);
-            }
-            // Target-to-host kinds are not expected here: count them as refused.
-            Message::ConfigAck { .. }
-            | Message::Command { .. }
-            | Message::Stats(_)
-            | Message::Nack { .. } => {
-                stats.bad_frames = stats.bad_frames.wrapping_add(1);
-                send(
-                    &link,
-                    &Message::Nack {
-                        bad_frames: stats.bad_frames,
-                    },
+                    "controller fault counters: {=u32} refused samples",
+                    st.faults.total()
                 );
             }
         }

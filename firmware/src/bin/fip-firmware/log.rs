@@ -16,7 +16,7 @@ mod logger {
     static TAKEN: AtomicBool = AtomicBool::new(false);
 
     fn put(bytes: &[u8]) {
-        Uart::UART1.put_all(bytes);
+        Uart::log().put_all(bytes);
     }
 
     #[defmt::global_logger]

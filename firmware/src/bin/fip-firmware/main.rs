@@ -43,9 +43,22 @@ mod rt {
         ))
     }
 
+    #[cfg(not(feature = "panic-never"))]
     #[panic_handler]
     fn panic(info: &core::panic::PanicInfo) -> ! {
         fail(format_args!("fip-firmware: panic: {}", info))
+    }
+
+    /// CI's proof that no panic path is left: this handler references a symbol that exists
+    /// nowhere, so the image links only if the optimiser removed every call to it.
+    #[cfg(feature = "panic-never")]
+    #[panic_handler]
+    fn panic(_: &core::panic::PanicInfo) -> ! {
+        extern "Rust" {
+            fn fip_firmware_has_a_panic_path_left() -> !;
+        }
+        // SAFETY: never called in an image that links (the symbol is undefined).
+        unsafe { fip_firmware_has_a_panic_path_left() }
     }
 }
 

@@ -26,7 +26,7 @@ const INT_RX: u32 = 1 << 1;
 /// APB clock of the UARTs on mps2-an386 (Hz).
 const PCLK_HZ: u32 = 25_000_000;
 /// Line rate set in BAUDDIV (QEMU does not time the line; a board would).
-const BAUD: u32 = 115_200;
+pub const BAUD: u32 = 115_200;
 
 /// NVIC set-enable and clear-pending registers for IRQs 0..31.
 const NVIC_ISER0: *mut u32 = 0xE000_E100 as *mut u32;
@@ -40,12 +40,19 @@ pub struct Uart {
 
 impl Uart {
     /// UART0 (the link): TX and RX, waking on its RX interrupt (IRQ 0).
-    pub const UART0: Uart = Uart::at(0x4000_4000, Some(0));
-    /// UART1 (defmt log): TX only.
-    pub const UART1: Uart = Uart::at(0x4000_5000, None);
+    pub const fn link() -> Uart {
+        Uart::at(0x4000_4000, Some(0))
+    }
 
-    /// The UART at `base`, not yet set up; `rx_irq` is its RX interrupt if it receives.
-    pub const fn at(base: usize, rx_irq: Option<u32>) -> Self {
+    /// UART1 (defmt log): TX only.
+    pub const fn log() -> Uart {
+        Uart::at(0x4000_5000, None)
+    }
+
+    /// The UART at `base`, not yet set up; `rx_irq` is its RX interrupt if it receives. Private:
+    /// every register access below trusts `base` to be a CMSDK UART of this board, so only the
+    /// two fixed instances above exist.
+    const fn at(base: usize, rx_irq: Option<u32>) -> Self {
         Self { base, rx_irq }
     }
 

@@ -1,0 +1,185 @@
+//! The STM32F405 application: RTIC 2, the controller on its own 500 Hz timer.
+//!
+//! - `usart1` (hardware task, USART1 RXNE, priority 2): assembles bytes into frames and queues
+//!   each decoded frame (a heapless `spsc::Queue`) for the control task.
+//! - `tick` (hardware task, TIM2 update, priority 1): drains the queue into the link service,
+//!   runs the period (`fip_firmware::service`: lockstep or free-running), drives the outputs,
+//!   feeds the watchdog, and notes an overrun when the next update arrived meanwhile.
+//! - `idle`: WFI.
+//!
+//! The service (with the controller, its state and its coefficients) is the timer task's local
+//! resource, in static memory; nothing else touches it. The queue's two ends are the only
+//! things the tasks share (lock-free). On the host this file builds to a stub.
+#![cfg_attr(target_os = "none", no_std)]
+#![cfg_attr(target_os = "none", no_main)]
+
+#[cfg(target_os = "none")]
+#[rtic::app(device = stm32f4::stm32f405, peripherals = true)]
+mod app {
+    use fip_board_stm32f405::{clocks, link, outputs, stack, timers, watchdog};
+    use fip_firmware::service::{Board, Event, Service};
+    use fip_firmware::{Config, ControllerMode};
+    use fip_shared::frame::{self, board, Deframer, FrameError, Message, MAX_FRAME};
+    use heapless::spsc::{Consumer, Producer, Queue};
+
+    /// Frames between the receive interrupt and the control task.
+    type Item = Result<Message, FrameError>;
+    /// Queue depth: a period brings one sample (plus a request now and then).
+    const QUEUE: usize = 8;
+    /// The budget of one step: the 2 ms period at 168 MHz.
+    const BUDGET: u32 = clocks::SYSCLK_HZ / fip_shared::SAMPLE_RATE_HZ;
+
+    /// What the service needs from this board.
+    pub struct Stm32 {
+        tx: link::LinkTx,
+        clock: timers::Clock,
+        meter: timers::Meter,
+    }
+
+    impl Board for Stm32 {
+        fn measure(&mut self, f: &mut dyn FnMut()) -> u32 {
+            self.meter.measure(&self.clock, f)
+        }
+        fn send(&mut self, msg: &Message) {
+            let mut out = [0u8; MAX_FRAME];
+            let n = frame::encode(msg, &mut out);
+            self.tx.write_all(out.get(..n).unwrap_or(&[]));
+        }
+        fn stack_peak_bytes(&mut self) -> u32 {
+            stack::peak_bytes()
+        }
+    }
+
+    #[shared]
+    struct Shared {}
+
+    #[local]
+    struct Local {
+        rx: link::Link,
+        deframer: Deframer,
+        producer: Producer<'static, Item>,
+        consumer: Consumer<'static, Item>,
+        service: Service,
+        board: Stm32,
+        tick: timers::Tick,
+        outputs: outputs::Outputs,
+        watchdog: watchdog::Watchdog,
+        overran: bool,
+    }
+
+    #[init(local = [queue: Queue<Item, QUEUE> = Queue::new()])]
+    fn init(cx: init::Context) -> (Shared, Local) {
+        stack::paint();
+        let dp = cx.device;
+        clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
+        let outputs = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
+        let rx = link::Link::new(dp.USART1, &dp.GPIOA);
+        let clock = timers::Clock::start(dp.TIM5);
+        #[cfg(feature = "qemu")]
+        let meter = timers::Meter::new(&clock);
+        #[cfg(not(feature = "qemu"))]
+        let meter = timers::Meter::new(cx.core.DCB, cx.core.DWT);
+        let mut board = Stm32 {
+            tx: link::LinkTx::new(),
+            clock,
+            meter,
+        };
+        // The amplifier's 10 V until the host configures the controller.
+        let safe = Config {
+            u1_max_v: 10.0,
+            ..Config::default()
+        };
+        let service = Service::new(ControllerMode::default(), safe, BUDGET, stack::PAINTED_BYTES);
+        let (producer, consumer) = cx.local.queue.split();
+        #[cfg(feature = "semihosting")]
+        cortex_m_semihosting::hprintln!("fip-stm32f405: start; link on USART1");
+        board.send(&Message::Hello {
+            board: board::STM32F405,
+            uart_baud: link::BAUD,
+        });
+        let watchdog = watchdog::Watchdog::arm(dp.IWDG);
+        let tick = timers::Tick::start(dp.TIM2);
+        (
+            Shared {},
+            Local {
+                rx,
+                deframer: Deframer::new(),
+                producer,
+                consumer,
+                service,
+                board,
+                tick,
+                outputs,
+                watchdog,
+                overran: false,
+            },
+        )
+    }
+
+    #[idle]
+    fn idle(_: idle::Context) -> ! {
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+
+    /// One received byte; a complete frame goes to the queue (a full queue loses it, and the
+    /// service counts it as refused through the `Err` that takes its place when there is room).
+    #[task(binds = USART1, priority = 2, local = [rx, deframer, producer, lost: u32 = 0])]
+    fn usart1(cx: usart1::Context) {
+        while let Some(byte) = cx.local.rx.read() {
+            let item = match byte {
+                Ok(b) => match cx.local.deframer.push(b) {
+                    Some(item) => item,
+                    None => continue,
+                },
+                // An overrun lost a byte: the frame in progress is broken anyway.
+                Err(()) => Err(FrameError::Cobs),
+            };
+            if *cx.local.lost > 0 && cx.local.producer.enqueue(Err(FrameError::TooLong)).is_ok() {
+                *cx.local.lost -= 1;
+            }
+            if cx.local.producer.enqueue(item).is_err() {
+                *cx.local.lost += 1;
+            }
+        }
+    }
+
+    /// The 500 Hz control period.
+    #[task(binds = TIM2, priority = 1, local = [consumer, service, board, tick, outputs, watchdog, overran])]
+    fn tick(cx: tick::Context) {
+        let l = cx.local;
+        l.tick.acknowledge();
+        l.watchdog.feed();
+        let now = l.board.clock.now_ns();
+        while let Some(item) = l.consumer.dequeue() {
+            if l.service.handle(item, l.board) == Event::Stop {
+                l.outputs.set(0.0, 0.0);
+                #[cfg(feature = "semihosting")]
+                {
+                    let st = l.service.stats();
+                    cortex_m_semihosting::hprintln!(
+                        "fip-stm32f405: stop after {} steps, {} ticks, {} stale, {} overruns, {} refused frames, stack peak {} bytes",
+                        st.steps,
+                        st.ticks,
+                        st.stale,
+                        st.overruns,
+                        st.bad_frames,
+                        st.stack_peak_bytes
+                    );
+                    cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_SUCCESS);
+                }
+            }
+        }
+        if let Some(cmd) = l.service.tick(now, *l.overran, l.board) {
+            l.outputs.set(cmd.u1_v, cmd.u2_n);
+        }
+        *l.overran = l.tick.overran();
+    }
+}
+
+#[cfg(not(target_os = "none"))]
+fn main() {
+    eprintln!("fip-stm32f405 is the STM32F405 image: build it for thumbv7em-none-eabihf");
+    std::process::exit(2);
+}

@@ -1,0 +1,467 @@
+//! The link service: frames in, controller steps, frames out. Board-independent and safe; each
+//! board supplies only its I/O through [`Board`] (send a frame, measure a step, its stack and
+//! its free-running clock) and calls [`Service::handle`] for every received frame and
+//! [`Service::tick`] at every control timer tick (or [`Service::run_period`] at once after a
+//! sample, on a board without a control timer).
+//!
+//! Host to target: `Config` (a fresh controller, the pace, the status rate, the step budget),
+//! `Sample`, `StatsRequest`, `Stop`. Target to host: `Hello` (the board sends it at start),
+//! `ConfigAck`, the compact `Command` every period, `Status` at a low rate, `Nack`.
+//!
+//! - **Lockstep**: a tick that finds a new sample steps on it and answers; a tick without one
+//!   does nothing. Command k is computed only after sample k arrived, whatever the timing: the
+//!   run is deterministic and bit-identical to the host build.
+//! - **Free-running**: every tick steps. It takes the newest sample (older unprocessed ones are
+//!   dropped); a tick without a new one is counted stale and the controller's input guard sees
+//!   the last sample again (it refuses the repeat, holds the last good output for `hold_limit`
+//!   periods and then zeroes it), so a silent host leaves the plant with a safe output.
+//!
+//! In both, a sample whose seq equals the last one answered is answered again (status, then the
+//! stored command) without a new step: the host resends when an answer was lost, so a step
+//! never runs twice for one sample. An overrun is a step over the instruction budget, or (told
+//! by the board) a tick that found the previous tick's work still running. The bulky figures
+//! (fault counters, ticks, stale samples, overruns, stack) travel in a `Status` frame every
+//! `status_every` periods, in the period where the fault counters changed (before the command,
+//! so the host can rebuild each full command exactly), after a repeat and on request.
+
+use crate::settings::config_from_settings;
+use crate::{ActuatorCommand, Config, Controller, ControllerMode, SensorSample};
+use fip_shared::frame::{CommandFrame, FirmwareStats, FrameError, LinkMode, Message};
+use fip_shared::FaultCounters;
+
+/// What a board gives the service.
+pub trait Board {
+    /// Runs `f` and returns what it cost (instructions under QEMU, cycles on silicon).
+    fn measure(&mut self, f: &mut dyn FnMut()) -> u32;
+    /// Sends one message to the host.
+    fn send(&mut self, msg: &Message);
+    /// Deepest stack use so far (bytes; 0 if the board does not measure it).
+    fn stack_peak_bytes(&mut self) -> u32 {
+        0
+    }
+}
+
+/// What the board must do after [`Service::handle`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Event {
+    /// Nothing.
+    None,
+    /// The host ended the run: outputs to zero, no more steps.
+    Stop,
+}
+
+/// The link service of one board.
+pub struct Service {
+    controller: Controller,
+    link: LinkMode,
+    status_every: u32,
+    budget: u32,
+    default_budget: u32,
+    newest: Option<SensorSample>,
+    last_input: Option<SensorSample>,
+    last: Option<CommandFrame>,
+    status_faults: FaultCounters,
+    since_status: u32,
+    first_tick_ns: Option<u64>,
+    stopped: bool,
+    stats: FirmwareStats,
+}
+
+impl Service {
+    /// A service with a controller in `mode` with `config` (the board's safe defaults until the
+    /// host configures it), lockstep, a step budget of `default_budget` instructions, and a
+    /// stack window of `stack_painted_bytes`.
+    pub fn new(
+        mode: ControllerMode,
+        config: Config,
+        default_budget: u32,
+        stack_painted_bytes: u32,
+    ) -> Self {
+        Self {
+            controller: Controller::with_config(mode, config),
+            link: LinkMode::Lockstep,
+            status_every: 0,
+            budget: default_budget,
+            default_budget,
+            newest: None,
+            last_input: None,
+            last: None,
+            status_faults: FaultCounters::default(),
+            since_status: 0,
+            first_tick_ns: None,
+            stopped: false,
+            stats: FirmwareStats {
+                stack_painted_bytes,
+                ..FirmwareStats::default()
+            },
+        }
+    }
+
+    /// The figures so far.
+    pub fn stats(&self) -> &FirmwareStats {
+        &self.stats
+    }
+
+    /// The controller (for inspection).
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The pace in force.
+    pub fn link_mode(&self) -> LinkMode {
+        self.link
+    }
+
+    /// Whether a sample waits for the next period.
+    pub fn has_sample(&self) -> bool {
+        self.newest.is_some()
+    }
+
+    /// Whether the host ended the run.
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+
+    /// Counts frames lost outside the service (a full receive queue) as refused.
+    pub fn count_lost_frames(&mut self, n: u32) {
+        self.stats.bad_frames = self.stats.bad_frames.wrapping_add(n);
+    }
+
+    fn refuse(&mut self, board: &mut dyn Board) {
+        self.stats.bad_frames = self.stats.bad_frames.wrapping_add(1);
+        board.send(&Message::Nack {
+            bad_frames: self.stats.bad_frames,
+        });
+    }
+
+    fn send_status(&mut self, board: &mut dyn Board) {
+        self.stats.stack_peak_bytes = board.stack_peak_bytes();
+        board.send(&Message::Status(self.stats));
+        self.status_faults = self.stats.faults;
+        self.since_status = 0;
+    }
+
+    /// Takes one received frame (or why it was refused).
+    pub fn handle(
+        &mut self,
+        frame: Result<Message, FrameError>,
+        board: &mut dyn Board,
+    ) -> Event {
+        let msg = match frame {
+            Ok(m) => m,
+            Err(_) => {
+                self.refuse(board);
+                return Event::None;
+            }
+        };
+        match msg {
+            Message::Config {
+                mode,
+                link,
+                status_every,
+                budget_instructions,
+                settings,
+            } => {
+                self.controller = Controller::with_config(mode, config_from_settings(&settings));
+                self.link = link;
+                self.status_every = status_every;
+                self.budget = if budget_instructions == 0 {
+                    self.default_budget
+                } else {
+                    budget_instructions
+                };
+                self.newest = None;
+                self.last_input = None;
+                self.last = None;
+                self.stopped = false;
+                board.send(&Message::ConfigAck {
+                    mode,
+                    link,
+                    budget_instructions: self.budget,
+                    // Settings refused by validation would keep the previous ones and say why
+                    // here (settings::config_from_settings accepts every settings record).
+                    refused: 0,
+                });
+            }
+            Message::Sample(s) => self.newest = Some(s),
+            Message::StatsRequest => self.send_status(board),
+            Message::Stop => {
+                self.stopped = true;
+                self.stats.stack_peak_bytes = board.stack_peak_bytes();
+                return Event::Stop;
+            }
+            // Target-to-host kinds are not expected here: refused.
+            Message::Hello { .. }
+            | Message::ConfigAck { .. }
+            | Message::Command(_)
+            | Message::Status(_)
+            | Message::Nack { .. } => self.refuse(board),
+        }
+        Event::None
+    }
+
+    /// One tick of the board's control timer at `now_ns` on its free-running clock;
+    /// `overran` when the previous tick's work was still running at this one. Returns the
+    /// output to apply, if this period produced one.
+    pub fn tick(
+        &mut self,
+        now_ns: u64,
+        overran: bool,
+        board: &mut dyn Board,
+    ) -> Option<ActuatorCommand> {
+        if self.stopped {
+            return None;
+        }
+        self.stats.ticks = self.stats.ticks.wrapping_add(1);
+        let first = *self.first_tick_ns.get_or_insert(now_ns);
+        self.stats.tick_span_ns = now_ns.wrapping_sub(first);
+        if overran {
+            self.stats.overruns = self.stats.overruns.wrapping_add(1);
+        }
+        self.run_period(board)
+    }
+
+    /// One control period: steps on the new sample if there is one (or, free-running, on the
+    /// last one again, counted stale), sends what the period owes the host, returns the output.
+    pub fn run_period(&mut self, board: &mut dyn Board) -> Option<ActuatorCommand> {
+        if self.stopped {
+            return None;
+        }
+        let (sample, fresh) = match self.newest.take() {
+            Some(s) => (s, true),
+            None => match (self.link, self.last_input) {
+                (LinkMode::FreeRunning, Some(s)) => {
+                    self.stats.stale = self.stats.stale.wrapping_add(1);
+                    (s, false)
+                }
+                _ => return None,
+            },
+        };
+        if fresh {
+            if let Some(last) = self.last.filter(|c| c.seq == sample.seq) {
+                self.stats.repeats = self.stats.repeats.wrapping_add(1);
+                self.send_status(board);
+                board.send(&Message::Command(last));
+                return None;
+            }
+        }
+        let mut command = ActuatorCommand::default();
+        let controller = &mut self.controller;
+        let instructions = board.measure(&mut || command = controller.step(&sample));
+        self.last_input = Some(sample);
+        let st = &mut self.stats;
+        st.steps = st.steps.wrapping_add(1);
+        st.max_step_instructions = st.max_step_instructions.max(instructions);
+        if instructions > self.budget {
+            st.overruns = st.overruns.wrapping_add(1);
+        }
+        st.last_seq = sample.seq;
+        st.faults = command.telemetry.faults;
+        self.since_status = self.since_status.saturating_add(1);
+        let due = self.status_every != 0 && self.since_status >= self.status_every;
+        if due || self.stats.faults != self.status_faults {
+            self.send_status(board);
+        }
+        if fresh {
+            let frame = CommandFrame::of(&command, instructions);
+            self.last = Some(frame);
+            board.send(&Message::Command(frame));
+        }
+        Some(command)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fip_shared::frame::ControllerSettings;
+    use fip_shared::SAMPLE_PERIOD_US;
+
+    #[derive(Default)]
+    struct Mock {
+        sent: Vec<Message>,
+    }
+
+    impl Board for Mock {
+        fn measure(&mut self, f: &mut dyn FnMut()) -> u32 {
+            f();
+            100
+        }
+        fn send(&mut self, msg: &Message) {
+            self.sent.push(*msg);
+        }
+        fn stack_peak_bytes(&mut self) -> u32 {
+            42
+        }
+    }
+
+    fn sample(k: u32) -> SensorSample {
+        SensorSample {
+            seq: k,
+            t_us: k as u64 * SAMPLE_PERIOD_US,
+            y2_rad: 0.05,
+            ..Default::default()
+        }
+    }
+
+    fn configured(link: LinkMode, status_every: u32) -> (Service, Mock) {
+        let mut svc = Service::new(ControllerMode::Coordinated, Config::default(), 336_000, 1024);
+        let mut b = Mock::default();
+        let settings: ControllerSettings = crate::settings::settings_of(&Config::default());
+        svc.handle(
+            Ok(Message::Config {
+                mode: ControllerMode::Coordinated,
+                link,
+                status_every,
+                budget_instructions: 0,
+                settings,
+            }),
+            &mut b,
+        );
+        assert!(matches!(
+            b.sent.pop(),
+            Some(Message::ConfigAck {
+                budget_instructions: 336_000,
+                refused: 0,
+                ..
+            })
+        ));
+        (svc, b)
+    }
+
+    #[test]
+    fn lockstep_answers_each_sample_once_and_as_the_host_build_computes_it() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        let mut host = Controller::new(ControllerMode::Coordinated);
+        for k in 0..20 {
+            // Idle ticks do nothing in lockstep.
+            assert_eq!(svc.tick(k as u64 * 2_000_000, false, &mut b), None);
+            svc.handle(Ok(Message::Sample(sample(k))), &mut b);
+            let out = svc.tick(k as u64 * 2_000_000 + 1, false, &mut b).unwrap();
+            let expect = host.step(&sample(k));
+            assert_eq!(out, expect);
+            match b.sent.as_slice() {
+                [Message::Command(c)] => {
+                    assert_eq!(c.to_command(expect.t_us, expect.telemetry.faults), expect)
+                }
+                other => panic!("{other:?}"),
+            }
+            b.sent.clear();
+        }
+        let st = svc.stats();
+        assert_eq!((st.steps, st.ticks, st.stale, st.repeats), (20, 40, 0, 0));
+    }
+
+    #[test]
+    fn a_repeated_sample_is_answered_again_without_a_step() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        svc.run_period(&mut b);
+        let first = b.sent.pop();
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        assert_eq!(svc.run_period(&mut b), None);
+        assert_eq!(b.sent.pop(), first);
+        assert!(matches!(b.sent.pop(), Some(Message::Status(s)) if s.last_seq == 0));
+        assert_eq!((svc.stats().steps, svc.stats().repeats), (1, 1));
+    }
+
+    #[test]
+    fn a_status_precedes_the_command_whose_step_changed_the_fault_counters() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        let mut bad = sample(1);
+        bad.y1_m = f32::NAN;
+        for s in [sample(0), bad, sample(2)] {
+            svc.handle(Ok(Message::Sample(s)), &mut b);
+            svc.run_period(&mut b);
+        }
+        match b.sent.as_slice() {
+            [Message::Command(c0), Message::Status(st), Message::Command(c1), Message::Command(c2)] =>
+            {
+                assert_eq!((c0.faults_total, c1.faults_total, c2.faults_total), (0, 1, 1));
+                assert_eq!((st.last_seq, st.faults.non_finite), (1, 1));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn free_running_counts_stale_ticks_and_the_guard_zeroes_a_silent_link() {
+        let (mut svc, mut b) = configured(LinkMode::FreeRunning, 50);
+        let hold = Config::default().guard.hold_limit;
+        // Before the first sample there is nothing to hold: no step, nothing stale.
+        assert_eq!(svc.tick(0, false, &mut b), None);
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        let first = svc.tick(1, false, &mut b).unwrap();
+        assert!(first.u1_v != 0.0);
+        // The host goes silent: every tick is stale; the output is held, then zero.
+        let mut outs = Vec::new();
+        for k in 0..2 * hold {
+            outs.push(svc.tick(2 + k as u64, false, &mut b).unwrap());
+        }
+        assert_eq!(svc.stats().stale, 2 * hold);
+        assert_eq!(outs[0].u1_v, first.u1_v, "held");
+        let last = outs.last().unwrap();
+        assert_eq!((last.u1_v, last.u2_n), (0.0, 0.0), "zeroed");
+        // Only one command went to the host (stale periods answer no sample).
+        let commands = b
+            .sent
+            .iter()
+            .filter(|m| matches!(m, Message::Command(_)))
+            .count();
+        assert_eq!(commands, 1);
+        // Two samples in one period: the newest is used.
+        svc.handle(Ok(Message::Sample(sample(1))), &mut b);
+        svc.handle(Ok(Message::Sample(sample(2))), &mut b);
+        b.sent.clear();
+        svc.tick(100, true, &mut b);
+        assert!(matches!(b.sent.last(), Some(Message::Command(c)) if c.seq == 2));
+        assert_eq!(svc.stats().overruns, 1);
+        assert_eq!(svc.stats().tick_span_ns, 100);
+    }
+
+    #[test]
+    fn status_frames_come_every_n_periods() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 5);
+        for k in 0..20 {
+            svc.handle(Ok(Message::Sample(sample(k))), &mut b);
+            svc.run_period(&mut b);
+        }
+        let status: Vec<u32> = b
+            .sent
+            .iter()
+            .filter_map(|m| match m {
+                Message::Status(s) => Some(s.last_seq),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(status, [4, 9, 14, 19]);
+    }
+
+    #[test]
+    fn refused_frames_and_wrong_kinds_are_counted_and_nacked() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        svc.handle(Err(FrameError::Crc), &mut b);
+        svc.handle(Ok(Message::Nack { bad_frames: 0 }), &mut b);
+        assert_eq!(
+            b.sent,
+            [
+                Message::Nack { bad_frames: 1 },
+                Message::Nack { bad_frames: 2 }
+            ]
+        );
+        svc.handle(Ok(Message::StatsRequest), &mut b);
+        assert!(matches!(b.sent.last(), Some(Message::Status(s)) if s.bad_frames == 2 && s.stack_peak_bytes == 42));
+        assert_eq!(svc.handle(Ok(Message::Stop), &mut b), Event::Stop);
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        assert_eq!(svc.tick(0, false, &mut b), None, "no steps after Stop");
+    }
+
+    #[test]
+    fn a_step_over_the_budget_is_an_overrun() {
+        let mut svc = Service::new(ControllerMode::Lqg, Config::default(), 99, 0);
+        let mut b = Mock::default();
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        svc.run_period(&mut b);
+        assert_eq!(svc.stats().overruns, 1);
+    }
+}
