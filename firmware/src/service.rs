@@ -142,11 +142,7 @@ impl Service {
     }
 
     /// Takes one received frame (or why it was refused).
-    pub fn handle(
-        &mut self,
-        frame: Result<Message, FrameError>,
-        board: &mut dyn Board,
-    ) -> Event {
+    pub fn handle(&mut self, frame: Result<Message, FrameError>, board: &mut dyn Board) -> Event {
         let msg = match frame {
             Ok(m) => m,
             Err(_) => {
@@ -305,7 +301,12 @@ mod tests {
     }
 
     fn configured(link: LinkMode, status_every: u32) -> (Service, Mock) {
-        let mut svc = Service::new(ControllerMode::Coordinated, Config::default(), 336_000, 1024);
+        let mut svc = Service::new(
+            ControllerMode::Coordinated,
+            Config::default(),
+            336_000,
+            1024,
+        );
         let mut b = Mock::default();
         let settings: ControllerSettings = crate::settings::settings_of(&Config::default());
         svc.handle(
@@ -377,7 +378,10 @@ mod tests {
         match b.sent.as_slice() {
             [Message::Command(c0), Message::Status(st), Message::Command(c1), Message::Command(c2)] =>
             {
-                assert_eq!((c0.faults_total, c1.faults_total, c2.faults_total), (0, 1, 1));
+                assert_eq!(
+                    (c0.faults_total, c1.faults_total, c2.faults_total),
+                    (0, 1, 1)
+                );
                 assert_eq!((st.last_seq, st.faults.non_finite), (1, 1));
             }
             other => panic!("{other:?}"),
@@ -450,7 +454,9 @@ mod tests {
             ]
         );
         svc.handle(Ok(Message::StatsRequest), &mut b);
-        assert!(matches!(b.sent.last(), Some(Message::Status(s)) if s.bad_frames == 2 && s.stack_peak_bytes == 42));
+        assert!(
+            matches!(b.sent.last(), Some(Message::Status(s)) if s.bad_frames == 2 && s.stack_peak_bytes == 42)
+        );
         assert_eq!(svc.handle(Ok(Message::Stop), &mut b), Event::Stop);
         svc.handle(Ok(Message::Sample(sample(0))), &mut b);
         assert_eq!(svc.tick(0, false, &mut b), None, "no steps after Stop");

@@ -27,10 +27,10 @@ pub use hw::*;
 #[cfg(target_os = "none")]
 mod hw {
     pub mod clocks;
+    mod handlers;
     pub mod link;
     pub mod outputs;
     pub mod stack;
     pub mod timers;
     pub mod watchdog;
-    mod handlers;
 }

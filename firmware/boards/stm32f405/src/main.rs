@@ -89,7 +89,12 @@ mod app {
             u1_max_v: 10.0,
             ..Config::default()
         };
-        let service = Service::new(ControllerMode::default(), safe, BUDGET, stack::PAINTED_BYTES);
+        let service = Service::new(
+            ControllerMode::default(),
+            safe,
+            BUDGET,
+            stack::PAINTED_BYTES,
+        );
         let (producer, consumer) = cx.local.queue.split();
         #[cfg(feature = "semihosting")]
         cortex_m_semihosting::hprintln!("fip-stm32f405: start; link on USART1");

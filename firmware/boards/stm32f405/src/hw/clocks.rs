@@ -29,7 +29,8 @@ pub fn setup(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
         w.tim5en().set_bit()
     });
     rcc.apb2enr().modify(|_, w| w.usart1en().set_bit());
-    rcc.ahb1enr().modify(|_, w| w.gpioaen().set_bit().gpioben().set_bit());
+    rcc.ahb1enr()
+        .modify(|_, w| w.gpioaen().set_bit().gpioben().set_bit());
 }
 
 /// HSE and the PLL: 8 MHz / M 8 x N 336 / P 2 = 168 MHz (Q 7: 48 MHz).
@@ -56,9 +57,16 @@ fn pll_168mhz(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
     rcc.cr().modify(|_, w| w.pllon().set_bit());
     while rcc.cr().read().pllrdy().bit_is_clear() {}
     // SAFETY (bits): LATENCY 5 wait states at 168 MHz and 3.3 V (RM0090 table 10).
-    flash
-        .acr()
-        .write(|w| unsafe { w.latency().bits(5).prften().set_bit().icen().set_bit().dcen().set_bit() });
+    flash.acr().write(|w| unsafe {
+        w.latency()
+            .bits(5)
+            .prften()
+            .set_bit()
+            .icen()
+            .set_bit()
+            .dcen()
+            .set_bit()
+    });
     while flash.acr().read().latency().bits() != 5 {}
     // SAFETY (bits): AHB /1, APB1 /4 (0b101), APB2 /2 (0b100), SYSCLK from the PLL (0b10).
     rcc.cfgr()

@@ -24,7 +24,9 @@ impl Link {
         gpioa
             .moder()
             .modify(|r, w| unsafe { w.bits((r.bits() & !(0xF << 18)) | (0b1010 << 18)) });
-        usart.brr().write(|w| unsafe { w.bits(BRR_2MBAUD_AT_84MHZ) });
+        usart
+            .brr()
+            .write(|w| unsafe { w.bits(BRR_2MBAUD_AT_84MHZ) });
         usart.cr1().write(|w| {
             w.ue().set_bit();
             w.te().set_bit();
@@ -40,7 +42,11 @@ impl Link {
         let sr = self.usart.sr().read();
         if sr.rxne().bit_is_set() {
             let b = self.usart.dr().read().dr().bits() as u8;
-            return Some(if sr.ore().bit_is_set() { Err(()) } else { Ok(b) });
+            return Some(if sr.ore().bit_is_set() {
+                Err(())
+            } else {
+                Ok(b)
+            });
         }
         if sr.ore().bit_is_set() {
             let _ = self.usart.dr().read();

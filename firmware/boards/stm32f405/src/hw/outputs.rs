@@ -47,8 +47,10 @@ impl Outputs {
         tim3.arr().write(|w| w.arr().set(PWM_PERIOD));
         tim4.arr().write(|w| w.arr().set(PWM_PERIOD));
         // SAFETY (bits): OC1M = 0b110 (PWM mode 1), OC1PE (preload).
-        tim3.ccmr1_output().write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
-        tim4.ccmr1_output().write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
+        tim3.ccmr1_output()
+            .write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
+        tim4.ccmr1_output()
+            .write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
         tim3.ccer().write(|w| w.cc1e().set_bit());
         tim4.ccer().write(|w| w.cc1e().set_bit());
         tim3.ccr1().write(|w| w.ccr().set(0));
@@ -60,8 +62,12 @@ impl Outputs {
 
     /// Drives u1 (V) and u2 (N).
     pub fn set(&mut self, u1_v: f32, u2_n: f32) {
-        self.tim3.ccr1().write(|w| w.ccr().set(duty(u1_v, U1_FULL_SCALE_V)));
-        self.tim4.ccr1().write(|w| w.ccr().set(duty(u2_n, U2_FULL_SCALE_N)));
+        self.tim3
+            .ccr1()
+            .write(|w| w.ccr().set(duty(u1_v, U1_FULL_SCALE_V)));
+        self.tim4
+            .ccr1()
+            .write(|w| w.ccr().set(duty(u2_n, U2_FULL_SCALE_N)));
         // SAFETY: GPIO BSRR writes are atomic set/reset of one pin each.
         let (a, b) = unsafe { (&*pac::GPIOA::ptr(), &*pac::GPIOB::ptr()) };
         a.bsrr()

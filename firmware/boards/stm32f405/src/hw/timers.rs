@@ -53,7 +53,11 @@ impl Clock {
         tim.arr().write(|w| w.arr().set(u32::MAX));
         tim.cr1().write(|w| w.cen().set_bit());
         let last = tim.cnt().read().cnt().bits();
-        Self { tim, last, ticks: 0 }
+        Self {
+            tim,
+            last,
+            ticks: 0,
+        }
     }
 
     fn raw(&self) -> u32 {
@@ -65,7 +69,9 @@ impl Clock {
         let c = self.raw();
         self.ticks += u64::from(c.wrapping_sub(self.last));
         self.last = c;
-        self.ticks * 1_000_000_000 / u64::from(TIMER_HZ)
+        // Whole seconds and the remainder apart: ticks x 1e9 would overflow u64 after 18.4 s.
+        let hz = u64::from(TIMER_HZ);
+        self.ticks / hz * 1_000_000_000 + self.ticks % hz * 1_000_000_000 / hz
     }
 
     /// Runs `f`; returns the timer clocks it took, less the meter's own cost (QEMU with

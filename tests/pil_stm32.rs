@@ -1,0 +1,258 @@
+//! The STM32F405 image (QEMU netduinoplus2, RTIC, TIM2 at 500 Hz): the paper's coordinated
+//! run's run.csv byte-identical to in-process in lockstep; the timer task 500 times per virtual
+//! second against TIM5; instructions per step identical run to run; a panic or a HardFault
+//! leaves both outputs at zero (read through the QEMU monitor, not from the firmware).
+
+use fip_host_sim::cli::common::{PlantArg, ScenarioArgs};
+use fip_host_sim::firmware_image::{self, STM32_PACKAGE, STM32_PIL_FEATURES};
+use fip_host_sim::pil::qemu::{Machine, Qemu};
+use fip_host_sim::pil::{default_settings, settings_of, PilOptions, PilSession};
+use fip_host_sim::sim::closed_loop::{self, Scenario};
+use fip_host_sim::sim::link::{ControllerLink, InProcess};
+use fip_shared::frame::LinkMode;
+use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
+use fip_tests::pil::{bits, samples, scratch, Recording};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+fn stm32_elf() -> PathBuf {
+    static ELF: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    ELF.get_or_init(|| {
+        firmware_image::locate_for(Machine::Stm32f405, None).map_err(|e| format!("{e:#}"))
+    })
+    .clone()
+    .unwrap_or_else(|e| panic!("building the STM32 image: {e}"))
+}
+
+fn on_target(
+    name: &str,
+    mode: ControllerMode,
+    samples: &[SensorSample],
+) -> (Vec<ActuatorCommand>, fip_host_sim::pil::PilReport) {
+    let mut pil = PilSession::start_with(
+        &PilOptions::lockstep(Machine::Stm32f405),
+        &stm32_elf(),
+        &scratch(name),
+        mode,
+        default_settings(),
+        samples.len(),
+    )
+    .unwrap();
+    let commands = samples
+        .iter()
+        .map(|s| pil.link.exchange(s).unwrap())
+        .collect();
+    (commands, pil.finish().unwrap())
+}
+
+#[test]
+fn the_coordinated_4s_run_on_the_stm32_matches_in_process_byte_for_byte() {
+    let args = ScenarioArgs {
+        plant: PlantArg::Flexible,
+        params: None,
+        theta0_deg: 10.0,
+        duration: 4.0,
+        seed: None,
+        out: scratch("stm32-unused"),
+    };
+    let scn = Scenario::from_args(ControllerMode::Coordinated, &args).unwrap();
+    let mut host_link = scn.in_process_link();
+    let mut host = Recording {
+        inner: &mut host_link,
+        commands: Vec::new(),
+    };
+    let host_run = closed_loop::run(&scn, &mut host).unwrap();
+    let mut pil = PilSession::start_with(
+        &PilOptions::lockstep(Machine::Stm32f405),
+        &stm32_elf(),
+        &scratch("stm32-paper"),
+        scn.mode,
+        settings_of(&scn.controller_config()),
+        scn.periods() as usize + 1,
+    )
+    .unwrap();
+    let mut target = Recording {
+        inner: &mut pil.link,
+        commands: Vec::new(),
+    };
+    let target_run = closed_loop::run(&scn, &mut target).unwrap();
+    let target_commands = target.commands;
+    let report = pil.finish().unwrap();
+    assert!(host_run.link_error.is_none() && target_run.link_error.is_none());
+    assert_eq!(host.commands.len(), 2001);
+    assert_eq!(host.commands.len(), target_commands.len());
+    for (h, t) in host.commands.iter().zip(&target_commands) {
+        assert_eq!(bits(h), bits(t), "seq {}", h.seq);
+    }
+    let extra = serde_json::Map::new();
+    let (a, b) = (scratch("stm32-paper-A"), scratch("stm32-paper-B"));
+    target_run.write(&a, &scn, &extra).unwrap();
+    host_run.write(&b, &scn, &extra).unwrap();
+    assert!(
+        std::fs::read(a.join("run.csv")).unwrap() == std::fs::read(b.join("run.csv")).unwrap(),
+        "run.csv differs"
+    );
+    let (mean, max) = report.instructions_mean_max();
+    let (bytes_mean, bytes_max) = report.period_bytes_mean_max();
+    println!(
+        "stm32 coordinated 4 s: {mean:.1} mean / {max} max instructions, stack {} B, \
+         {bytes_mean:.1} mean / {bytes_max} max B per period at {} baud",
+        report.firmware.stack_peak_bytes, report.uart_baud
+    );
+    assert_eq!(report.firmware.steps, 2001);
+    assert_eq!(report.firmware.overruns, 0);
+    // A real line: the worst period's bytes in half a period at the stated baud.
+    assert_eq!(report.uart_baud, 2_000_000);
+    assert!(
+        bytes_max as f64 * 10.0 / report.uart_baud as f64 <= 0.001,
+        "{bytes_max} B"
+    );
+}
+
+#[test]
+fn instructions_per_step_repeat_run_to_run_and_commands_are_bit_identical() {
+    let samples = samples(800);
+    let mode = ControllerMode::Coordinated;
+    let mut host = InProcess::new(mode);
+    let expect: Vec<ActuatorCommand> = samples.iter().map(|s| host.exchange(s).unwrap()).collect();
+    let (first, a) = on_target("stm32-ident-a", mode, &samples);
+    let (second, b) = on_target("stm32-ident-b", mode, &samples);
+    for (h, t) in expect.iter().zip(first.iter().chain(second.iter())) {
+        assert_eq!(bits(h), bits(t), "seq {}", h.seq);
+    }
+    assert_eq!(first.len(), 800);
+    assert_eq!(a.instructions.len(), 800);
+    assert_eq!(
+        a.instructions, b.instructions,
+        "instruction counts differ between runs"
+    );
+    let (mean, max) = a.instructions_mean_max();
+    println!("stm32 instructions per step: mean {mean:.1} max {max}");
+    assert!(max > 1000 && max < 20_000, "{max}");
+}
+
+/// Free-running under `-icount shift=0,sleep=off` with no samples: every tick is idle time for
+/// QEMU, which skips ahead, so many virtual seconds pass in little host time. The firmware
+/// counts its TIM2 ticks and the time between the first and the last on TIM5 (a separate
+/// free-running timer): the tick must come every 2 ms exactly.
+#[test]
+fn the_timer_task_runs_500_times_per_virtual_second() {
+    let mut opts = PilOptions::lockstep(Machine::Stm32f405);
+    opts.link_mode = LinkMode::FreeRunning;
+    let mut pil = PilSession::start_with(
+        &opts,
+        &stm32_elf(),
+        &scratch("stm32-rate"),
+        ControllerMode::Lqg,
+        default_settings(),
+        0,
+    )
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let r = pil.finish().unwrap();
+    let (ticks, span_ns) = (r.firmware.ticks as u64, r.firmware.tick_span_ns);
+    println!("{ticks} ticks over {span_ns} ns of TIM5 time");
+    assert!(span_ns > 2_000_000_000, "only {span_ns} ns of virtual time");
+    // ticks - 1 periods of exactly 2 ms between the first tick and the last, give or take the
+    // few instructions of interrupt entry before TIM5 is read (no drift: one period in 1000
+    // would be 2 ms per 2 s).
+    let expect = (ticks - 1) * 2_000_000;
+    let diff = span_ns.abs_diff(expect);
+    assert!(
+        diff < 20_000,
+        "{ticks} ticks, {span_ns} ns: off by {diff} ns"
+    );
+    assert_eq!(r.firmware.steps, 0, "no sample, no step");
+}
+
+/// Starts the fault image with a monitor socket; returns QEMU, the link and the monitor.
+fn fault_image(name: &str) -> (Qemu, std::net::TcpStream, BufReader<UnixStream>) {
+    let elf =
+        firmware_image::build_package(STM32_PACKAGE, "fip-stm32f405-fault", STM32_PIL_FEATURES)
+            .unwrap();
+    let dir = scratch(name);
+    let mon = dir.join("monitor.sock");
+    let args = vec![
+        "-monitor".to_string(),
+        format!("unix:{},server,nowait", mon.display()),
+    ];
+    let (qemu, mut link) = Qemu::start_on(
+        Machine::Stm32f405,
+        fip_host_sim::pil::qemu::Clock::Icount,
+        &elf,
+        &dir,
+        Duration::from_secs(20),
+        &args,
+    )
+    .unwrap();
+    link.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let mut ready = [0u8; 6];
+    link.read_exact(&mut ready).unwrap();
+    assert_eq!(&ready, b"ready\n");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let sock = loop {
+        match UnixStream::connect(&mon) {
+            Ok(s) => break s,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => panic!("monitor: {e}"),
+        }
+    };
+    sock.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    (qemu, link, BufReader::new(sock))
+}
+
+/// One word of physical memory through the monitor (`xp /1wx ADDR`).
+fn read_word(mon: &mut BufReader<UnixStream>, addr: u32) -> u32 {
+    writeln!(mon.get_mut(), "xp /1wx {addr:#x}").unwrap();
+    let mut line = String::new();
+    loop {
+        line.clear();
+        mon.read_line(&mut line).unwrap();
+        // e.g. "0000000040000434: 0x00000834"
+        if let Some(rest) = line.trim().strip_prefix(&format!("{addr:016x}:")) {
+            return u32::from_str_radix(rest.trim().trim_start_matches("0x"), 16).unwrap();
+        }
+    }
+}
+
+fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
+    use fip_board_stm32f405_addrs::*;
+    let (mut qemu, mut link, mut mon) = fault_image(name);
+    let before = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
+    // u1 = 5 V of 10 V full scale, u2 = 0.5 N of 1 N: half of the 4200-clock PWM period.
+    assert_eq!(before, (2100, 2100), "outputs before the {what}");
+    link.write_all(&[trigger]).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !qemu.console().contains(what) {
+        assert!(Instant::now() < deadline, "no {what}: {}", qemu.console());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let after = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
+    println!(
+        "{what}: CCR1 of TIM3/TIM4 {before:?} -> {after:?}; {}",
+        qemu.console().trim()
+    );
+    assert_eq!(after, (0, 0), "outputs after the {what}");
+    qemu.kill();
+}
+
+/// The output registers (fip_board_stm32f405::outputs, which builds only for the target).
+mod fip_board_stm32f405_addrs {
+    pub const U1_CCR: u32 = 0x4000_0434;
+    pub const U2_CCR: u32 = 0x4000_0834;
+}
+
+#[test]
+fn a_panic_leaves_both_outputs_at_zero() {
+    outputs_are_zeroed_by(b'p', "stm32-panic", "panic");
+}
+
+#[test]
+fn a_hardfault_leaves_both_outputs_at_zero() {
+    outputs_are_zeroed_by(b'f', "stm32-fault", "HardFault");
+}
