@@ -65,8 +65,22 @@ fn pil_command_adds_the_targets_figures_to_the_summary() {
     println!("{s:#}");
     assert_eq!(s["mode"], "integral");
     assert_eq!(s["last_seq"], STEPS - 1);
-    let ips = &s["instructions_per_step"]["integral"];
+    let ips = &s["instructions_per_step_by_mode"]["integral"];
     assert_eq!(ips["steps"], STEPS);
+    assert_eq!(s["instructions_per_step"]["max"], ips["max"]);
+    assert_eq!(s["instructions_per_step"]["mean"], ips["mean"]);
+    // The link's figures: bytes per period (both directions, framing included) and the line.
+    let bytes = s["uart_bytes_per_period"].as_u64().unwrap();
+    assert!(bytes >= 31 + 59, "{bytes}");
+    assert_eq!(s["uart_baud"], 115_200);
+    assert_eq!(
+        s["uart_time_per_period_s"].as_f64().unwrap(),
+        bytes as f64 * 10.0 / 115_200.0
+    );
+    assert_eq!(s["board"], "mps2-an386");
+    assert_eq!(s["target_ticks"], 0, "mps2-an386 has no control timer");
+    assert_eq!(s["stale_samples"], 0);
+    assert_eq!(s["overruns"], 0);
     assert!(ips["max"].as_u64().unwrap() > 0);
     assert!(ips["mean"].as_f64().unwrap() <= ips["max"].as_f64().unwrap());
     assert_eq!(ips["budget"], 336_000);

@@ -170,6 +170,15 @@ impl Service {
                 self.last_input = None;
                 self.last = None;
                 self.stopped = false;
+                // A fresh run: its own figures (refused frames stay a whole-link count).
+                self.stats = FirmwareStats {
+                    bad_frames: self.stats.bad_frames,
+                    stack_painted_bytes: self.stats.stack_painted_bytes,
+                    ..FirmwareStats::default()
+                };
+                self.status_faults = FaultCounters::default();
+                self.since_status = 0;
+                self.first_tick_ns = None;
                 board.send(&Message::ConfigAck {
                     mode,
                     link,

@@ -10,9 +10,9 @@ use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
 use crate::pil::qemu::{Clock, Machine};
 use crate::pil::{PilOptions, PilReport, PilSession};
-use fip_shared::frame::LinkMode;
 use crate::sim::closed_loop::Scenario;
 use crate::sim::link::{ControllerLink, LinkError};
+use fip_shared::frame::LinkMode;
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use serde_json::{json, Map, Value};
 use std::cell::RefCell;
@@ -151,7 +151,8 @@ impl ControllerLink for SharedLink<'_> {
                 }
                 // The command must be in before the next release (the plant's own step is
                 // microseconds): the target's tick falls somewhere in the period.
-                let deadline = due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US * 9 / 10);
+                let deadline =
+                    due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US * 9 / 10);
                 pil.link.exchange_until(
                     sample,
                     deadline,
@@ -187,8 +188,14 @@ pub fn extras(
     );
     let mut m = Map::new();
     // The keys: instructions per step of this run's mode, flat.
-    m.insert("instructions_per_step".into(), json!({ "mean": mean, "max": max, "min": min }));
-    m.insert("instructions_per_step_by_mode".into(), Value::Object(per_mode));
+    m.insert(
+        "instructions_per_step".into(),
+        json!({ "mean": mean, "max": max, "min": min }),
+    );
+    m.insert(
+        "instructions_per_step_by_mode".into(),
+        Value::Object(per_mode),
+    );
     m.insert("board".into(), json!(report.machine.name()));
     m.insert("target_ticks".into(), json!(report.firmware.ticks));
     m.insert(
@@ -243,7 +250,11 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     }
     let elf = firmware_image::locate_for(args.board, args.firmware.as_deref())?;
     let sizes = Sizes::of(&elf)?;
-    println!("firmware {} ({}): {sizes}", elf.display(), args.board.name());
+    println!(
+        "firmware {} ({}): {sizes}",
+        elf.display(),
+        args.board.name()
+    );
     let opts = PilOptions {
         link_mode: if realtime {
             LinkMode::FreeRunning
@@ -266,6 +277,9 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         crate::pil::settings_of(&config),
         steps,
     )?));
+    if realtime {
+        warm_up(&session, mode, crate::pil::settings_of(&config))?;
+    }
     let mut shared = SharedLink {
         session: &session,
         realtime: realtime.then(|| Realtime {
@@ -367,4 +381,37 @@ impl ControllerLink for RtLink<'_, '_> {
         }
         r
     }
+}
+
+/// Real time: QEMU without icount translates the step's code on its first runs (a first step
+/// took 2.2 ms of host time): run 100 throw-away periods, then start a fresh controller.
+fn warm_up(
+    session: &RefCell<Option<PilSession>>,
+    mode: ControllerMode,
+    settings: fip_shared::frame::ControllerSettings,
+) -> anyhow::Result<()> {
+    let mut guard = session.borrow_mut();
+    let Some(pil) = guard.as_mut() else {
+        anyhow::bail!("no PIL session");
+    };
+    let mut rt = crate::pil::link::RealtimeCounters::default();
+    let (mut newest, mut sent) = (None, Default::default());
+    let period = std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US);
+    let t0 = std::time::Instant::now();
+    for k in 0..100u32 {
+        let s = SensorSample {
+            seq: k,
+            t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
+            ..Default::default()
+        };
+        pil.link
+            .exchange_until(&s, t0 + period * (k + 1), &mut rt, &mut newest, &mut sent)?;
+    }
+    pil.link
+        .stream()
+        .set_read_timeout(Some(crate::pil::REPLY_TIMEOUT))?;
+    pil.link.instructions.clear();
+    pil.link.period_bytes.clear();
+    pil.link.configure(mode, settings, 0)?;
+    Ok(())
 }

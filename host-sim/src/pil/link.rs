@@ -193,28 +193,35 @@ impl<S: Read + Write> PilLink<S> {
                 budget_instructions,
                 settings,
             })?;
-            match self.recv(0)? {
-                Ok(Message::ConfigAck {
-                    mode: m,
-                    link,
-                    budget_instructions,
-                    refused,
-                }) if m == mode && link == self.link_mode => {
-                    if refused != 0 {
-                        return Err(LinkError::Protocol(format!(
-                            "the target refused the settings (code {refused}): {settings:?}"
-                        )));
+            loop {
+                match self.recv(0)? {
+                    Ok(Message::ConfigAck {
+                        mode: m,
+                        link,
+                        budget_instructions,
+                        refused,
+                    }) if m == mode && link == self.link_mode => {
+                        if refused != 0 {
+                            return Err(LinkError::Protocol(format!(
+                                "the target refused the settings (code {refused}): {settings:?}"
+                            )));
+                        }
+                        self.status = FirmwareStats::default();
+                        return Ok(budget_instructions);
                     }
-                    self.status = FirmwareStats::default();
-                    return Ok(budget_instructions);
+                    // Answers of a free-running target still in flight.
+                    Ok(Message::Command(_) | Message::Status(_)) => self.counters.skipped += 1,
+                    Ok(Message::Nack { .. }) => {
+                        self.counters.nacks += 1;
+                        break;
+                    }
+                    Ok(other) => {
+                        return Err(LinkError::Protocol(format!(
+                            "expected the configuration's acknowledgement, got {other:?}"
+                        )))
+                    }
+                    Err(()) => break,
                 }
-                Ok(Message::Nack { .. }) => self.counters.nacks += 1,
-                Ok(other) => {
-                    return Err(LinkError::Protocol(format!(
-                        "expected the configuration's acknowledgement, got {other:?}"
-                    )))
-                }
-                Err(()) => {}
             }
             self.counters.resends += 1;
         }
@@ -362,7 +369,9 @@ impl PilLink<std::net::TcpStream> {
             if now >= deadline && self.rx_pos >= self.rx_len {
                 break;
             }
-            let wait = deadline.saturating_duration_since(now).max(Duration::from_micros(50));
+            let wait = deadline
+                .saturating_duration_since(now)
+                .max(Duration::from_micros(50));
             self.stream.set_read_timeout(Some(wait)).map_err(|e| {
                 LinkError::Disconnected(format!("setting the link's read timeout: {e}"))
             })?;

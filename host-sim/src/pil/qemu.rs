@@ -97,7 +97,14 @@ impl Qemu {
         files: &Path,
         connect_timeout: Duration,
     ) -> anyhow::Result<(Self, TcpStream)> {
-        Self::start_on(Machine::Mps2An386, Clock::Icount, elf, files, connect_timeout, &[])
+        Self::start_on(
+            Machine::Mps2An386,
+            Clock::Icount,
+            elf,
+            files,
+            connect_timeout,
+            &[],
+        )
     }
 
     /// As [`Qemu::start_with_link`] on `machine` with `clock`; `extra` goes to QEMU as it is

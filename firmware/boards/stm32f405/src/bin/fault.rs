@@ -13,7 +13,7 @@ mod rt {
     #[entry]
     fn main() -> ! {
         let Some(dp) = pac::Peripherals::take() else {
-            loop {}
+            panic!("peripherals taken twice");
         };
         clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
         let mut out = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
