@@ -142,7 +142,7 @@ fn instructions_per_step_repeat_run_to_run_and_commands_are_bit_identical() {
 fn the_timer_task_runs_500_times_per_virtual_second() {
     let mut opts = PilOptions::lockstep(Machine::Stm32f405);
     opts.link_mode = LinkMode::FreeRunning;
-    let mut pil = PilSession::start_with(
+    let pil = PilSession::start_with(
         &opts,
         &stm32_elf(),
         &scratch("stm32-rate"),
