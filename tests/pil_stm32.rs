@@ -256,3 +256,62 @@ fn a_panic_leaves_both_outputs_at_zero() {
 fn a_hardfault_leaves_both_outputs_at_zero() {
     outputs_are_zeroed_by(b'f', "stm32-fault", "HardFault");
 }
+
+/// The commands as written: `host-sim pil --board stm32f405 ... --out A` and
+/// `host-sim run ... --out B` write byte-identical run.csv files.
+#[test]
+fn the_cli_commands_as_written_give_byte_identical_run_csv() {
+    let bin = fip_tests::host_sim_bin();
+    let (a, b) = (scratch("stm32-cli-A"), scratch("stm32-cli-B"));
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(&bin)
+            .args(args)
+            .env(firmware_image::STM32_ELF_ENV, stm32_elf())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let pil = run(&[
+        "pil",
+        "--board",
+        "stm32f405",
+        "--controller",
+        "coordinated",
+        "--duration",
+        "4",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    run(&[
+        "run",
+        "--controller",
+        "coordinated",
+        "--duration",
+        "4",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    println!("{pil}");
+    assert!(std::fs::read(a.join("run.csv")).unwrap() == std::fs::read(b.join("run.csv")).unwrap());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "target_ticks",
+        "overruns",
+        "stale_samples",
+        "uart_bytes_per_period",
+        "uart_baud",
+    ] {
+        assert!(s[key].is_u64(), "{key}: {s:#}");
+    }
+    assert!(s["instructions_per_step"]["mean"].as_f64().unwrap() > 0.0);
+    assert!(s["instructions_per_step"]["max"].as_u64().unwrap() > 0);
+    assert!(s["uart_time_per_period_s"].as_f64().unwrap() <= 0.001);
+    assert_eq!(s["stale_samples"], 0, "lockstep has no stale samples");
+    assert_eq!(s["overruns"], 0);
+}
