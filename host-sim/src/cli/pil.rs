@@ -149,10 +149,10 @@ impl ControllerLink for SharedLink<'_> {
                 if late_ns > 500_000.0 {
                     rt.counters.late_releases += 1;
                 }
-                // The command must be in before the next release (the plant's own step is
+                // The command must be in 0.1 ms before the next release (the plant's own step is
                 // microseconds): the target's tick falls somewhere in the period.
                 let deadline =
-                    due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US * 9 / 10);
+                    due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US - 100);
                 pil.link.exchange_until(
                     sample,
                     deadline,

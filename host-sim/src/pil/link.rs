@@ -364,17 +364,30 @@ impl PilLink<std::net::TcpStream> {
         while sent_t_us.len() > 64 {
             sent_t_us.pop_front();
         }
+        // Non-blocking reads and short sleeps: a socket read timeout is rounded up to the
+        // kernel's tick (4 ms here), far coarser than the period.
+        self.stream
+            .set_nonblocking(true)
+            .map_err(|e| LinkError::Disconnected(format!("making the link non-blocking: {e}")))?;
+        let result = self.receive_until(sample, deadline, rt, newest, sent_t_us);
+        self.stream
+            .set_nonblocking(false)
+            .map_err(|e| LinkError::Disconnected(format!("making the link blocking again: {e}")))?;
+        result
+    }
+
+    fn receive_until(
+        &mut self,
+        sample: &SensorSample,
+        deadline: std::time::Instant,
+        rt: &mut RealtimeCounters,
+        newest: &mut Option<ActuatorCommand>,
+        sent_t_us: &mut std::collections::VecDeque<(u32, u64)>,
+    ) -> Result<ActuatorCommand, LinkError> {
         loop {
-            let now = std::time::Instant::now();
-            if now >= deadline && self.rx_pos >= self.rx_len {
+            if std::time::Instant::now() >= deadline && self.rx_pos >= self.rx_len {
                 break;
             }
-            let wait = deadline
-                .saturating_duration_since(now)
-                .max(Duration::from_micros(50));
-            self.stream.set_read_timeout(Some(wait)).map_err(|e| {
-                LinkError::Disconnected(format!("setting the link's read timeout: {e}"))
-            })?;
             match self.recv(sample.seq) {
                 Ok(Ok(Message::Status(s))) => self.status = s,
                 Ok(Ok(Message::Command(c))) => {
@@ -394,7 +407,7 @@ impl PilLink<std::net::TcpStream> {
                 Ok(Ok(Message::Nack { .. })) => self.counters.nacks += 1,
                 Ok(Ok(_)) => self.counters.skipped += 1,
                 Ok(Err(())) => {}
-                Err(LinkError::Timeout { .. }) => {}
+                Err(LinkError::Timeout { .. }) => std::thread::sleep(Duration::from_micros(50)),
                 Err(e) => return Err(e),
             }
         }
