@@ -133,7 +133,7 @@ struct Realtime {
     pacer: crate::hil::pacer::Pacer,
     counters: crate::pil::link::RealtimeCounters,
     newest: Option<ActuatorCommand>,
-    sent: std::collections::VecDeque<(u32, u64)>,
+    sent: std::collections::VecDeque<(u32, u64, std::time::Instant)>,
 }
 
 impl ControllerLink for SharedLink<'_> {
@@ -323,6 +323,9 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
                         "commands_on_time": rt.on_time,
                         "commands_held": rt.held,
                         "late_releases": rt.late_releases,
+                        "answers": rt.answers,
+                        "answer_us_mean": rt.answer_us_sum as f64 / f64::from(rt.answers.max(1)),
+                        "answer_us_max": rt.answer_us_max,
                     }),
                 );
             } else {

@@ -344,6 +344,12 @@ pub struct RealtimeCounters {
     pub held: u32,
     /// Release lateness of the host's pacing above 0.5 ms.
     pub late_releases: u32,
+    /// Commands received (on time or late).
+    pub answers: u32,
+    /// Sum of the times from sending a sample to receiving its command (us).
+    pub answer_us_sum: u64,
+    /// Longest such time (us).
+    pub answer_us_max: u64,
 }
 
 impl PilLink<std::net::TcpStream> {
@@ -356,11 +362,11 @@ impl PilLink<std::net::TcpStream> {
         deadline: std::time::Instant,
         rt: &mut RealtimeCounters,
         newest: &mut Option<ActuatorCommand>,
-        sent_t_us: &mut std::collections::VecDeque<(u32, u64)>,
+        sent_t_us: &mut std::collections::VecDeque<(u32, u64, std::time::Instant)>,
     ) -> Result<ActuatorCommand, LinkError> {
         self.bytes = 0;
         self.send(&Message::Sample(*sample))?;
-        sent_t_us.push_back((sample.seq, sample.t_us));
+        sent_t_us.push_back((sample.seq, sample.t_us, std::time::Instant::now()));
         while sent_t_us.len() > 64 {
             sent_t_us.pop_front();
         }
@@ -382,7 +388,7 @@ impl PilLink<std::net::TcpStream> {
         deadline: std::time::Instant,
         rt: &mut RealtimeCounters,
         newest: &mut Option<ActuatorCommand>,
-        sent_t_us: &mut std::collections::VecDeque<(u32, u64)>,
+        sent_t_us: &mut std::collections::VecDeque<(u32, u64, std::time::Instant)>,
     ) -> Result<ActuatorCommand, LinkError> {
         loop {
             if std::time::Instant::now() >= deadline && self.rx_pos >= self.rx_len {
@@ -391,10 +397,14 @@ impl PilLink<std::net::TcpStream> {
             match self.recv(sample.seq) {
                 Ok(Ok(Message::Status(s))) => self.status = s,
                 Ok(Ok(Message::Command(c))) => {
-                    let t_us = sent_t_us
-                        .iter()
-                        .find(|(seq, _)| *seq == c.seq)
-                        .map_or(0, |(_, t)| *t);
+                    let sent = sent_t_us.iter().find(|(seq, _, _)| *seq == c.seq);
+                    let t_us = sent.map_or(0, |(_, t, _)| *t);
+                    if let Some((_, _, at)) = sent {
+                        let us = at.elapsed().as_micros() as u64;
+                        rt.answers += 1;
+                        rt.answer_us_sum += us;
+                        rt.answer_us_max = rt.answer_us_max.max(us);
+                    }
                     let cmd = c.to_command(t_us, self.status.faults);
                     self.instructions.push(c.instructions);
                     *newest = Some(cmd);
