@@ -89,8 +89,16 @@ fn run_bridge(args: Args) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--idle-exit-s {} must be positive", args.idle_exit_s);
     }
     let mode = ControllerMode::from(args.controller);
-    let elf = firmware_image::locate(args.firmware.as_deref())?;
-    println!("firmware {}: {}", elf.display(), Sizes::of(&elf)?);
+    if args.mode == PilMode::Realtime {
+        anyhow::bail!("--bridge runs in lockstep (the HIL plant side sets the pace)");
+    }
+    let elf = firmware_image::locate_for(args.board, args.firmware.as_deref())?;
+    println!(
+        "firmware {} ({}): {}",
+        elf.display(),
+        args.board.name(),
+        Sizes::of(&elf)?
+    );
     let config = Scenario::from_args(mode, &args.scenario)?.controller_config();
     let opts = crate::pil::bridge::BridgeOptions {
         service: args.service.clone(),
@@ -101,7 +109,14 @@ fn run_bridge(args: Args) -> anyhow::Result<ExitCode> {
     };
     let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
     let files = args.scenario.out.join("pil-bridge");
-    let mut pil = PilSession::start(&elf, &files, mode, opts.settings, steps)?;
+    let mut pil = PilSession::start_with(
+        &PilOptions::lockstep(args.board),
+        &elf,
+        &files,
+        mode,
+        opts.settings,
+        steps,
+    )?;
     println!(
         "PIL bridge: serving {:?} with the firmware ({})",
         opts.service,
