@@ -46,6 +46,25 @@ pub enum Limit {
     Y3,
 }
 
+impl SettingsError {
+    /// The refusal's code on the wire (`ConfigAck::refused`; 0 means accepted): 1-5 a bad limit
+    /// (u1, u2, y1, y2, y3), 6 the time tolerance, 7 the hold limit, 8 the observer code, 9 the
+    /// flags.
+    pub const fn code(&self) -> u32 {
+        match self {
+            SettingsError::BadLimit(Limit::U1) => 1,
+            SettingsError::BadLimit(Limit::U2) => 2,
+            SettingsError::BadLimit(Limit::Y1) => 3,
+            SettingsError::BadLimit(Limit::Y2) => 4,
+            SettingsError::BadLimit(Limit::Y3) => 5,
+            SettingsError::TimeTolerance(_) => 6,
+            SettingsError::HoldLimit(_) => 7,
+            SettingsError::UnknownObserver(_) => 8,
+            SettingsError::UnknownFlags(_) => 9,
+        }
+    }
+}
+
 impl core::fmt::Display for SettingsError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {

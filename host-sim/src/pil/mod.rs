@@ -9,10 +9,10 @@ pub mod link;
 pub mod qemu;
 
 use anyhow::{bail, Context};
-use fip_shared::frame::{ControllerSettings, FirmwareStats};
+use fip_shared::frame::{ControllerSettings, FirmwareStats, LinkMode};
 use fip_shared::ControllerMode;
 use link::{LinkCounters, PilLink};
-use qemu::Qemu;
+use qemu::{Clock, Machine, Qemu};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
@@ -43,6 +43,36 @@ pub struct PilSession {
     pub elf: PathBuf,
     /// The target's instruction budget per step.
     pub budget_instructions: u32,
+    /// The board.
+    pub machine: Machine,
+}
+
+/// How to start a PIL session.
+#[derive(Clone, Debug)]
+pub struct PilOptions {
+    /// The emulated board.
+    pub machine: Machine,
+    /// Who sets the pace on the target.
+    pub link_mode: LinkMode,
+    /// QEMU's virtual time.
+    pub clock: Clock,
+    /// Instruction budget of a step (0: the target's own).
+    pub budget_instructions: u32,
+    /// Extra QEMU arguments (e.g. a monitor socket).
+    pub qemu_args: Vec<String>,
+}
+
+impl PilOptions {
+    /// Lockstep on `machine` under icount, the target's own budget.
+    pub fn lockstep(machine: Machine) -> Self {
+        Self {
+            machine,
+            link_mode: LinkMode::Lockstep,
+            clock: Clock::Icount,
+            budget_instructions: 0,
+            qemu_args: Vec::new(),
+        }
+    }
 }
 
 /// What a finished PIL run reports.
@@ -64,6 +94,12 @@ pub struct PilReport {
     pub log: Vec<defmt_log::LogLine>,
     /// defmt frames that did not decode.
     pub log_malformed: usize,
+    /// Bytes on the line in each exchange (both directions, framing included).
+    pub period_bytes: Vec<u32>,
+    /// The target's line rate (baud, from its `Hello`).
+    pub uart_baud: u32,
+    /// The board.
+    pub machine: Machine,
 }
 
 impl PilReport {
@@ -77,6 +113,19 @@ impl PilReport {
         (
             sum as f64 / n as f64,
             self.instructions.iter().copied().max().unwrap_or(0),
+        )
+    }
+
+    /// Mean and largest bytes per exchange (0 without exchanges).
+    pub fn period_bytes_mean_max(&self) -> (f64, u32) {
+        let n = self.period_bytes.len();
+        if n == 0 {
+            return (0.0, 0);
+        }
+        let sum: u64 = self.period_bytes.iter().map(|&b| b as u64).sum();
+        (
+            sum as f64 / n as f64,
+            self.period_bytes.iter().copied().max().unwrap_or(0),
         )
     }
 }
@@ -103,22 +152,48 @@ impl PilSession {
         expected_steps: usize,
         budget_instructions: u32,
     ) -> anyhow::Result<Self> {
-        let (qemu, stream) = Qemu::start_with_link(elf, files, CONNECT_TIMEOUT)?;
+        let opts = PilOptions {
+            budget_instructions,
+            ..PilOptions::lockstep(Machine::Mps2An386)
+        };
+        Self::start_with(&opts, elf, files, mode, settings, expected_steps)
+    }
+
+    /// Starts `elf` on the board and with the pace of `opts`.
+    pub fn start_with(
+        opts: &PilOptions,
+        elf: &Path,
+        files: &Path,
+        mode: ControllerMode,
+        settings: ControllerSettings,
+        expected_steps: usize,
+    ) -> anyhow::Result<Self> {
+        let (qemu, stream) = Qemu::start_on(
+            opts.machine,
+            opts.clock,
+            elf,
+            files,
+            CONNECT_TIMEOUT,
+            &opts.qemu_args,
+        )?;
         stream.set_read_timeout(Some(REPLY_TIMEOUT))?;
         let mut link = PilLink::new(stream, expected_steps);
+        link.link_mode = opts.link_mode;
         let budget_instructions = link
-            .configure(mode, settings, budget_instructions)
+            .configure(mode, settings, opts.budget_instructions)
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
         Ok(Self {
             qemu,
             link,
             elf: elf.to_path_buf(),
             budget_instructions,
+            machine: opts.machine,
         })
     }
 
     /// Fetches the target's figures, stops it, waits for QEMU and decodes the log.
     pub fn finish(mut self) -> anyhow::Result<PilReport> {
+        self.link.stream().set_read_timeout(Some(REPLY_TIMEOUT))?;
         let firmware = self
             .link
             .stats()
@@ -129,8 +204,13 @@ impl PilSession {
         if !exit.success() {
             bail!("QEMU ended with {exit}; console:\n{console}");
         }
-        let (log, log_malformed) = defmt_log::decode(&self.elf, &self.qemu.defmt_bytes())
-            .context("decoding the defmt log")?;
+        let bytes = self.qemu.defmt_bytes();
+        // An image built without defmt (the STM32 board's) logs nothing.
+        let (log, log_malformed) = if bytes.is_empty() && self.machine != Machine::Mps2An386 {
+            (Vec::new(), 0)
+        } else {
+            defmt_log::decode(&self.elf, &bytes).context("decoding the defmt log")?
+        };
         Ok(PilReport {
             firmware,
             counters: self.link.counters,
@@ -140,6 +220,9 @@ impl PilSession {
             console,
             log,
             log_malformed,
+            period_bytes: std::mem::take(&mut self.link.period_bytes),
+            uart_baud: self.link.hello.map_or(0, |(_, baud)| baud),
+            machine: self.machine,
         })
     }
 }
