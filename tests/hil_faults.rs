@@ -63,6 +63,12 @@ impl Rig {
             // of ms that are not the link's doing. A silent-but-alive controller is not what
             // these tests are about (a dead one is found by the liveness check, not by this).
             .args(["--max-consecutive-misses", "2500"])
+            // Nor is the deadline verdict (tests/hil_realtime.rs is).
+            .args(if mode == "realtime" {
+                &["--max-miss-rate", "1"][..]
+            } else {
+                &[][..]
+            })
             .arg("--out")
             .arg(&self.out)
             .args(extra)
@@ -211,9 +217,24 @@ fn controller_restarted_while_plant_waits() {
     let s = rig.summary();
     assert_eq!(s["link_reconnects"], 1);
     assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
-    // Every sample answered in order (both sides check seq; a gap would have failed the run).
+    // The plant's time ran on while the controller was away: the periods without it were held
+    // at the safe output (at least the 300 ms the test waited before starting the second one),
+    // and the second controller answered what came after.
+    let absent = s["absent_periods"].as_u64().unwrap();
+    assert!(absent >= 150, "{absent} periods without a controller: {s}");
+    let after = s["link_answered_since_reconnect"].as_u64().unwrap();
+    assert!(
+        after >= 100,
+        "only {after} commands answered after the restart: {s}"
+    );
     assert_eq!(s["link_samples"], 1500);
-    assert_eq!(s["last_command_seq"], 1499);
+    assert_eq!(
+        s["link_answered"].as_u64().unwrap()
+            + absent
+            + s["controller_misses"].as_u64().unwrap()
+            + s["misses_on_overrun"].as_u64().unwrap(),
+        1500
+    );
     let o2 = wait_output(second, Duration::from_secs(10));
     assert!(o2.status.success(), "second controller: {}", stderr(&o2));
     rig.assert_clean();
@@ -409,6 +430,10 @@ fn lockstep_resynchronises_on_seq_after_a_restart() {
     assert_eq!(s["link_reconnects"], 1);
     assert_eq!(s["link_samples"], 1000);
     assert_eq!(s["last_command_seq"], 999);
+    // Lockstep stands still while the controller is away: every sample is answered, the 950
+    // from 50 on by the second controller.
+    assert_eq!(s["link_answered"], 1000);
+    assert_eq!(s["link_answered_since_reconnect"], 950);
     assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
     let o2 = wait_output(second, Duration::from_secs(10));
     assert!(o2.status.success(), "second controller: {}", stderr(&o2));

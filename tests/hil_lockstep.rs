@@ -4,7 +4,7 @@
 use fip_host_sim::hil::run::synthetic_sample;
 use fip_host_sim::hil::spawn::NodeCommand;
 use fip_host_sim::hil::{HilLink, LinkOptions, Wake};
-use fip_host_sim::sim::link::{ControllerLink, InProcess};
+use fip_host_sim::sim::link::{ControllerLink, ControllerSpec, InProcess};
 use fip_shared::ControllerMode;
 use fip_tests::{command_bits, host_sim_bin, iox_leftovers, out_dir, unique_rig};
 use std::process::Command;
@@ -18,6 +18,9 @@ fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
         cpu: None,
         rt_priority: None,
         echo: false,
+        u1_max_v: None,
+        u2_max_n: None,
+        session: None,
         extra: Vec::new(),
     }
 }
@@ -30,6 +33,7 @@ fn compare(mode: ControllerMode, wake: Wake, tag: &str) {
         opts.expected_samples = N as usize;
         let process = node(&service, &prefix, mode).spawn().unwrap();
         let mut hil = HilLink::connect(opts, Some(process)).unwrap();
+        hil.configure(&ControllerSpec::nominal(mode)).unwrap();
         let mut local = InProcess::new(mode);
         for k in 0..N {
             let s = synthetic_sample(k);
@@ -41,7 +45,6 @@ fn compare(mode: ControllerMode, wake: Wake, tag: &str) {
             assert_eq!(command_bits(&a), command_bits(&b), "sample {k} differs");
         }
         let st = hil.stats();
-        let st = st.borrow();
         assert_eq!(st.exchanged, u64::from(N));
         assert_eq!(st.round_trip.len(), N as usize);
         assert_eq!(st.foreign_frames + st.late_commands + st.reconnects, 0);
@@ -105,54 +108,6 @@ fn cli_lockstep_link_only_starts_its_node_and_cleans_up() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-#[test]
-fn cli_realtime_reports_jitter_round_trip_and_misses() {
-    let (service, prefix) = unique_rig("clirt");
-    let out = out_dir("clirt");
-    let o = Command::new(host_sim_bin())
-        .args([
-            "hil",
-            "--controller",
-            "coordinated",
-            "--mode",
-            "realtime",
-            "--link-only",
-        ])
-        .args([
-            "--duration",
-            "1",
-            "--service",
-            &service,
-            "--iox-prefix",
-            &prefix,
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "hil failed: {err}");
-    let s = summary(&out);
-    assert_eq!(s["hil_mode"], "realtime");
-    assert_eq!(s["link_samples"], 500);
-    for key in ["period_jitter_us", "round_trip_us"] {
-        for p in ["p50", "p99", "p999", "max"] {
-            let v = s[key][p].as_f64();
-            assert!(v.is_some_and(|v| v >= 0.0), "{key}.{p} = {:?}", s[key][p]);
-        }
-    }
-    let misses = s["deadline_misses"].as_u64().expect("deadline_misses");
-    // 1 s at 500 Hz takes about 1 s of wall time: the pacer really waits.
-    let answered = s["round_trip_us"]["count"].as_u64().unwrap();
-    assert_eq!(answered + misses, 500);
-    assert!(
-        iox_leftovers(&prefix).is_empty(),
-        "{:?}",
-        iox_leftovers(&prefix)
-    );
-    let _ = std::fs::remove_dir_all(&out);
-}
-
 /// The paper's coordinated run from 10 degrees on the flexible plant, over HIL in lockstep and
 /// in-process: every row of the run (plant state, sensors, applied inputs, the controller's
 /// reference model and adaptive signals) is the same to the bit.
@@ -173,9 +128,12 @@ fn lockstep_paper_coordinated_run_is_bit_identical_to_in_process() {
     let over_hil = {
         let mut opts = LinkOptions::lockstep(&service, &prefix, Wake::BusyPoll);
         opts.expected_samples = scn.periods() as usize + 1;
+        let spec = scn.controller_spec();
         let mut cmd = node(&service, &prefix, scn.mode);
-        cmd.extra = vec!["--u1-max-v".into(), scn.params.limits.u1_max_v.to_string()];
+        cmd.u1_max_v = Some(spec.config.u1_max_v);
+        cmd.u2_max_n = Some(spec.config.u2_max_n);
         let mut hil = HilLink::connect(opts, Some(cmd.spawn().unwrap())).unwrap();
+        hil.configure(&spec).unwrap();
         run(&scn, &mut hil).unwrap()
     };
     let in_process = run(&scn, &mut scn.in_process_link()).unwrap();

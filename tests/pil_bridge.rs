@@ -7,6 +7,7 @@ use fip_host_sim::hil::{HilLink, LinkOptions, Wake};
 use fip_host_sim::pil::bridge::{self, BridgeOptions};
 use fip_host_sim::pil::{settings_of, PilSession};
 use fip_host_sim::sim::closed_loop::{self, Scenario};
+use fip_host_sim::sim::link::ControllerLink;
 use fip_shared::ControllerMode;
 use fip_tests::pil::{bits, firmware_elf, scratch, Recording};
 use std::time::Duration;
@@ -48,6 +49,7 @@ fn the_hil_plant_side_drives_the_firmware_through_the_bridge() {
     lo.connect_timeout = Duration::from_secs(30);
     lo.expected_samples = steps;
     let mut hil = HilLink::connect(lo, None).unwrap();
+    hil.configure(&scn.controller_spec()).unwrap();
     let mut target = Recording {
         inner: &mut hil,
         commands: Vec::new(),

@@ -16,9 +16,17 @@ pub struct Args {
     /// Controller mode.
     #[arg(long, value_enum, default_value_t = ControllerArg::Coordinated)]
     pub mode: ControllerArg,
-    /// Clip |u1| at this voltage (V) after the controller.
+    /// The controller's |u1| limit (V), `Config::u1_max_v` (default: the firmware's).
     #[arg(long = "u1-max-v")]
     pub u1_max_v: Option<f32>,
+    /// The controller's |u2| limit (N), `Config::u2_max_n` (default: the firmware's).
+    #[arg(long = "u2-max-n")]
+    pub u2_max_n: Option<f32>,
+    /// Serve only the plant of this session (16 hex digits; the plant is `hil --attach
+    /// --session TOKEN`); default: any plant whose hello asks for this mode, limits and
+    /// coefficients.
+    #[arg(long)]
+    pub session: Option<String>,
     /// UDP echo only: how to wait (over iceoryx2 the node follows the plant's strategy).
     #[arg(long, value_enum, default_value_t = DEFAULT_WAKE, hide = true)]
     pub wake: Wake,
@@ -34,8 +42,9 @@ pub struct Args {
     /// Run on this CPU only.
     #[arg(long)]
     pub cpu: Option<usize>,
-    /// Run under SCHED_FIFO at this priority (1-99, needs CAP_SYS_NICE). The node blocks on
-    /// events while the plant does; a busy-polling plant with this is refused by `hil`.
+    /// Run under SCHED_FIFO at this priority (1-99, needs CAP_SYS_NICE), memory locked. The
+    /// node blocks on events while the plant does; a busy-polling plant with this is refused by
+    /// `hil`.
     #[arg(long)]
     pub rt_priority: Option<i32>,
     /// Answer with the sample's seq and time only (link benchmarks).
@@ -62,6 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     if let Some(p) = args.rt_priority {
         crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+        crate::hil::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
     }
     if let Some(peer) = &args.udp_peer {
         crate::hil::udp::serve_echo(peer, args.wake)?;
@@ -72,6 +82,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             anyhow::bail!("--u1-max-v {v} must be a positive voltage");
         }
     }
+    if let Some(v) = args.u2_max_n {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("--u2-max-n {v} must be a positive force");
+        }
+    }
+    let session = args
+        .session
+        .as_deref()
+        .map(crate::hil::handshake::parse_session)
+        .transpose()?;
     let idle_exit = match args.idle_exit_s {
         Some(s) if !(s.is_finite() && s > 0.0) => {
             anyhow::bail!("--idle-exit-s {s} must be positive")
@@ -95,6 +115,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         iox_prefix: args.iox_prefix,
         mode: args.mode.into(),
         u1_max_v: args.u1_max_v,
+        u2_max_n: args.u2_max_n,
+        session,
         echo: args.echo,
         once: args.once,
         idle_exit,

@@ -1,14 +1,21 @@
 //! `host-sim hil`: the scenario with the controller in its own process over iceoryx2.
 //!
-//! Exit codes: 0 done, 1 error before the run, 2 ([`EXIT_LINK_FAULT`]) the link failed during the
-//! run (the plant went to the safe output; the reason is printed and in summary.json).
+//! Exit codes: 0 done, 1 error before the run (e.g. no controller of this run answered the
+//! hello), 2 ([`EXIT_LINK_FAULT`]) the link failed during the run (the plant went to the safe
+//! output; the reason is printed and in summary.json), 3 ([`EXIT_CHECK_FAILED`]) the realtime
+//! deadline verdict failed (`--max-miss-rate`), 130/143 stopped by SIGINT/SIGTERM (rows so far
+//! and summary.json written, `"interrupted": true`).
 
 use super::common::{ControllerArg, ScenarioArgs};
+use crate::hil::plant_side::{DEFAULT_MAX_MISS_RATE, PLANT_SLACK};
 use crate::hil::run::{run_link_only, run_scenario, EXIT_LINK_FAULT};
 use crate::hil::{
     HilLink, LinkOptions, PlantFault, Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE,
     DEFAULT_WAKE_REALTIME,
 };
+use crate::sim::closed_loop::{Scenario, EXIT_CHECK_FAILED};
+use crate::sim::interrupt;
+use crate::sim::link::{ControllerLink, CHECK_FAILED_KEY};
 use clap::ValueEnum;
 use fip_shared::{ControllerMode, SAMPLE_PERIOD_S};
 use serde_json::json;
@@ -36,9 +43,14 @@ pub struct Args {
     /// Scenario options.
     #[command(flatten)]
     pub scenario_args: ScenarioArgs,
-    /// Use a controller node that is already running instead of starting one.
+    /// Use a controller node that is already running instead of starting one (it must answer
+    /// the hello with this run's mode, limits and coefficients).
     #[arg(long)]
     pub attach: bool,
+    /// The run's session token (16 hex digits; default: a fresh random one). A node started
+    /// with `controller --session TOKEN` serves only the plant with that token.
+    #[arg(long)]
+    pub session: Option<String>,
     /// Rig name (the iceoryx2 services are NAME/sample, NAME/command, ...).
     #[arg(long, default_value = DEFAULT_SERVICE)]
     pub service: String,
@@ -49,9 +61,12 @@ pub struct Args {
     /// File prefix of the iceoryx2 resources.
     #[arg(long, default_value = DEFAULT_IOX_PREFIX)]
     pub iox_prefix: String,
-    /// Clip |u1| of the started node at this voltage (V).
+    /// The controller's |u1| limit (V); default: the params' `limits.u1_max_v`.
     #[arg(long = "u1-max-v")]
     pub u1_max_v: Option<f32>,
+    /// The controller's |u2| limit (N); default: the params' `limits.u2_max_n`.
+    #[arg(long = "u2-max-n")]
+    pub u2_max_n: Option<f32>,
     /// Lockstep: longest wait for one command (ms).
     #[arg(long, default_value_t = 1000)]
     pub command_timeout_ms: u64,
@@ -65,8 +80,16 @@ pub struct Args {
     /// Realtime: this many deadline misses in a row end the run (a silent controller).
     #[arg(long, default_value_t = crate::hil::plant_side::MAX_CONSECUTIVE_MISSES)]
     pub max_consecutive_misses: u32,
+    /// Realtime: the largest share of periods with a controller miss (and, apart, with a plant
+    /// overrun) that passes; above it the run exits 3. Default 0.001 in realtime.
+    #[arg(long)]
+    pub max_miss_rate: Option<f64>,
+    /// Realtime: a release later than this (us) is a plant overrun, not a controller miss.
+    #[arg(long, default_value_t = PLANT_SLACK.as_micros() as u64)]
+    pub plant_slack_us: u64,
     /// Run plant and started node under SCHED_FIFO at this priority (1-99, needs
-    /// CAP_SYS_NICE; event wake-ups only: a spinning FIFO process would starve a core).
+    /// CAP_SYS_NICE; event wake-ups only: a spinning FIFO process would starve a core), with
+    /// their memory locked (mlockall) and each on its own CPU.
     #[arg(long)]
     pub rt_priority: Option<i32>,
     /// Do not pin plant and node to two CPUs (busy-polled lockstep pins them by default).
@@ -92,6 +115,7 @@ fn secs(name: &str, s: f64) -> anyhow::Result<Duration> {
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    interrupt::install()?;
     let sa = &args.scenario_args;
     sa.validate()?;
     let mode: ControllerMode = args.controller.into();
@@ -111,11 +135,37 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.command_timeout_ms == 0 {
         anyhow::bail!("--command-timeout-ms must be positive");
     }
+    let max_miss_rate = match (args.max_miss_rate, realtime) {
+        (Some(r), _) if !(r.is_finite() && (0.0..=1.0).contains(&r)) => {
+            anyhow::bail!("--max-miss-rate {r} must be in [0, 1]")
+        }
+        (Some(_), false) => anyhow::bail!("--max-miss-rate applies to --mode realtime"),
+        (Some(r), true) => Some(r),
+        (None, true) => Some(DEFAULT_MAX_MISS_RATE),
+        (None, false) => None,
+    };
+    let session = args
+        .session
+        .as_deref()
+        .map(crate::hil::handshake::parse_session)
+        .transpose()?;
+    if session.is_some() && !args.attach {
+        anyhow::bail!("--session is for --attach (a started node gets a fresh token)");
+    }
+    // The controller of this run: the scenario's (limits from the params), as `run` has it.
+    let mut spec = Scenario::from_args(mode, sa)?.controller_spec();
+    if let Some(v) = args.u1_max_v {
+        spec.config.u1_max_v = v;
+    }
+    if let Some(v) = args.u2_max_n {
+        spec.config.u2_max_n = v;
+    }
     let opts = LinkOptions {
         service: args.service.clone(),
         iox_prefix: args.iox_prefix.clone(),
         wake,
         realtime,
+        session,
         command_timeout: Duration::from_millis(args.command_timeout_ms),
         connect_timeout: secs("connect-timeout-s", args.connect_timeout_s)?,
         restart_wait: args
@@ -123,8 +173,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .map(|s| secs("restart-wait-s", s))
             .transpose()?,
         max_consecutive_misses: args.max_consecutive_misses,
-        expected_samples: samples as usize,
+        plant_slack: Duration::from_micros(args.plant_slack_us),
+        max_miss_rate,
+        expected_samples: samples as usize + 1,
         pin: !args.no_pin,
+        rt_priority: args.rt_priority,
         fault,
     };
     if let Some(p) = args.rt_priority {
@@ -134,22 +187,35 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             );
         }
         crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+        crate::hil::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
     }
-    let mut link = if args.attach {
-        HilLink::connect(opts, None)?
+    let link = if args.attach {
+        HilLink::connect(opts, None).and_then(|mut l| {
+            l.configure(&spec).map_err(|e| anyhow::anyhow!("{e}"))?;
+            Ok(l)
+        })
     } else {
-        // The controller's output limit is the rig's amplifier limit unless given.
-        let params = crate::params::Params::load_or_nominal(sa.params.as_deref())?;
-        let u1_max_v = args.u1_max_v.or(Some(params.limits.u1_max_v as f32));
-        HilLink::start(mode, opts, u1_max_v, args.rt_priority)?
+        HilLink::start(&spec, opts)
     };
-    let stats = link.stats();
-    let mut extra = move || crate::hil::plant_side::summary_of(&stats.borrow(), realtime, wake);
+    let mut link = match link {
+        Ok(l) => l,
+        Err(e) => {
+            if let Some(sig) = interrupt::requested() {
+                eprintln!(
+                    "hil: {} before the run started: {e:#}",
+                    interrupt::name(sig)
+                );
+                return Ok(ExitCode::from(interrupt::exit_code(sig)));
+            }
+            return Err(e);
+        }
+    };
     if !args.link_only {
-        return run_scenario(mode, sa, &mut link, &mut extra);
+        return run_scenario(mode, sa, &mut link, &mut serde_json::Map::new);
     }
     let r = run_link_only(&mut link, samples);
-    let mut summary = extra();
+    let mut summary = link.finish();
+    let interrupted = interrupt::requested();
     summary.insert(
         "scope".into(),
         json!("link-only (synthetic samples, no plant)"),
@@ -158,23 +224,50 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     summary.insert("samples".into(), json!(samples));
     summary.insert("link_realtime_factor".into(), json!(r.realtime_factor()));
     summary.insert("last_command_seq".into(), json!(r.last_command.seq));
-    if let Some((k, e)) = &r.error {
-        summary.insert("link_error".into(), json!(e.to_string()));
+    summary.insert("interrupted".into(), json!(interrupted.is_some()));
+    summary.insert("wall_s".into(), json!(r.wall.as_secs_f64()));
+    let link_error = r
+        .error
+        .as_ref()
+        .filter(|_| interrupted.is_none())
+        .map(|(k, e)| (*k, e.to_string()));
+    if let Some((k, e)) = &link_error {
+        summary.insert("link_error".into(), json!(e));
         summary.insert("link_error_at_sample".into(), json!(k));
     }
     std::fs::create_dir_all(&sa.out)?;
     let path = sa.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)?;
     drop(link);
-    match r.error {
+    if let Some(sig) = interrupted {
+        eprintln!(
+            "hil: {} after {} samples; {}",
+            interrupt::name(sig),
+            r.exchanged,
+            path.display()
+        );
+        return Ok(ExitCode::from(interrupt::exit_code(sig)));
+    }
+    match link_error {
         None => {
             eprintln!(
-                "hil: {} samples over iceoryx2 ({}), {:.0}x real time; {}",
+                "hil: {} samples over iceoryx2 ({}), {:.0}x real time{}; {}",
                 r.exchanged,
                 wake.name(),
                 r.realtime_factor(),
+                match (
+                    summary.get("controller_misses"),
+                    summary.get("plant_overruns")
+                ) {
+                    (Some(m), Some(o)) => format!(", {m} controller misses, {o} plant overruns"),
+                    _ => String::new(),
+                },
                 path.display()
             );
+            if let Some(why) = summary.get(CHECK_FAILED_KEY).and_then(|v| v.as_str()) {
+                eprintln!("hil: {why}");
+                return Ok(ExitCode::from(EXIT_CHECK_FAILED));
+            }
             Ok(ExitCode::SUCCESS)
         }
         Some((k, e)) => {

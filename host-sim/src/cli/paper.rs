@@ -136,8 +136,7 @@ fn link_factory(link: LinkArg) -> anyhow::Result<LinkFactory> {
             Ok(Box::new(move |scn: &Scenario| {
                 let mut opts = LinkOptions::lockstep(&service, DEFAULT_IOX_PREFIX, DEFAULT_WAKE);
                 opts.expected_samples = scn.periods() as usize + 1;
-                let u1_max_v = Some(scn.params.limits.u1_max_v as f32);
-                let link = HilLink::start(scn.mode, opts, u1_max_v, None)?;
+                let link = HilLink::start(&scn.controller_spec(), opts)?;
                 Ok(Box::new(link) as Box<dyn ControllerLink>)
             }))
         }

@@ -82,6 +82,17 @@ pub fn set_fifo(priority: i32) -> io::Result<()> {
     Ok(())
 }
 
+/// Locks the process's memory, present and future (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so
+/// that no page fault (first touch of a page, or one swapped out) lands in a realtime period.
+pub fn lock_memory() -> io::Result<()> {
+    // SAFETY: no pointers; affects only this process.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// The calling thread pinned to one CPU until this is dropped (then its mask is restored).
 pub struct Pin {
     saved: libc::cpu_set_t,

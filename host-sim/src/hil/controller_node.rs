@@ -7,17 +7,23 @@
 //! waits on the event, polling every millisecond, while no session runs). A refused sample is answered with [`FLAG_REJECT`] and a
 //! [`reason`] code (the controller's state is left untouched).
 
+use super::frame::WireSpec;
+use super::handshake::{format_session, session_refusal};
 use super::services::{
-    self, reason, CommandFrame, Endpoint, Frame, FrameHeader, Ipc, Peer, SampleFrame, Services,
-    Wake, FLAG_END, FLAG_REALTIME, FLAG_REJECT, FLAG_RESYNC, FLAG_WAKE_EVENT,
+    self, reason, CommandFrame, ControllerEndpoint, Endpoint, Frame, FrameHeader, Ipc, Peer,
+    SeatError, Services, Wake, FLAG_END, FLAG_HELLO, FLAG_REALTIME, FLAG_REFUSED, FLAG_REJECT,
+    FLAG_RESYNC, FLAG_WAKE_EVENT,
 };
+use crate::sim::interrupt;
+use crate::sim::link::ControllerSpec;
 use fip_firmware::Controller;
 use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample};
-use iceoryx2::port::publisher::PublisherCreateError;
-use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::prelude::*;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+
+/// Exit code of a node the plant refused (another run's plant, or a spec it does not run).
+pub const EXIT_REFUSED: u8 = 3;
 
 /// Deliberate faults of the controller side, for the fault tests.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -44,6 +50,11 @@ pub struct NodeOptions {
     pub mode: ControllerMode,
     /// The controller's |u1| limit (V), `Config::u1_max_v` (it sets `status::SATURATED`).
     pub u1_max_v: Option<f32>,
+    /// The controller's |u2| limit (N), `Config::u2_max_n`.
+    pub u2_max_n: Option<f32>,
+    /// Serve only the plant of this session (the token the plant gave its child, or the one
+    /// `hil --attach --session` is given); `None`: any plant whose hello matches the spec.
+    pub session: Option<u64>,
     /// Answer with seq/time only, without running the controller (link benchmarks).
     pub echo: bool,
     /// Exit when the first plant session ends (else serve sessions until SIGINT/SIGTERM).
@@ -52,6 +63,13 @@ pub struct NodeOptions {
     pub idle_exit: Option<Duration>,
     /// Fault injection (tests only).
     pub fault: NodeFault,
+}
+
+impl NodeOptions {
+    /// The controller this node runs.
+    pub fn spec(&self) -> ControllerSpec {
+        ControllerSpec::new(self.mode, node_config(self))
+    }
 }
 
 /// What answers the samples of a plant session: the firmware controller (the node) or the
@@ -84,6 +102,8 @@ pub(crate) struct ServePolicy {
     pub send_errors_fatal: bool,
     /// Stop when a termination request (SIGINT/SIGTERM) arrived.
     pub watch_termination: bool,
+    /// The controller this side runs, as its hello answer says (`bound_session` included).
+    pub spec: WireSpec,
 }
 
 /// What [`serve`] did.
@@ -91,23 +111,32 @@ pub(crate) struct ServePolicy {
 pub(crate) struct ServeStats {
     /// Samples answered and sent.
     pub forwarded: u64,
-    /// Samples refused (corrupt, out of order, duplicate).
+    /// Samples refused (corrupt, out of order, duplicate, no hello).
     pub refused: u64,
-    /// Plant sessions started.
+    /// Plant sessions started (hellos accepted).
     pub sessions: u32,
+    /// Hellos refused (another run's plant, another spec).
+    pub hellos_refused: u32,
     /// Realtime samples overwritten in the queue before they were taken.
     pub lost: u64,
 }
 
 /// What the node knows about the plant session it serves.
 struct Session {
-    id: u32,
-    next_seq: u32,
-    last: ActuatorCommand,
+    id: u64,
+    /// The next seq expected (None: the first sample after the hello, any seq).
+    next_seq: Option<u32>,
+    last: Option<ActuatorCommand>,
 }
 
 /// Longest wait for the first sample of a session before polling again.
 const IDLE_SLICE: Duration = Duration::from_millis(1);
+/// After a termination request, how long a node keeps serving a live session so that its
+/// plant (which got the same signal from the terminal) can end it cleanly.
+const TERMINATION_GRACE: Duration = Duration::from_millis(1500);
+/// A node started for one session retries a taken seat this long (two runs started at once:
+/// the other run's child may hold it until its plant gives up).
+const SEAT_RETRY: Duration = Duration::from_secs(10);
 
 /// Why [`serve`] stopped.
 pub(crate) enum Stop {
@@ -117,18 +146,12 @@ pub(crate) enum Stop {
     PlantDied(i32),
     /// The plant's node deregistered during the session.
     PlantLeft,
-    /// A termination request arrived.
-    Terminated,
+    /// A termination request arrived (the signal).
+    Terminated(i32),
     /// No sample for the policy's `idle_exit`.
     Idle,
-}
-
-fn taken(service: &str) -> anyhow::Error {
-    anyhow::anyhow!(
-        "{} controller is already attached to HIL service {service:?}: one controller per \
-         plant (stop the other node, or use another --service)",
-        services::ROLE_TAKEN
-    )
+    /// The plant refused this controller (why).
+    Refused(String),
 }
 
 /// The node's [`Answer`]: the firmware controller in the node's mode (or the echo), with the
@@ -171,56 +194,58 @@ impl Answer for Firmware<'_> {
     }
 }
 
+/// Takes the controller's seat; a node started for one session (`retry`) waits for a taken
+/// seat to free up, for [`SEAT_RETRY`] at most.
+pub(crate) fn take_seat(
+    svc: &Services,
+    node: &Node<Ipc>,
+    service: &str,
+    who: &str,
+    retry: bool,
+) -> anyhow::Result<ControllerEndpoint> {
+    let until = Instant::now() + SEAT_RETRY;
+    loop {
+        match Endpoint::controller(svc, service, who) {
+            Ok(ep) => return Ok(ep),
+            Err(SeatError::Taken(e)) if retry && Instant::now() < until => {
+                if interrupt::requested().is_some() {
+                    return Err(e);
+                }
+                svc.cleanup_dead(node);
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(e) => return Err(e.into_error()),
+        }
+    }
+}
+
 /// Runs the node until its session ends (with `once`), it is terminated or left idle.
 pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
+    interrupt::install()?;
     services::quiet_iceoryx2_log();
     let config = services::iox_config(&opts.iox_prefix)?;
     services::cleanup_dead_nodes(&config);
     let _domain = services::DomainGuard::new(&config);
     let node = services::create_node(&config, "fip-controller")?;
     let svc = Services::open(&node, &opts.service)?;
-    // The sample subscriber is the controller's seat: iceoryx2 allows one.
-    let subscriber = svc
-        .sample
-        .subscriber_builder()
-        .create()
-        .map_err(|e| match e {
-            SubscriberCreateError::ExceedsMaxSupportedSubscribers => taken(&opts.service),
-            e => anyhow::anyhow!("cannot subscribe to {}/sample: {e:?}", opts.service),
-        })?;
-    let publisher = svc
-        .command
-        .publisher_builder()
-        .max_loaned_samples(2)
-        .create()
-        .map_err(|e| match e {
-            PublisherCreateError::ExceedsMaxSupportedPublishers => taken(&opts.service),
-            e => anyhow::anyhow!("cannot publish on {}/command: {e:?}", opts.service),
-        })?;
-    let notifier = svc
-        .command_ready
-        .notifier_builder()
-        .create()
-        .map_err(|_| taken(&opts.service))?;
-    let listener = svc
-        .sample_ready
-        .listener_builder()
-        .create()
-        .map_err(|_| taken(&opts.service))?;
-    let mut ep = Endpoint {
-        publisher,
-        subscriber,
-        notifier,
-        listener,
-        wake: Wake::Event,
-    };
+    let mut ep = take_seat(
+        &svc,
+        &node,
+        &opts.service,
+        "controller",
+        opts.session.is_some(),
+    )?;
+    let spec = WireSpec::of(&opts.spec(), opts.session);
     if !opts.once {
         // A node started for one session is the plant's child: the plant reports for it.
         eprintln!(
-            "controller: pid {} serving {:?}, mode {}{}",
+            "controller: pid {} serving {:?}, {}{}{}",
             std::process::id(),
             opts.service,
-            opts.mode.name(),
+            spec.describe(),
+            opts.session
+                .map(|t| format!(", session {}", format_session(t)))
+                .unwrap_or_default(),
             if opts.echo { ", echo" } else { "" }
         );
     }
@@ -232,6 +257,7 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
         log_refusals: true,
         send_errors_fatal: false,
         watch_termination: true,
+        spec,
     };
     let mut firmware = Firmware {
         opts,
@@ -268,31 +294,56 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
                     return Ok(ExitCode::SUCCESS);
                 }
             }
-            Stop::Terminated => return Ok(ExitCode::SUCCESS),
+            Stop::Terminated(sig) => {
+                if !opts.once {
+                    eprintln!("controller: {}; exiting", interrupt::name(sig));
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             Stop::Idle => {
                 eprintln!("controller: no sample for {:?}; exiting", opts.idle_exit);
                 return Ok(ExitCode::FAILURE);
+            }
+            Stop::Refused(why) => {
+                eprintln!("controller: {why}");
+                if opts.once {
+                    return Ok(ExitCode::from(EXIT_REFUSED));
+                }
             }
         }
     }
 }
 
-/// Serves one plant session with `answer` behind the controller's seat `ep`: checks each
-/// sample frame (checksum, session, sequence number: the next one, or any one when the plant
-/// flags a resync or a realtime gap), answers it and publishes the command with the same
-/// number; a refused frame is answered by [`reject`]. A new plant session resets `answer`.
+/// Serves one plant session with `answer` behind the controller's seat `ep`: answers the
+/// plant's hello (accepts it only for its own session and spec), then checks each sample frame
+/// (checksum, session, sequence number: the next one, or any one when the plant flags a resync
+/// or a realtime gap), answers it and publishes the command with the same number; a refused
+/// frame is answered by [`reject`]. An accepted hello resets `answer`.
 pub(crate) fn serve<A: Answer>(
     policy: &ServePolicy,
     node: &Node<Ipc>,
     svc: &Services,
-    ep: &mut Endpoint<CommandFrame, SampleFrame>,
+    ep: &mut ControllerEndpoint,
     answer: &mut A,
 ) -> anyhow::Result<(Stop, ServeStats)> {
     let mut stats = ServeStats::default();
     let mut session: Option<Session> = None;
     let mut last_sample = Instant::now();
+    let mut terminate_at: Option<(Instant, i32)> = None;
+    let mut refused_sessions: Vec<u64> = Vec::new();
     let refusal_log = policy.log_refusals.then_some(policy.who);
+    let pid = std::process::id();
     loop {
+        if policy.watch_termination {
+            if let (None, Some(sig)) = (terminate_at, interrupt::requested()) {
+                terminate_at = Some((Instant::now() + TERMINATION_GRACE, sig));
+            }
+            if let Some((at, sig)) = terminate_at {
+                if session.is_none() || Instant::now() >= at {
+                    return Ok((Stop::Terminated(sig), stats));
+                }
+            }
+        }
         // No session: wait on the event in short slices, polling too, so that the first
         // sample of a busy-polling plant is seen within the idle slice.
         if session.is_none() {
@@ -307,9 +358,6 @@ pub(crate) fn serve<A: Answer>(
             .receive_until(Instant::now() + slice)
             .map_err(|e| anyhow::anyhow!(e))?;
         let Some(frame) = frame else {
-            if policy.watch_termination && node.wait(Duration::ZERO).is_err() {
-                return Ok((Stop::Terminated, stats));
-            }
             match svc.peer(node) {
                 Peer::Dead { pid } if session.is_some() => {
                     return Ok((Stop::PlantDied(pid), stats))
@@ -332,40 +380,118 @@ pub(crate) fn serve<A: Answer>(
             reject(ep, refusal_log, h.session, h.seq, reason::CORRUPT);
             continue;
         }
-        if h.flags & FLAG_END != 0 {
-            if session.as_ref().is_none_or(|s| s.id == h.session) {
-                return Ok((Stop::SessionEnded, stats));
-            }
-            continue;
-        }
         ep.wake = if h.flags & FLAG_WAKE_EVENT != 0 {
             Wake::Event
         } else {
             Wake::BusyPoll
         };
-        let resync = h.flags & FLAG_RESYNC != 0;
-        match &session {
-            Some(s) if s.id == h.session && !resync => {
-                let ahead = h.seq.wrapping_sub(s.next_seq) as i32;
-                let realtime_gap = ahead > 0 && h.flags & FLAG_REALTIME != 0;
-                if realtime_gap {
-                    stats.lost += ahead as u64;
-                } else if ahead != 0 || frame.sample.seq != h.seq {
-                    let why = if ahead > 0 {
-                        reason::OUT_OF_ORDER
-                    } else {
-                        reason::DUPLICATE
-                    };
-                    stats.refused += 1;
-                    reject(ep, refusal_log, h.session, h.seq, why);
-                    continue;
+        if h.flags & FLAG_HELLO != 0 {
+            if h.flags & FLAG_REFUSED != 0 {
+                // The plant refuses this controller (it compared our answer).
+                let why = format!(
+                    "refused by the plant (pid {}, session {}): {}",
+                    h.pid,
+                    format_session(h.session),
+                    reason::describe(h.reason)
+                );
+                return Ok((Stop::Refused(why), stats));
+            }
+            let why = if session_refusal(policy.spec.bound_session, h.session).is_some() {
+                Some(reason::WRONG_SESSION)
+            } else if WireSpec::mismatch(&frame.spec, &policy.spec).is_some() {
+                Some(reason::SPEC_MISMATCH)
+            } else {
+                None
+            };
+            let mut out = CommandFrame {
+                header: FrameHeader {
+                    session: h.session,
+                    seq: h.seq,
+                    flags: FLAG_HELLO | (h.flags & FLAG_WAKE_EVENT),
+                    pid,
+                    ..FrameHeader::default()
+                },
+                spec: policy.spec,
+                command: ActuatorCommand::default(),
+            };
+            match why {
+                Some(code) => {
+                    out.header.flags |= FLAG_REJECT;
+                    out.header.reason = code;
+                    if !refused_sessions.contains(&h.session) {
+                        refused_sessions.push(h.session);
+                        stats.hellos_refused += 1;
+                        if let Some(who) = refusal_log {
+                            let detail = match code {
+                                reason::WRONG_SESSION => {
+                                    session_refusal(policy.spec.bound_session, h.session)
+                                }
+                                _ => WireSpec::mismatch(&frame.spec, &policy.spec),
+                            }
+                            .unwrap_or_default();
+                            eprintln!(
+                                "{who}: refused the hello of plant pid {} (it needs {}): {detail}",
+                                h.pid,
+                                frame.spec.describe()
+                            );
+                        }
+                    }
+                    if session.as_ref().is_some_and(|s| s.id == h.session) {
+                        session = None;
+                    }
+                }
+                None => {
+                    if session.as_ref().is_none_or(|s| s.id != h.session) {
+                        answer.reset()?;
+                        stats.sessions += 1;
+                    }
+                    session = Some(Session {
+                        id: h.session,
+                        next_seq: None,
+                        last: None,
+                    });
                 }
             }
-            Some(s) if s.id == h.session => {} // same plant, new controller state is kept
-            _ => {
-                // A new plant session: a fresh controller.
-                answer.reset()?;
-                stats.sessions += 1;
+            out.seal();
+            match ep.send(out) {
+                // The plant gave up on the hello and left meanwhile.
+                Ok(()) | Err(services::SendFailure::NoReceiver) => {}
+                Err(e) => eprintln!("{}: cannot answer a hello: {e:?}", policy.who),
+            }
+            continue;
+        }
+        if h.flags & FLAG_END != 0 {
+            if session.as_ref().is_some_and(|s| s.id == h.session) {
+                return Ok((Stop::SessionEnded, stats));
+            }
+            continue;
+        }
+        let resync = h.flags & FLAG_RESYNC != 0;
+        let Some(s) = session.as_mut().filter(|s| s.id == h.session) else {
+            // Not the session that said hello: never answered with a command.
+            stats.refused += 1;
+            if !refused_sessions.contains(&h.session) {
+                refused_sessions.push(h.session);
+                reject(ep, refusal_log, h.session, h.seq, reason::NO_HELLO);
+            } else {
+                reject(ep, None, h.session, h.seq, reason::NO_HELLO);
+            }
+            continue;
+        };
+        if let (Some(next), false) = (s.next_seq, resync) {
+            let ahead = h.seq.wrapping_sub(next) as i32;
+            let realtime_gap = ahead > 0 && h.flags & FLAG_REALTIME != 0;
+            if realtime_gap {
+                stats.lost += ahead as u64;
+            } else if ahead != 0 || frame.sample.seq != h.seq {
+                let why = if ahead > 0 {
+                    reason::OUT_OF_ORDER
+                } else {
+                    reason::DUPLICATE
+                };
+                stats.refused += 1;
+                reject(ep, refusal_log, h.session, h.seq, why);
+                continue;
             }
         }
         let cmd = answer.answer(h.seq, &frame.sample)?;
@@ -374,11 +500,13 @@ pub(crate) fn serve<A: Answer>(
                 session: h.session,
                 seq: h.seq,
                 flags: h.flags & FLAG_WAKE_EVENT,
+                pid,
                 ..FrameHeader::default()
             },
+            spec: WireSpec::default(),
             command: cmd,
         };
-        answer.seal(&mut out, session.as_ref().map(|s| s.last));
+        answer.seal(&mut out, s.last);
         match ep.send(out) {
             Ok(()) => stats.forwarded += 1,
             Err(e) if policy.send_errors_fatal => {
@@ -386,11 +514,8 @@ pub(crate) fn serve<A: Answer>(
             }
             Err(e) => eprintln!("{}: cannot send command {}: {e:?}", policy.who, h.seq),
         }
-        session = Some(Session {
-            id: h.session,
-            next_seq: h.seq.wrapping_add(1),
-            last: cmd,
-        });
+        s.next_seq = Some(h.seq.wrapping_add(1));
+        s.last = Some(cmd);
     }
 }
 
@@ -407,25 +532,27 @@ fn step(opts: &NodeOptions, controller: &mut Controller, sample: &SensorSample) 
     }
 }
 
-/// A fresh controller in the node's mode; `--u1-max-v` sets its own output limit, so the
+/// The node's configuration: `--u1-max-v` and `--u2-max-n` set its own output limits, so the
 /// controller saturates (and its estimator sees) exactly what an in-process run's does.
-fn new_controller(opts: &NodeOptions) -> Controller {
+fn node_config(opts: &NodeOptions) -> fip_firmware::Config {
     let mut config = fip_firmware::Config::default();
     if let Some(max) = opts.u1_max_v {
         config.u1_max_v = max;
     }
-    Controller::with_config(opts.mode, config)
+    if let Some(max) = opts.u2_max_n {
+        config.u2_max_n = max;
+    }
+    config
+}
+
+/// A fresh controller as the node runs it.
+fn new_controller(opts: &NodeOptions) -> Controller {
+    Controller::with_config(opts.mode, node_config(opts))
 }
 
 /// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`), printed
 /// on stderr under the name `log` if given.
-fn reject(
-    ep: &Endpoint<CommandFrame, SampleFrame>,
-    log: Option<&str>,
-    session: u32,
-    seq: u32,
-    why: u32,
-) {
+fn reject(ep: &ControllerEndpoint, log: Option<&str>, session: u64, seq: u32, why: u32) {
     if let Some(who) = log {
         eprintln!("{who}: refused sample {seq}: {}", reason::describe(why));
     }
@@ -435,8 +562,10 @@ fn reject(
             seq,
             flags: FLAG_REJECT,
             reason: why,
+            pid: std::process::id(),
             ..FrameHeader::default()
         },
+        spec: WireSpec::default(),
         command: ActuatorCommand {
             seq,
             status: status::SAFE_HOLD,
@@ -458,6 +587,8 @@ mod tests {
             iox_prefix: "unused".into(),
             mode: ControllerMode::Lqg,
             u1_max_v: Some(5.0),
+            u2_max_n: None,
+            session: None,
             echo: false,
             once: true,
             idle_exit: None,

@@ -1,12 +1,13 @@
-//! The frames on the wire: a header (magic, session, sequence number, flags, checksum) in front
-//! of each record, so that a corrupted, foreign, lost, duplicated or reordered frame is detected
-//! on the receiving side.
+//! The frames on the wire: a header (magic, session, sequence number, flags, checksum) and the
+//! controller's spec in front of each record, so that a corrupted, foreign, lost, duplicated or
+//! reordered frame is detected on the receiving side, and the hello that binds a controller to
+//! its run ([`FLAG_HELLO`], see [`super::handshake`]).
 
 use fip_shared::{ActuatorCommand, SensorSample};
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Magic word of every frame ("FIP1").
-pub const FRAME_MAGIC: u32 = 0x3150_4946;
+/// Magic word of every frame ("FIP2": the header with the 64-bit session and the spec).
+pub const FRAME_MAGIC: u32 = 0x3250_4946;
 
 /// Header flag: the sender waits on the event service for the answer (notify it).
 pub const FLAG_WAKE_EVENT: u32 = 1 << 0;
@@ -19,6 +20,11 @@ pub const FLAG_REJECT: u32 = 1 << 3;
 /// Header flag (sample): the plant runs in real time; samples the controller did not take in
 /// time may be overwritten in its queue, so a forward gap in seq is a counted loss, not an error.
 pub const FLAG_REALTIME: u32 = 1 << 4;
+/// Header flag. Sample: the plant's hello (its session, and in `spec` the controller it needs).
+/// Command: the controller's answer (its own spec; with [`FLAG_REJECT`] a refusal).
+pub const FLAG_HELLO: u32 = 1 << 5;
+/// Header flag (sample): the plant refuses the controller that answered its hello (`reason`).
+pub const FLAG_REFUSED: u32 = 1 << 6;
 
 /// Reject reasons carried in [`FrameHeader::reason`].
 pub mod reason {
@@ -28,6 +34,12 @@ pub mod reason {
     pub const OUT_OF_ORDER: u32 = 2;
     /// Sequence number repeated or older than the last one (duplicate, replay).
     pub const DUPLICATE: u32 = 3;
+    /// The hello's session is not the one the controller was started for.
+    pub const WRONG_SESSION: u32 = 4;
+    /// The controller's mode, limits or coefficients are not the ones the plant asked for.
+    pub const SPEC_MISMATCH: u32 = 5;
+    /// A sample of a session that did not say hello (or was refused).
+    pub const NO_HELLO: u32 = 6;
 
     /// The reason in words.
     pub fn describe(code: u32) -> &'static str {
@@ -35,37 +47,64 @@ pub mod reason {
             CORRUPT => "corrupt frame (magic or checksum)",
             OUT_OF_ORDER => "out-of-order sequence number (sample lost or reordered)",
             DUPLICATE => "duplicated or replayed sequence number",
+            WRONG_SESSION => "the controller belongs to another run (session mismatch)",
+            SPEC_MISMATCH => "the controller's mode, limits or coefficients differ",
+            NO_HELLO => "sample of a session that did not complete the hello",
             _ => "unknown reason",
         }
     }
 }
 
-/// Frame header, in front of each record (24 bytes, no padding).
+/// Frame header, in front of each record (32 bytes, no padding).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("fip::hil::FrameHeader/v1")]
+#[type_name("fip::hil::FrameHeader/v2")]
 pub struct FrameHeader {
     /// [`FRAME_MAGIC`].
     pub magic: u32,
-    /// The plant's run number: frames of another session are foreign.
-    pub session: u32,
-    /// Sample number k (a command answers the sample with the same number).
-    pub seq: u32,
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// With [`FLAG_REJECT`]: a [`reason`] code.
+    /// The run's session token (random, 64 bits, never 0): frames of another session are
+    /// foreign; a command carries the session of the sample it answers.
+    pub session: u64,
+    /// Sample number k (a command answers the sample with the same number).
+    pub seq: u32,
+    /// With [`FLAG_REJECT`] or [`FLAG_REFUSED`]: a [`reason`] code.
     pub reason: u32,
-    /// Checksum over the other header fields and the record (see [`checksum`]).
+    /// Checksum over the other header fields, the spec and the record (see [`checksum`]).
     pub checksum: u32,
+    /// The sender's process id (for the messages of the other side).
+    pub pid: u32,
+}
+
+/// The controller a hello asks for (sample) or offers (command): what both ends compare.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("fip::hil::WireSpec/v1")]
+pub struct WireSpec {
+    /// Command: the session the controller was started for (0: any run). Sample: unused.
+    pub bound_session: u64,
+    /// [`crate::sim::link::coefficients_hash`] of the coefficients.
+    pub coefficients_hash: u64,
+    /// `ControllerMode as u32`.
+    pub mode: u32,
+    /// |u1| limit (V), as f32 bits.
+    pub u1_max_v_bits: u32,
+    /// |u2| limit (N), as f32 bits.
+    pub u2_max_n_bits: u32,
+    /// Reserved (0).
+    pub reserved: u32,
 }
 
 /// A sensor sample on the wire.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("fip::hil::SampleFrame/v1")]
+#[type_name("fip::hil::SampleFrame/v2")]
 pub struct SampleFrame {
     /// Framing.
     pub header: FrameHeader,
+    /// With [`FLAG_HELLO`]: the controller the plant needs.
+    pub spec: WireSpec,
     /// The record.
     pub sample: SensorSample,
 }
@@ -73,10 +112,12 @@ pub struct SampleFrame {
 /// An actuator command on the wire.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("fip::hil::CommandFrame/v1")]
+#[type_name("fip::hil::CommandFrame/v2")]
 pub struct CommandFrame {
     /// Framing.
     pub header: FrameHeader,
+    /// With [`FLAG_HELLO`]: the controller that answers.
+    pub spec: WireSpec,
     /// The record.
     pub command: ActuatorCommand,
 }
@@ -163,9 +204,10 @@ mod tests {
 
     #[test]
     fn frames_have_no_padding() {
-        assert_eq!(size_of::<FrameHeader>(), 24);
-        assert_eq!(size_of::<SampleFrame>(), 24 + size_of::<SensorSample>());
-        assert_eq!(size_of::<CommandFrame>(), 24 + size_of::<ActuatorCommand>());
+        assert_eq!(size_of::<FrameHeader>(), 32);
+        assert_eq!(size_of::<WireSpec>(), 32);
+        assert_eq!(size_of::<SampleFrame>(), 64 + size_of::<SensorSample>());
+        assert_eq!(size_of::<CommandFrame>(), 64 + size_of::<ActuatorCommand>());
         assert_eq!(size_of::<SampleFrame>() % 4, 0);
         assert_eq!(size_of::<CommandFrame>() % 4, 0);
     }

@@ -50,6 +50,7 @@
 pub mod affinity;
 pub mod controller_node;
 pub mod frame;
+pub mod handshake;
 pub mod pacer;
 pub mod plant_side;
 pub mod run;

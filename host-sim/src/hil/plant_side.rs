@@ -1,41 +1,68 @@
 //! The plant's end of the HIL link: [`HilLink`], a drop-in [`ControllerLink`].
 //!
-//! Lockstep: publish sample k, wait (however long it takes, up to a timeout) for command k,
-//! return it; the loop integrates only after that, so the run is bit-identical to the
-//! in-process one. Realtime: release sample k at the absolute time `t0 + k d`, and take the
-//! command only if it arrives within [`COMMAND_DEADLINE`]; otherwise hold the last command
-//! (answering k) and count a deadline miss; a late command is dropped when it turns up.
+//! [`ControllerLink::configure`] says hello ([`super::handshake`]): the run's session and the
+//! controller it needs; nothing is exchanged before a controller of this run with this spec has
+//! answered. Lockstep: publish sample k, wait (however long it takes, up to a timeout) for
+//! command k, return it; the loop integrates only after that, so the run is bit-identical to
+//! the in-process one. Realtime: release sample k at the absolute time `t0 + k d`, and take the
+//! command only if it arrives within [`COMMAND_DEADLINE`] of the release; otherwise hold the
+//! last command (answering k) and count a miss; a late command is dropped when it turns up.
+//!
+//! Realtime deadlines are charged to whoever was late: a release later than the plant's slack
+//! ([`LinkOptions::plant_slack`]) is a **plant overrun** (the plant, not the controller, was
+//! late; a command that then misses is counted apart, `misses_on_overrun`); a command missing
+//! for an on-time release is a **controller miss**. Round-trip percentiles include every miss at
+//! its time-out value (and the answered ones alone are reported beside). The miss rates against
+//! [`LinkOptions::max_miss_rate`] give the run's deadline verdict.
 //!
 //! Both sides check sequence numbers: the plant refuses a command that does not answer the
 //! sample it sent (out of order, duplicate), the controller refuses a sample that is not the
 //! next one. While waiting, the plant checks every [`LIVENESS_SLICE`] whether the controller's
 //! process still lives; when it is dead, its stale iceoryx2 resources are removed and the link
-//! fails with [`LinkError::Disconnected`] or, with a restart window, waits for a new controller
-//! and resends the sample flagged [`FLAG_RESYNC`].
+//! fails with [`LinkError::Disconnected`] or, with a restart window, a controller this link
+//! started is started again and the link waits for it: in lockstep the plant waits (its time
+//! stands still), in realtime the plant's time runs on with the safe output held
+//! (`absent_periods`) until the controller is back, says hello, and is resynchronised
+//! ([`FLAG_RESYNC`]).
 
 use super::affinity::{self, Pin};
+use super::handshake::{self, judge_answer, HelloVerdict, REFUSAL_FLAGS};
 use super::pacer::Pacer;
+use super::run::safe_command;
 use super::services::{
-    self, reason, CommandFrame, Endpoint, Frame, FrameHeader, Ipc, Peer, SampleFrame, SendFailure,
-    Services, Wake, FLAG_END, FLAG_REALTIME, FLAG_REJECT, FLAG_RESYNC, FLAG_WAKE_EVENT,
-    LIVENESS_SLICE,
+    self, reason, CommandFrame, Frame, FrameHeader, Ipc, Peer, PlantEndpoint, SampleFrame,
+    SendFailure, Services, Wake, WireSpec, FLAG_END, FLAG_HELLO, FLAG_REALTIME, FLAG_REJECT,
+    FLAG_RESYNC, FLAG_WAKE_EVENT, LIVENESS_SLICE,
 };
 use super::spawn::{NodeCommand, NodeProcess};
-use super::stats::{LinkStats, StatsHandle};
-use crate::sim::link::{ControllerLink, LinkError};
+use super::stats::LinkStats;
+use crate::sim::interrupt;
+use crate::sim::link::{ControllerLink, ControllerSpec, LinkError};
 use fip_shared::{ActuatorCommand, SensorSample, SAMPLE_PERIOD_US};
-use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::prelude::*;
-use std::cell::RefCell;
-use std::rc::Rc;
+use serde_json::{Map, Value};
 use std::time::{Duration, Instant};
 
 /// Realtime: a command must arrive within this time after its sample's release (half a
 /// period: the other half is the plant's own integration step).
 pub const COMMAND_DEADLINE: Duration = Duration::from_micros(SAMPLE_PERIOD_US / 2);
+/// Realtime: a release later than this after its scheduled time is a plant overrun.
+pub const PLANT_SLACK: Duration = Duration::from_micros(200);
+/// Realtime: the default largest share of periods with a controller miss (and, apart, of plant
+/// overruns) a run may have and still pass.
+pub const DEFAULT_MAX_MISS_RATE: f64 = 0.001;
 /// Realtime: this many misses in a row end the run with [`LinkError::Timeout`] (0.1 s), unless
 /// [`LinkOptions::max_consecutive_misses`] says otherwise.
 pub const MAX_CONSECUTIVE_MISSES: u32 = 50;
+/// Realtime: the wait for a command ends this long before the next release at the latest (the
+/// plant's integration step needs 4 us; the rest is margin), also after a late release.
+const INTEGRATION_MARGIN: Duration = Duration::from_micros(100);
+/// How long one hello waits for its answer before it is sent again.
+const HELLO_WAIT: Duration = Duration::from_millis(200);
+/// Realtime, controller away: a hello without answer is sent again after this long.
+const HELLO_RETRY: Duration = Duration::from_millis(50);
+/// At most this many restarts of a controller this link started.
+const MAX_RESPAWNS: u32 = 5;
 
 /// Deliberate faults of the plant side, for the fault tests.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -60,19 +87,28 @@ pub struct LinkOptions {
     pub wake: Wake,
     /// Realtime pacing (else lockstep).
     pub realtime: bool,
+    /// The run's session token (default: a fresh random one; `hil --attach --session`).
+    pub session: Option<u64>,
     /// Lockstep: longest wait for one command.
     pub command_timeout: Duration,
-    /// Longest wait for a controller to attach at the start.
+    /// Longest wait for this run's controller to attach and answer the hello at the start.
     pub connect_timeout: Duration,
     /// After the controller died: how long to wait for a new one (`None`: fail at once).
     pub restart_wait: Option<Duration>,
     /// Realtime: misses in a row that end the run (a controller alive but silent).
     pub max_consecutive_misses: u32,
+    /// Realtime: a release later than this is a plant overrun.
+    pub plant_slack: Duration,
+    /// Realtime: the largest share of controller misses (and of plant overruns) the run may
+    /// have and pass (`None`: reported, not enforced).
+    pub max_miss_rate: Option<f64>,
     /// Samples the run will exchange (statistics storage is allocated for them up front).
     pub expected_samples: usize,
-    /// Busy-polled lockstep started by [`HilLink::spawn_and_connect`]: pin plant and node to
-    /// two different CPUs (see [`super::affinity`]).
+    /// Pin plant and node to two different CPUs (see [`super::affinity`]) when the node is
+    /// started by [`HilLink::spawn_and_connect`]: busy-polled lockstep, or with `rt_priority`.
     pub pin: bool,
+    /// SCHED_FIFO priority of the node this link starts (the plant's own is set by the caller).
+    pub rt_priority: Option<i32>,
     /// Fault injection (tests only).
     pub fault: PlantFault,
 }
@@ -85,12 +121,16 @@ impl LinkOptions {
             iox_prefix: iox_prefix.to_string(),
             wake,
             realtime: false,
+            session: None,
             command_timeout: Duration::from_secs(1),
             connect_timeout: Duration::from_secs(10),
             restart_wait: None,
             max_consecutive_misses: MAX_CONSECUTIVE_MISSES,
+            plant_slack: PLANT_SLACK,
+            max_miss_rate: None,
             expected_samples: 10_000,
             pin: true,
+            rt_priority: None,
             fault: PlantFault::None,
         }
     }
@@ -104,123 +144,122 @@ enum Verdict {
     Fail(LinkError),
 }
 
+/// Realtime: the controller is away; the plant's time runs on.
+#[derive(Clone, Copy, Debug)]
+struct Absent {
+    since: Instant,
+    hello_sent: Option<Instant>,
+}
+
 /// The plant's end of the iceoryx2 link.
 pub struct HilLink {
     // Field order = drop order: the node process is stopped before the ports go.
     process: Option<NodeProcess>,
-    endpoint: Endpoint<SampleFrame, CommandFrame>,
+    respawn: Option<NodeCommand>,
+    endpoint: PlantEndpoint,
     services: Services,
     node: Node<Ipc>,
     _domain: services::DomainGuard,
     opts: LinkOptions,
-    session: u32,
+    session: u64,
+    configured: Option<WireSpec>,
     next_seq: Option<u32>,
     first_seq: u32,
     resync: bool,
     last_command: ActuatorCommand,
     consecutive_misses: u32,
     pacer: Pacer,
-    stats: StatsHandle,
+    stats: LinkStats,
+    absent: Option<Absent>,
+    last_refusal: Option<String>,
     failed: bool,
+    finished: bool,
     // Last: the plant thread's CPU mask is restored after everything else is gone.
     _pin: Option<Pin>,
 }
 
-fn map_taken(e: PublisherCreateError, service: &str) -> anyhow::Error {
-    match e {
-        PublisherCreateError::ExceedsMaxSupportedPublishers => anyhow::anyhow!(
-            "{} plant is already running on HIL service {service:?}: one plant per rig",
-            services::ROLE_TAKEN
-        ),
-        e => anyhow::anyhow!("cannot create the sample publisher on {service:?}: {e:?}"),
-    }
-}
-
 impl HilLink {
     /// Opens the rig, then waits for a controller (started as `process`, or already running
-    /// when `process` is `None`) to attach.
+    /// when `process` is `None`) to take its seat. [`ControllerLink::configure`] (the hello)
+    /// must follow before the first exchange.
     pub fn connect(opts: LinkOptions, process: Option<NodeProcess>) -> anyhow::Result<Self> {
+        let mut process = process;
+        match Self::open(opts, &mut process) {
+            Ok(mut link) => {
+                link.process = process;
+                let deadline = Instant::now() + link.opts.connect_timeout;
+                link.wait_for_controller(deadline)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                Ok(link)
+            }
+            Err(e) => {
+                if let Some(p) = process.as_mut() {
+                    p.stop_now();
+                }
+                Err(e)
+            }
+        }
+    }
+
+    fn open(opts: LinkOptions, _process: &mut Option<NodeProcess>) -> anyhow::Result<Self> {
         services::quiet_iceoryx2_log();
         let config = services::iox_config(&opts.iox_prefix)?;
         let cleaned = services::cleanup_dead_nodes(&config);
         let node = services::create_node(&config, "fip-plant")?;
         let services = Services::open(&node, &opts.service)?;
-        let publisher = services
-            .sample
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .create()
-            .map_err(|e| map_taken(e, &opts.service))?;
-        let subscriber = services
-            .command
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to {}/command: {e:?}", opts.service))?;
-        let notifier = services
-            .sample_ready
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("cannot notify on {}: {e:?}", opts.service))?;
-        let listener = services
-            .command_ready
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e:?}", opts.service))?;
-        let endpoint = Endpoint {
-            publisher,
-            subscriber,
-            notifier,
-            listener,
-            wake: opts.wake,
-        };
-        let stats = LinkStats::with_capacity(opts.expected_samples + 16, opts.realtime);
-        let mut link = Self {
-            process,
+        let endpoint = PlantEndpoint::plant(&services, &opts.service, opts.wake)
+            .map_err(|e| e.into_error())?;
+        let mut stats = LinkStats::with_capacity(opts.expected_samples + 16, opts.realtime);
+        stats.dead_nodes_cleaned += cleaned as u64;
+        Ok(Self {
+            process: None,
+            respawn: None,
             endpoint,
             services,
             node,
             _domain: services::DomainGuard::new(&config),
-            session: session_number(),
+            session: opts.session.unwrap_or_else(handshake::new_session),
+            configured: None,
             next_seq: None,
             first_seq: 0,
             resync: true,
             last_command: ActuatorCommand::default(),
             consecutive_misses: 0,
             pacer: Pacer::new(Duration::from_micros(SAMPLE_PERIOD_US)),
-            stats: Rc::new(RefCell::new(stats)),
+            stats,
+            absent: None,
+            last_refusal: None,
             failed: false,
+            finished: false,
             _pin: None,
             opts,
-        };
-        link.stats.borrow_mut().dead_nodes_cleaned += cleaned as u64;
-        let deadline = Instant::now() + link.opts.connect_timeout;
-        link.wait_for_controller(deadline)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        })
+    }
+
+    /// Starts a controller node for `spec` (this executable, `host-sim controller`, with the
+    /// spec's mode and limits, under SCHED_FIFO at `opts.rt_priority`), then connects to it and
+    /// says hello: the one call a scenario runner needs for HIL (`LinkOptions::lockstep(..)` for
+    /// the options). Only from the `host-sim` binary; elsewhere (tests) spawn a
+    /// [`NodeCommand`] with its path.
+    pub fn start(spec: &ControllerSpec, opts: LinkOptions) -> anyhow::Result<Self> {
+        let mut cmd = NodeCommand::this_exe(&opts.service, &opts.iox_prefix, spec.mode)?;
+        cmd.u1_max_v = Some(spec.config.u1_max_v);
+        cmd.u2_max_n = Some(spec.config.u2_max_n);
+        cmd.rt_priority = opts.rt_priority;
+        let mut link = Self::spawn_and_connect(cmd, opts)?;
+        link.configure(spec).map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(link)
     }
 
-    /// Starts a controller node in `mode` (this executable, `host-sim controller`, optionally
-    /// clipping |u1| at `u1_max_v`, under SCHED_FIFO at `rt_priority`), then connects to it: the one call a scenario runner needs
-    /// for HIL (`LinkOptions::lockstep(..)` for the options). Only from the `host-sim` binary;
-    /// elsewhere (tests) spawn a [`NodeCommand`] with its path.
-    pub fn start(
-        mode: fip_shared::ControllerMode,
-        opts: LinkOptions,
-        u1_max_v: Option<f32>,
-        rt_priority: Option<i32>,
-    ) -> anyhow::Result<Self> {
-        let mut cmd = NodeCommand::this_exe(&opts.service, &opts.iox_prefix, mode)?;
-        if let Some(v) = u1_max_v {
-            cmd.extra = vec!["--u1-max-v".into(), v.to_string()];
-        }
-        cmd.rt_priority = rt_priority;
-        Self::spawn_and_connect(cmd, opts)
-    }
-
-    /// Starts the node `cmd`, then connects to it; with `opts.pin` and a busy-polled lockstep
-    /// link, plant (this thread) and node run on two different CPUs.
-    pub fn spawn_and_connect(mut cmd: NodeCommand, opts: LinkOptions) -> anyhow::Result<Self> {
-        let pinned = if opts.pin && !opts.realtime && opts.wake == Wake::BusyPoll {
+    /// Starts the node `cmd` for this run's session, connects to it and says hello with the
+    /// spec the node was started with (mode and limits of `cmd`, the nominal coefficients);
+    /// with `opts.pin` and a busy-polled lockstep link (or a node under SCHED_FIFO), plant (this
+    /// thread) and node run on two different CPUs. With a restart window the node is started
+    /// again if it dies.
+    pub fn spawn_and_connect(mut cmd: NodeCommand, mut opts: LinkOptions) -> anyhow::Result<Self> {
+        let pinned = if opts.pin
+            && ((!opts.realtime && opts.wake == Wake::BusyPoll) || opts.rt_priority.is_some())
+        {
             affinity::pair()
         } else {
             None
@@ -235,21 +274,32 @@ impl HilLink {
             }
             None => None,
         };
+        let session = opts.session.unwrap_or_else(handshake::new_session);
+        opts.session = Some(session);
+        cmd.session = Some(session);
+        let spec = cmd.spec();
         let process = cmd.spawn()?;
         let mut link = Self::connect(opts, Some(process))?;
-        link.stats.borrow_mut().pinned = pinned;
+        link.stats.pinned = pinned;
         link._pin = pin;
+        link.respawn = Some(cmd);
+        link.configure(&spec).map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(link)
     }
 
-    /// The statistics, shared (read them after the run, e.g. for summary.json).
-    pub fn stats(&self) -> StatsHandle {
-        self.stats.clone()
+    /// The statistics so far.
+    pub fn stats(&self) -> &LinkStats {
+        &self.stats
     }
 
-    /// The keys this link adds to summary.json.
-    pub fn summary(&self) -> serde_json::Map<String, serde_json::Value> {
-        summary_of(&self.stats.borrow(), self.opts.realtime, self.opts.wake)
+    /// This run's session token.
+    pub fn session(&self) -> u64 {
+        self.session
+    }
+
+    /// The keys this link adds to summary.json (see [`summary_of`]).
+    pub fn summary(&self) -> Map<String, Value> {
+        summary_of(&self.stats, &self.opts)
     }
 
     /// Whether a controller is attached: alive and subscribed to samples, publishing commands.
@@ -272,12 +322,19 @@ impl HilLink {
         self.process.as_mut().and_then(|p| p.exit_status())
     }
 
+    fn cleanup_if_dead(&mut self) {
+        if let Peer::Dead { .. } = self.services.peer(&self.node) {
+            let n = self.services.cleanup_dead(&self.node);
+            self.stats.dead_nodes_cleaned += n;
+        }
+    }
+
     fn wait_for_controller(&mut self, deadline: Instant) -> Result<(), LinkError> {
         loop {
-            if let Peer::Dead { .. } = self.services.peer(&self.node) {
-                let n = self.services.cleanup_dead(&self.node);
-                self.stats.borrow_mut().dead_nodes_cleaned += n;
+            if let Some(sig) = interrupt::requested() {
+                return Err(LinkError::Interrupted(sig));
             }
+            self.cleanup_if_dead();
             if self.controller_attached() {
                 let _ = self.endpoint.drain();
                 return Ok(());
@@ -298,11 +355,124 @@ impl HilLink {
         }
     }
 
-    fn frame_for(&self, sample: &SensorSample) -> SampleFrame {
-        let mut flags = 0;
+    fn wake_flag(&self) -> u32 {
         if self.opts.wake == Wake::Event {
-            flags |= FLAG_WAKE_EVENT;
+            FLAG_WAKE_EVENT
+        } else {
+            0
         }
+    }
+
+    fn send_hello(&mut self, wanted: &WireSpec, flags: u32, why: u32) {
+        let mut frame = SampleFrame {
+            header: FrameHeader {
+                session: self.session,
+                seq: self.next_seq.unwrap_or(0),
+                flags: flags | self.wake_flag(),
+                reason: why,
+                pid: std::process::id(),
+                ..FrameHeader::default()
+            },
+            spec: *wanted,
+            ..SampleFrame::default()
+        };
+        frame.seal();
+        let _ = self.endpoint.send(frame);
+    }
+
+    /// Reads a hello answer: `Some(verdict)` for an answer to this session's hello.
+    fn hello_answer(&mut self, frame: &CommandFrame, wanted: &WireSpec) -> Option<HelloVerdict> {
+        if !frame.verify() || frame.header.session != self.session {
+            self.stats.foreign_frames += 1;
+            return None;
+        }
+        if frame.header.flags & FLAG_HELLO == 0 {
+            self.stats.late_commands += 1;
+            return None;
+        }
+        let h = frame.header;
+        let verdict = judge_answer(self.session, wanted, h.flags, h.reason, &frame.spec, h.pid);
+        if let HelloVerdict::Refused(msg) = &verdict {
+            if h.flags & FLAG_REJECT == 0 {
+                // The controller accepted, this side does not: tell it.
+                let why =
+                    if frame.spec.bound_session != 0 && frame.spec.bound_session != self.session {
+                        reason::WRONG_SESSION
+                    } else {
+                        reason::SPEC_MISMATCH
+                    };
+                self.send_hello(wanted, REFUSAL_FLAGS, why);
+            }
+            self.stats.hellos_refused += 1;
+            if self.last_refusal.as_deref() != Some(msg) {
+                eprintln!("hil: {msg}; waiting for this run's controller");
+                self.last_refusal = Some(msg.clone());
+            }
+        }
+        Some(verdict)
+    }
+
+    /// Says hello until a controller of this session and spec answers (or `deadline`).
+    fn handshake(&mut self, wanted: WireSpec, deadline: Instant) -> Result<(), LinkError> {
+        let refused = |link: &Self, what: String| {
+            LinkError::Refused(match &link.last_refusal {
+                Some(r) => format!("{what}; last refusal: {r}"),
+                None => what,
+            })
+        };
+        loop {
+            if let Err(e) = self.wait_for_controller(deadline) {
+                return Err(match e {
+                    LinkError::Interrupted(s) => LinkError::Interrupted(s),
+                    e => refused(self, e.to_string()),
+                });
+            }
+            self.send_hello(&wanted, FLAG_HELLO, 0);
+            let until = (Instant::now() + HELLO_WAIT).min(deadline);
+            loop {
+                let frame = self
+                    .endpoint
+                    .receive_until(until)
+                    .map_err(LinkError::Disconnected)?;
+                let Some(frame) = frame else { break };
+                match self.hello_answer(&frame, &wanted) {
+                    Some(HelloVerdict::Accepted) => {
+                        self.resync = true;
+                        self.last_refusal = None;
+                        return Ok(());
+                    }
+                    Some(HelloVerdict::Refused(_)) => break,
+                    None => {}
+                }
+            }
+            if let Some(sig) = interrupt::requested() {
+                return Err(LinkError::Interrupted(sig));
+            }
+            if let Some(status) = self.process_status() {
+                return Err(refused(
+                    self,
+                    format!("the controller node this run started exited ({status})"),
+                ));
+            }
+            if Instant::now() >= deadline {
+                return Err(refused(
+                    self,
+                    format!(
+                        "no controller of this run ({}, session {}) answered on HIL service {:?} \
+                         within {:?}",
+                        wanted.describe(),
+                        handshake::format_session(self.session),
+                        self.opts.service,
+                        self.opts.connect_timeout
+                    ),
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn frame_for(&self, sample: &SensorSample) -> SampleFrame {
+        let mut flags = self.wake_flag();
         if self.resync {
             flags |= FLAG_RESYNC;
         }
@@ -316,6 +486,7 @@ impl HilLink {
                 flags,
                 ..FrameHeader::default()
             },
+            spec: WireSpec::default(),
             sample: *sample,
         };
         match self.opts.fault {
@@ -344,6 +515,9 @@ impl HilLink {
             return Verdict::Foreign;
         }
         let h = &frame.header;
+        if h.flags & FLAG_HELLO != 0 {
+            return Verdict::Late; // a repeated hello answer
+        }
         if h.flags & FLAG_REJECT != 0 {
             return Verdict::Fail(LinkError::Protocol(format!(
                 "the controller refused sample {}: {}",
@@ -376,32 +550,68 @@ impl HilLink {
         }
     }
 
-    /// The controller died while sample `seq` was in flight: clean up after it, then fail or
-    /// wait for a new controller and resend.
-    fn handle_death(&mut self, pid: i32, seq: u32, waited: Duration) -> Result<(), LinkError> {
+    /// Starts the controller again if this link started it (and may restart it).
+    fn respawn_if_ours(&mut self) -> Result<(), LinkError> {
+        let Some(cmd) = self.respawn.clone() else {
+            return Ok(());
+        };
+        if self.process_status().is_none() && self.process.is_some() {
+            return Ok(()); // still running (dead in iceoryx2's eyes only for a moment)
+        }
+        if self.stats.respawns >= u64::from(MAX_RESPAWNS) {
+            return Err(LinkError::Disconnected(format!(
+                "the controller died again after {MAX_RESPAWNS} restarts"
+            )));
+        }
+        if let Some(mut old) = self.process.take() {
+            old.finish(Duration::ZERO);
+        }
+        let p = cmd
+            .spawn()
+            .map_err(|e| LinkError::Disconnected(format!("cannot restart the controller: {e}")))?;
+        eprintln!(
+            "hil: restarted the controller node (pid {})",
+            p.pid().unwrap_or(0)
+        );
+        self.process = Some(p);
+        self.stats.respawns += 1;
+        Ok(())
+    }
+
+    fn describe_death(&mut self, pid: i32, seq: u32, waited: Duration) -> String {
         let cleaned = self.services.cleanup_dead(&self.node);
-        self.stats.borrow_mut().dead_nodes_cleaned += cleaned;
+        self.stats.dead_nodes_cleaned += cleaned;
         let status = self
             .process_status()
             .map(|s| format!(", {s}"))
             .unwrap_or_default();
-        let what = format!(
+        format!(
             "controller node (pid {pid}{status}) died while sample {seq} was in flight \
              (noticed {:.2} ms after sending it); {cleaned} dead node(s) cleaned up",
             waited.as_secs_f64() * 1e3
-        );
+        )
+    }
+
+    /// Lockstep: the controller died while sample `seq` was in flight: clean up after it, then
+    /// fail, or (re)start and wait for a controller, say hello and resend.
+    fn handle_death_lockstep(
+        &mut self,
+        pid: i32,
+        seq: u32,
+        waited: Duration,
+    ) -> Result<(), LinkError> {
+        let what = self.describe_death(pid, seq, waited);
         let Some(wait) = self.opts.restart_wait else {
             return Err(LinkError::Disconnected(what));
         };
         eprintln!("hil: {what}; waiting up to {wait:?} for a controller to attach");
-        self.wait_for_controller(Instant::now() + wait)
+        self.respawn_if_ours()?;
+        let wanted = self.configured.expect("configured before exchanging");
+        self.handshake(wanted, Instant::now() + wait)
             .map_err(|e| LinkError::Disconnected(format!("{what}; then {e}")))?;
-        self.stats.borrow_mut().reconnects += 1;
+        self.stats.reconnects += 1;
+        self.stats.answered_since_reconnect = 0;
         self.resync = true;
-        if self.opts.realtime {
-            // The loop stood still meanwhile: a new schedule from this sample on.
-            self.pacer.rebase(seq.wrapping_sub(self.first_seq));
-        }
         eprintln!("hil: a controller attached again; resynchronising at sample {seq}");
         Ok(())
     }
@@ -419,8 +629,7 @@ impl HilLink {
         }
     }
 
-    fn exchange_inner(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
-        let seq = sample.seq;
+    fn check_seq(&mut self, seq: u32) -> Result<u32, LinkError> {
         match self.next_seq {
             Some(expected) if expected != seq => {
                 return Err(LinkError::Protocol(format!(
@@ -430,15 +639,27 @@ impl HilLink {
             None => self.first_seq = seq,
             _ => {}
         }
-        if self.opts.realtime {
-            let (_, late_ns) = self.pacer.wait_release(seq.wrapping_sub(self.first_seq));
-            self.stats.borrow_mut().jitter.push(late_ns);
-        }
-        let idx = seq.wrapping_sub(self.first_seq);
+        Ok(seq.wrapping_sub(self.first_seq))
+    }
+
+    fn answered(&mut self, seq: u32, cmd: ActuatorCommand, rt_ns: f64) -> ActuatorCommand {
+        self.stats.round_trip.push(rt_ns);
+        self.stats.answered_round_trip.push(rt_ns);
+        self.stats.exchanged += 1;
+        self.stats.answered += 1;
+        self.stats.answered_since_reconnect += 1;
+        self.next_seq = Some(seq.wrapping_add(1));
+        self.resync = false;
+        self.consecutive_misses = 0;
+        self.last_command = cmd;
+        cmd
+    }
+
+    fn exchange_lockstep(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        let seq = sample.seq;
+        self.check_seq(seq)?;
         let mut t_send = self.send_or_recover(sample)?;
-        // Realtime: due at the release (re-read: a restart re-bases the schedule).
-        let mut deadline = self.command_deadline(idx);
-        let mut give_up = deadline.unwrap_or(t_send + self.opts.command_timeout);
+        let mut give_up = t_send + self.opts.command_timeout;
         loop {
             let slice_end = give_up.min(Instant::now() + LIVENESS_SLICE);
             let received = self
@@ -448,46 +669,28 @@ impl HilLink {
             if let Some(frame) = received {
                 match self.judge(&frame, seq) {
                     Verdict::Answer(cmd) => {
-                        let mut st = self.stats.borrow_mut();
-                        st.round_trip.push(t_send.elapsed().as_nanos() as f64);
-                        st.exchanged += 1;
-                        drop(st);
-                        self.next_seq = Some(seq.wrapping_add(1));
-                        self.resync = false;
-                        self.consecutive_misses = 0;
-                        self.last_command = cmd;
-                        return Ok(cmd);
+                        let rt = t_send.elapsed().as_nanos() as f64;
+                        return Ok(self.answered(seq, cmd, rt));
                     }
-                    Verdict::Foreign => self.stats.borrow_mut().foreign_frames += 1,
-                    Verdict::Late => self.stats.borrow_mut().late_commands += 1,
+                    Verdict::Foreign => self.stats.foreign_frames += 1,
+                    Verdict::Late => self.stats.late_commands += 1,
                     Verdict::Fail(e) => return Err(e),
                 }
                 continue;
             }
-            let now = Instant::now();
+            if let Some(sig) = interrupt::requested() {
+                return Err(LinkError::Interrupted(sig));
+            }
             if let Peer::Dead { pid } = self.services.peer(&self.node) {
-                self.handle_death(pid, seq, t_send.elapsed())?;
+                self.handle_death_lockstep(pid, seq, t_send.elapsed())?;
                 t_send = self.send_or_recover(sample)?;
-                deadline = self.command_deadline(idx);
-                give_up = deadline.unwrap_or(t_send + self.opts.command_timeout);
+                give_up = t_send + self.opts.command_timeout;
                 continue;
             }
-            if now < give_up {
-                continue;
+            if Instant::now() >= give_up {
+                return Err(LinkError::Timeout { seq });
             }
-            if self.opts.realtime {
-                return self.miss(sample);
-            }
-            return Err(LinkError::Timeout { seq });
         }
-    }
-
-    /// Realtime: when the command for release `idx` is due.
-    fn command_deadline(&self, idx: u32) -> Option<Instant> {
-        if !self.opts.realtime {
-            return None;
-        }
-        self.pacer.release_time(idx).map(|d| d + COMMAND_DEADLINE)
     }
 
     fn send_or_recover(&mut self, sample: &SensorSample) -> Result<Instant, LinkError> {
@@ -495,7 +698,7 @@ impl HilLink {
             Ok(t) => Ok(t),
             Err(e) => match self.services.peer(&self.node) {
                 Peer::Dead { pid } => {
-                    self.handle_death(pid, sample.seq, Duration::ZERO)?;
+                    self.handle_death_lockstep(pid, sample.seq, Duration::ZERO)?;
                     self.send(sample)
                 }
                 _ => Err(e),
@@ -503,19 +706,159 @@ impl HilLink {
         }
     }
 
-    /// Realtime: no command by the deadline; hold the last one (renumbered to answer `sample`).
-    fn miss(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+    /// Realtime: the controller is gone (`what`); fail, or with a restart window go on with
+    /// the safe output while it comes back.
+    fn lost_realtime(
+        &mut self,
+        sample: &SensorSample,
+        what: String,
+    ) -> Result<ActuatorCommand, LinkError> {
+        let Some(wait) = self.opts.restart_wait else {
+            return Err(LinkError::Disconnected(what));
+        };
+        eprintln!(
+            "hil: {what}; the plant runs on with the safe output held, for up to {wait:?} \
+             until a controller is back"
+        );
+        self.respawn_if_ours()?;
+        self.absent = Some(Absent {
+            since: Instant::now(),
+            hello_sent: None,
+        });
+        self.absent_period(sample)
+    }
+
+    /// Realtime, controller away: the safe output for this period; says hello to a controller
+    /// that attached and takes it back when it answers.
+    fn absent_period(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        let Some(mut a) = self.absent else {
+            unreachable!("only called while the controller is away")
+        };
+        let wait = self.opts.restart_wait.unwrap_or_default();
+        self.stats.absent_periods += 1;
+        self.stats.exchanged += 1;
+        self.stats
+            .round_trip
+            .push(COMMAND_DEADLINE.as_nanos() as f64);
+        self.next_seq = Some(sample.seq.wrapping_add(1));
+        if a.since.elapsed() > wait {
+            return Err(LinkError::Disconnected(format!(
+                "no controller came back within {wait:?}{}",
+                self.last_refusal
+                    .as_ref()
+                    .map(|r| format!(" (last refusal: {r})"))
+                    .unwrap_or_default()
+            )));
+        }
+        self.cleanup_if_dead();
+        if self.process_status().is_some() {
+            self.respawn_if_ours()?;
+        }
+        let wanted = self.configured.expect("configured before exchanging");
+        if a.hello_sent.is_none_or(|t| t.elapsed() > HELLO_RETRY) && self.controller_attached() {
+            self.send_hello(&wanted, FLAG_HELLO, 0);
+            a.hello_sent = Some(Instant::now());
+        }
+        while let Some(frame) = self
+            .endpoint
+            .try_receive()
+            .map_err(LinkError::Disconnected)?
+        {
+            match self.hello_answer(&frame, &wanted) {
+                Some(HelloVerdict::Accepted) => {
+                    self.absent = None;
+                    self.resync = true;
+                    self.last_refusal = None;
+                    self.stats.reconnects += 1;
+                    self.stats.answered_since_reconnect = 0;
+                    eprintln!(
+                        "hil: a controller attached again after {:.0} ms; resynchronising at \
+                         sample {}",
+                        a.since.elapsed().as_secs_f64() * 1e3,
+                        sample.seq.wrapping_add(1)
+                    );
+                    return Ok(safe_command(sample));
+                }
+                Some(HelloVerdict::Refused(_)) => a.hello_sent = None,
+                None => {}
+            }
+        }
+        self.absent = Some(a);
+        Ok(safe_command(sample))
+    }
+
+    fn exchange_realtime(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        let seq = sample.seq;
+        let idx = self.check_seq(seq)?;
+        let (due, late_ns) = self.pacer.wait_release(idx);
+        self.stats.jitter.push(late_ns);
+        let overrun = late_ns > self.opts.plant_slack.as_nanos() as f64;
+        if overrun {
+            self.stats.plant_overruns += 1;
+        }
+        if let Some(sig) = interrupt::requested() {
+            return Err(LinkError::Interrupted(sig));
+        }
+        if self.absent.is_some() {
+            return self.absent_period(sample);
+        }
+        let t_send = match self.send(sample) {
+            Ok(t) => t,
+            Err(e) => {
+                let what = match self.services.peer(&self.node) {
+                    Peer::Dead { pid } => self.describe_death(pid, seq, Duration::ZERO),
+                    _ => e.to_string(),
+                };
+                return self.lost_realtime(sample, what);
+            }
+        };
+        let period = Duration::from_micros(SAMPLE_PERIOD_US);
+        let wait_end = (t_send + COMMAND_DEADLINE)
+            .min(due + period - INTEGRATION_MARGIN)
+            .max(t_send);
+        loop {
+            let slice_end = wait_end.min(Instant::now() + LIVENESS_SLICE);
+            let received = self
+                .endpoint
+                .receive_until(slice_end)
+                .map_err(LinkError::Disconnected)?;
+            if let Some(frame) = received {
+                match self.judge(&frame, seq) {
+                    Verdict::Answer(cmd) => {
+                        let rt = t_send.elapsed().as_nanos() as f64;
+                        return Ok(self.answered(seq, cmd, rt));
+                    }
+                    Verdict::Foreign => self.stats.foreign_frames += 1,
+                    Verdict::Late => self.stats.late_commands += 1,
+                    Verdict::Fail(e) => return Err(e),
+                }
+                continue;
+            }
+            if let Peer::Dead { pid } = self.services.peer(&self.node) {
+                let what = self.describe_death(pid, seq, t_send.elapsed());
+                return self.lost_realtime(sample, what);
+            }
+            if Instant::now() >= wait_end {
+                break;
+            }
+        }
+        // No command by the deadline: hold the last one (renumbered to answer `sample`).
+        self.stats
+            .round_trip
+            .push(wait_end.duration_since(t_send).as_nanos() as f64);
+        if overrun {
+            self.stats.misses_on_overrun += 1;
+        } else {
+            self.stats.controller_misses += 1;
+        }
         self.consecutive_misses += 1;
         if self.consecutive_misses > self.opts.max_consecutive_misses {
-            return Err(LinkError::Timeout { seq: sample.seq });
+            return Err(LinkError::Timeout { seq });
         }
-        let mut st = self.stats.borrow_mut();
-        st.deadline_misses += 1;
-        st.exchanged += 1;
-        drop(st);
-        self.next_seq = Some(sample.seq.wrapping_add(1));
+        self.stats.exchanged += 1;
+        self.next_seq = Some(seq.wrapping_add(1));
         let mut held = self.last_command;
-        held.seq = sample.seq;
+        held.seq = seq;
         held.t_us = sample.t_us;
         Ok(held)
     }
@@ -526,12 +869,8 @@ impl HilLink {
             header: FrameHeader {
                 session: self.session,
                 seq: self.next_seq.unwrap_or(0),
-                flags: FLAG_END
-                    | if self.opts.wake == Wake::Event {
-                        FLAG_WAKE_EVENT
-                    } else {
-                        0
-                    },
+                flags: FLAG_END | self.wake_flag(),
+                pid: std::process::id(),
                 ..FrameHeader::default()
             },
             ..SampleFrame::default()
@@ -544,23 +883,13 @@ impl HilLink {
     pub fn failed(&self) -> bool {
         self.failed
     }
-}
 
-impl ControllerLink for HilLink {
-    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
-        if self.failed {
-            return Err(LinkError::Disconnected("the link failed earlier".into()));
+    /// Ends the session, stops the node this link started and cleans up after dead nodes.
+    fn shut_down(&mut self) {
+        if self.finished {
+            return;
         }
-        let r = self.exchange_inner(sample);
-        if r.is_err() {
-            self.failed = true;
-        }
-        r
-    }
-}
-
-impl Drop for HilLink {
-    fn drop(&mut self) {
+        self.finished = true;
         self.end_session();
         if let Some(p) = self.process.as_mut() {
             p.finish(Duration::from_secs(2));
@@ -571,27 +900,84 @@ impl Drop for HilLink {
     }
 }
 
-/// The keys a HIL run adds to summary.json: [`LinkStats::summary`] plus mode and wake-up.
-pub fn summary_of(
-    stats: &LinkStats,
-    realtime: bool,
-    wake: Wake,
-) -> serde_json::Map<String, serde_json::Value> {
-    let mut m = stats.summary(realtime);
-    m.insert("hil_wake".into(), wake.name().into());
-    m.insert(
-        "hil_mode".into(),
-        if realtime { "realtime" } else { "lockstep" }.into(),
-    );
-    m
+impl ControllerLink for HilLink {
+    /// Says hello with `spec` (once; again only if the spec changes): see [`super::handshake`].
+    fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
+        let wanted = WireSpec::of(spec, None);
+        if self.configured == Some(wanted) {
+            return Ok(());
+        }
+        self.configured = None;
+        let deadline = Instant::now() + self.opts.connect_timeout;
+        self.handshake(wanted, deadline)?;
+        self.configured = Some(wanted);
+        Ok(())
+    }
+
+    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        if self.failed {
+            return Err(LinkError::Disconnected("the link failed earlier".into()));
+        }
+        if self.configured.is_none() {
+            return Err(LinkError::Protocol(
+                "HilLink::configure (the hello) must come before the first exchange".into(),
+            ));
+        }
+        let r = if self.opts.realtime {
+            self.exchange_realtime(sample)
+        } else {
+            self.exchange_lockstep(sample)
+        };
+        if r.is_err() {
+            self.failed = true;
+        }
+        r
+    }
+
+    fn finish(&mut self) -> Map<String, Value> {
+        self.shut_down();
+        self.summary()
+    }
 }
 
-/// A session number unlikely to repeat between runs (pid and clock mixed).
-fn session_number() -> u32 {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0);
-    let x = t ^ (u64::from(std::process::id()) << 32);
-    services::checksum(&x.to_le_bytes()) | 1
+impl Drop for HilLink {
+    fn drop(&mut self) {
+        self.shut_down();
+    }
+}
+
+/// The keys a HIL run adds to summary.json: [`LinkStats::summary`] plus mode, wake-up and, in
+/// realtime, the deadline verdict (see [`LinkStats::deadline_verdict`]).
+pub fn summary_of(stats: &LinkStats, opts: &LinkOptions) -> Map<String, Value> {
+    let mut m = stats.summary(opts.realtime);
+    m.insert("hil_wake".into(), opts.wake.name().into());
+    m.insert(
+        "hil_mode".into(),
+        if opts.realtime {
+            "realtime"
+        } else {
+            "lockstep"
+        }
+        .into(),
+    );
+    if opts.realtime {
+        m.insert(
+            "plant_slack_us".into(),
+            (opts.plant_slack.as_secs_f64() * 1e6).into(),
+        );
+        m.insert(
+            "command_deadline_us".into(),
+            (COMMAND_DEADLINE.as_secs_f64() * 1e6).into(),
+        );
+        let (verdict, failed) = stats.deadline_verdict(opts.max_miss_rate);
+        m.insert(
+            "max_miss_rate".into(),
+            opts.max_miss_rate.map_or(Value::Null, Value::from),
+        );
+        m.insert("deadline_verdict".into(), verdict.into());
+        if let Some(why) = failed {
+            m.insert(crate::sim::link::CHECK_FAILED_KEY.into(), why.into());
+        }
+    }
+    m
 }

@@ -38,12 +38,14 @@ pub fn quiet_iceoryx2_log() {
     set_log_level_from_env_or(LogLevel::Fatal);
 }
 
-/// A node under `config`, named `name`.
+/// A node under `config`, named `name`. iceoryx2's own SIGINT/SIGTERM handling is off: the
+/// process's handlers are [`crate::sim::interrupt`]'s.
 pub fn create_node(config: &Config, name: &str) -> anyhow::Result<Node<Ipc>> {
     let node_name = NodeName::new(name).map_err(|e| anyhow::anyhow!("node name {name}: {e:?}"))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node {name}: {e:?}"))
 }
@@ -55,8 +57,9 @@ fn service_name(base: &str, leaf: &str) -> anyhow::Result<ServiceName> {
 
 /// Depth of the subscriber queues: lockstep needs 1; realtime keeps a few late frames.
 const QUEUE_DEPTH: usize = 8;
-/// Nodes per service: plant and controller, plus room for a refused third and a dead one.
-const MAX_NODES: usize = 4;
+/// Nodes per service: plant and controller, plus room for refused ones (two runs started at
+/// once on one rig: two plants and their two children) and dead ones.
+const MAX_NODES: usize = 8;
 
 /// The four services of one rig (the same QoS on both sides: the opener must not ask more).
 pub struct Services {
@@ -229,6 +232,128 @@ where
     pub wake: Wake,
 }
 
+/// Why a side could not take its seat on the rig.
+#[derive(Debug)]
+pub enum SeatError {
+    /// The seat is taken (another plant, another controller): iceoryx2 allows one of each.
+    Taken(anyhow::Error),
+    /// Anything else.
+    Other(anyhow::Error),
+}
+
+impl SeatError {
+    /// The error, whatever the cause.
+    pub fn into_error(self) -> anyhow::Error {
+        match self {
+            SeatError::Taken(e) | SeatError::Other(e) => e,
+        }
+    }
+}
+
+/// The plant's ports: publishes samples, receives commands.
+pub type PlantEndpoint = Endpoint<SampleFrame, CommandFrame>;
+/// The controller's ports: publishes commands, receives samples.
+pub type ControllerEndpoint = Endpoint<CommandFrame, SampleFrame>;
+
+impl PlantEndpoint {
+    /// The plant's seat on rig `service` (the sample publisher: one per rig).
+    pub fn plant(svc: &Services, service: &str, wake: Wake) -> Result<Self, SeatError> {
+        use iceoryx2::port::publisher::PublisherCreateError;
+        let publisher = svc
+            .sample
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    SeatError::Taken(anyhow::anyhow!(
+                        "{ROLE_TAKEN} plant is already running on HIL service {service:?}: one \
+                         plant per rig"
+                    ))
+                }
+                e => SeatError::Other(anyhow::anyhow!(
+                    "cannot create the sample publisher on {service:?}: {e:?}"
+                )),
+            })?;
+        let other = |what: &str, e: &dyn std::fmt::Debug| {
+            SeatError::Other(anyhow::anyhow!(
+                "cannot create {what} on {service:?}: {e:?}"
+            ))
+        };
+        Ok(Self {
+            publisher,
+            subscriber: svc
+                .command
+                .subscriber_builder()
+                .create()
+                .map_err(|e| other("the command subscriber", &e))?,
+            notifier: svc
+                .sample_ready
+                .notifier_builder()
+                .create()
+                .map_err(|e| other("the sample notifier", &e))?,
+            listener: svc
+                .command_ready
+                .listener_builder()
+                .create()
+                .map_err(|e| other("the command listener", &e))?,
+            wake,
+        })
+    }
+}
+
+impl ControllerEndpoint {
+    /// The controller's seat on rig `service` (the sample subscriber and the command publisher:
+    /// one each per rig); `who` names the side in messages ("controller", "PIL bridge").
+    pub fn controller(svc: &Services, service: &str, who: &str) -> Result<Self, SeatError> {
+        use iceoryx2::port::publisher::PublisherCreateError;
+        use iceoryx2::port::subscriber::SubscriberCreateError;
+        let taken = || {
+            SeatError::Taken(anyhow::anyhow!(
+                "{ROLE_TAKEN} controller is already attached to HIL service {service:?}: one \
+                 controller per plant (stop the other node, or use another --service)"
+            ))
+        };
+        let other = |what: &str, e: &dyn std::fmt::Debug| {
+            SeatError::Other(anyhow::anyhow!(
+                "{who} on {service:?}: cannot create {what}: {e:?}"
+            ))
+        };
+        let subscriber = svc
+            .sample
+            .subscriber_builder()
+            .create()
+            .map_err(|e| match e {
+                SubscriberCreateError::ExceedsMaxSupportedSubscribers => taken(),
+                e => other("the sample subscriber", &e),
+            })?;
+        let publisher = svc
+            .command
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => taken(),
+                e => other("the command publisher", &e),
+            })?;
+        Ok(Self {
+            subscriber,
+            publisher,
+            notifier: svc
+                .command_ready
+                .notifier_builder()
+                .create()
+                .map_err(|_| taken())?,
+            listener: svc
+                .sample_ready
+                .listener_builder()
+                .create()
+                .map_err(|_| taken())?,
+            wake: Wake::Event,
+        })
+    }
+}
+
 /// Why a frame could not be sent.
 #[derive(Debug)]
 pub enum SendFailure {
@@ -291,9 +416,13 @@ where
                     if now >= until {
                         return Ok(None);
                     }
-                    self.listener
-                        .timed_wait(|_| {}, until - now)
-                        .map_err(|e| format!("event wait: {e:?}"))?;
+                    if let Err(e) = self.listener.timed_wait(|_| {}, until - now) {
+                        // A signal cut the wait short: the caller polls the request.
+                        if crate::sim::interrupt::requested().is_some() {
+                            return Ok(None);
+                        }
+                        return Err(format!("event wait: {e:?}"));
+                    }
                 }
             }
         }

@@ -22,7 +22,13 @@ pub struct NodeCommand {
     pub rt_priority: Option<i32>,
     /// Echo the sample's seq/time back instead of running the controller (link benchmarks).
     pub echo: bool,
-    /// Further arguments (e.g. `--u1-max-v 5`, fault injection).
+    /// The controller's |u1| limit (`--u1-max-v`; default: the firmware's).
+    pub u1_max_v: Option<f32>,
+    /// The controller's |u2| limit (`--u2-max-n`; default: the firmware's).
+    pub u2_max_n: Option<f32>,
+    /// The session the node serves (`--session`; set by [`super::HilLink::spawn_and_connect`]).
+    pub session: Option<u64>,
+    /// Further arguments (e.g. fault injection).
     pub extra: Vec<String>,
 }
 
@@ -38,8 +44,23 @@ impl NodeCommand {
             cpu: None,
             rt_priority: None,
             echo: false,
+            u1_max_v: None,
+            u2_max_n: None,
+            session: None,
             extra: Vec::new(),
         })
+    }
+
+    /// The controller the node runs (mode and limits; the nominal coefficients).
+    pub fn spec(&self) -> crate::sim::link::ControllerSpec {
+        let mut config = fip_firmware::Config::default();
+        if let Some(v) = self.u1_max_v {
+            config.u1_max_v = v;
+        }
+        if let Some(v) = self.u2_max_n {
+            config.u2_max_n = v;
+        }
+        crate::sim::link::ControllerSpec::new(self.mode, config)
     }
 
     /// The command line (after the executable).
@@ -56,6 +77,18 @@ impl NodeCommand {
         ];
         if self.echo {
             a.push("--echo".into());
+        }
+        if let Some(v) = self.u1_max_v {
+            a.push("--u1-max-v".into());
+            a.push(v.to_string());
+        }
+        if let Some(v) = self.u2_max_n {
+            a.push("--u2-max-n".into());
+            a.push(v.to_string());
+        }
+        if let Some(t) = self.session {
+            a.push("--session".into());
+            a.push(super::handshake::format_session(t));
         }
         if let Some(cpu) = self.cpu {
             a.push("--cpu".into());
@@ -109,29 +142,49 @@ impl NodeProcess {
         }
     }
 
-    /// Waits up to `grace` for it to exit by itself, then kills it; returns how it ended.
+    /// Waits up to `grace` for it to exit by itself, then asks it to (SIGTERM) and waits a
+    /// second more, then kills it; returns how it ended.
     pub fn finish(&mut self, grace: Duration) -> Option<String> {
         let mut child = self.child.take()?;
-        let until = Instant::now() + grace;
-        loop {
-            match child.try_wait() {
-                Ok(Some(status)) => return Some(describe(status)),
-                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(2)),
-                _ => {
-                    let _ = child.kill();
-                    return child
-                        .wait()
-                        .ok()
-                        .map(|s| format!("{} (killed)", describe(s)));
-                }
-            }
+        if let Some(s) = wait_for(&mut child, grace) {
+            return Some(s);
         }
+        // SAFETY: kill(2) on our own child's pid, which is not reaped yet (so not reused).
+        unsafe {
+            libc::kill(child.id() as i32, libc::SIGTERM);
+        }
+        if let Some(s) = wait_for(&mut child, Duration::from_secs(1)) {
+            return Some(format!("{s} (after SIGTERM)"));
+        }
+        let _ = child.kill();
+        child
+            .wait()
+            .ok()
+            .map(|s| format!("{} (killed)", describe(s)))
+    }
+
+    /// Asks it to stop now (SIGTERM), then kills it after a second.
+    pub fn stop_now(&mut self) -> Option<String> {
+        self.finish(Duration::ZERO)
     }
 }
 
 impl Drop for NodeProcess {
     fn drop(&mut self) {
         self.finish(Duration::from_secs(2));
+    }
+}
+
+/// Waits up to `limit` for `child` to exit.
+fn wait_for(child: &mut Child, limit: Duration) -> Option<String> {
+    let until = Instant::now() + limit;
+    loop {
+        match child.try_wait() {
+            Ok(Some(status)) => return Some(describe(status)),
+            Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(2)),
+            Ok(None) => return None,
+            Err(e) => return Some(format!("unknown exit ({e})")),
+        }
     }
 }
 

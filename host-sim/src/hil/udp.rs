@@ -97,6 +97,7 @@ impl UdpLink {
 impl ControllerLink for UdpLink {
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         let mut f = SampleFrame {
+            spec: Default::default(),
             header: FrameHeader {
                 seq: sample.seq,
                 flags: if self.wake == Wake::Event {
@@ -163,6 +164,7 @@ pub fn serve_echo(peer: &str, wake: Wake) -> anyhow::Result<()> {
             return Ok(());
         }
         let mut c = CommandFrame {
+            spec: Default::default(),
             header: FrameHeader {
                 seq: f.header.seq,
                 ..FrameHeader::default()

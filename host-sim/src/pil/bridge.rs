@@ -9,9 +9,8 @@
 
 use super::link::PilLink;
 use crate::hil::controller_node::{self, Answer, ServePolicy, Stop};
-use crate::hil::services::{self, CommandFrame, Endpoint, SampleFrame, Services, Wake};
+use crate::hil::services::{self, Services, WireSpec};
 use crate::sim::link::ControllerLink;
-use anyhow::Context;
 use fip_shared::frame::ControllerSettings;
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use std::io::{Read, Write};
@@ -55,36 +54,7 @@ pub fn serve<S: Read + Write>(
     let _domain = services::DomainGuard::new(&config);
     let node = services::create_node(&config, "fip-pil-bridge")?;
     let svc = Services::open(&node, &opts.service)?;
-    let ctx = |what: &str| format!("PIL bridge on {:?}: cannot create {what}", opts.service);
-    let mut ep: Endpoint<CommandFrame, SampleFrame> = Endpoint {
-        subscriber: svc
-            .sample
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| ctx("the sample subscriber (another controller attached?)"))?,
-        publisher: svc
-            .command
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| ctx("the command publisher"))?,
-        notifier: svc
-            .command_ready
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| ctx("the command notifier"))?,
-        listener: svc
-            .sample_ready
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| ctx("the sample listener"))?,
-        wake: Wake::Event,
-    };
-
+    let mut ep = controller_node::take_seat(&svc, &node, &opts.service, "PIL bridge", false)?;
     let policy = ServePolicy {
         who: "PIL bridge",
         idle_slice: Duration::from_millis(2),
@@ -93,6 +63,15 @@ pub fn serve<S: Read + Write>(
         log_refusals: false,
         send_errors_fatal: true,
         watch_termination: false,
+        // The hello is checked like the node's: the target runs the nominal coefficients
+        // (the image is built from the same generated file) with the settings' limits.
+        spec: WireSpec::from_parts(
+            opts.mode,
+            opts.settings.u1_max_v,
+            opts.settings.u2_max_n,
+            crate::sim::link::coefficients_hash(&fip_firmware::coefficients::COEFFICIENTS),
+            None,
+        ),
     };
     let mut target = Target { opts, link };
     let (stop, stats) = controller_node::serve(&policy, &node, &svc, &mut ep, &mut target)?;
@@ -106,7 +85,8 @@ pub fn serve<S: Read + Write>(
             anyhow::bail!("PIL bridge: the plant left without ending its session")
         }
         Stop::Idle => anyhow::bail!("PIL bridge: no sample for {:?}", opts.idle_exit),
-        Stop::Terminated => anyhow::bail!("PIL bridge: terminated"),
+        Stop::Terminated(_) => anyhow::bail!("PIL bridge: terminated"),
+        Stop::Refused(why) => anyhow::bail!("PIL bridge: {why}"),
     }
 }
 

@@ -1,7 +1,8 @@
 //! The closed-loop scenario: the plant sampled every d, the controller behind a link, the
 //! command held over the next period (ZOH); metrics against the controller's reference model.
 
-use super::link::{ControllerLink, InProcess};
+use super::interrupt;
+use super::link::{ControllerLink, ControllerSpec, InProcess, LinkError, CHECK_FAILED_KEY};
 use super::metrics::{DivergenceRule, Metrics, PeriodValues, Report};
 use crate::cli::common::{PlantArg, ScenarioArgs};
 use crate::params::Params;
@@ -65,6 +66,12 @@ impl Scenario {
         }
     }
 
+    /// The controller of this scenario: its mode, [`Self::controller_config`], the nominal
+    /// coefficients (what every link is configured with by [`run_with_link`]).
+    pub fn controller_spec(&self) -> ControllerSpec {
+        ControllerSpec::new(self.mode, self.controller_config())
+    }
+
     /// The in-process link for this scenario: the firmware controller, configured like it.
     pub fn in_process_link(&self) -> InProcess {
         self.in_process_link_with(fip_firmware::coefficients::COEFFICIENTS)
@@ -88,13 +95,20 @@ pub struct RunResult {
     pub faults: FaultCounters,
     /// Why the link failed, if it did (the plant then held a safe zero input).
     pub link_error: Option<String>,
+    /// The termination signal that stopped the run early, if one did.
+    pub interrupted: Option<i32>,
+    /// Simulated time of the last period run (s).
+    pub t_reached_s: f64,
 }
 
 /// Runs `scn` with the controller behind `link`.
 ///
 /// Per period k: the plant is sampled (y3 sees the input held since k-1), the link returns the
 /// command for sample k, the plant holds it over [t_k, t_k + d]. A link failure ends the run with
-/// the actuators at zero (the rig's safe output) and is reported, never hidden.
+/// the actuators at zero (the rig's safe output) and is reported, never hidden. A termination
+/// request ([`interrupt`], when its handlers are installed) ends the run at the next period, with
+/// the rows so far. The link is used as it is (configured by the caller, see
+/// [`run_with_link`]).
 pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunResult> {
     let mut plant = Plant::new(&scn.params, scn.plant)?;
     plant.reset(scn.theta0_rad);
@@ -106,16 +120,31 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
     let mut rows = Vec::with_capacity(periods as usize + 1);
     let mut faults = FaultCounters::default();
     let mut link_error = None;
+    let mut interrupted = None;
+    let mut t_reached_s = 0.0;
     for k in 0..=periods {
+        if let Some(sig) = interrupt::requested() {
+            interrupted = Some(sig);
+            break;
+        }
         let sample = plant.sample(k);
         let cmd = match link.exchange(&sample) {
             Ok(cmd) => cmd,
             Err(e) => {
                 plant.apply(0.0, 0.0);
-                link_error = Some(format!("at sample {k} (t = {:.3} s): {e}", plant.t_s()));
+                // A signal that cut a wait short (or took the controller first) is an
+                // interruption, not a link fault.
+                match (&e, interrupt::requested()) {
+                    (LinkError::Interrupted(sig), _) => interrupted = Some(*sig),
+                    (_, Some(sig)) => interrupted = Some(sig),
+                    _ => {
+                        link_error = Some(format!("at sample {k} (t = {:.3} s): {e}", plant.t_s()))
+                    }
+                }
                 break;
             }
         };
+        t_reached_s = plant.t_s();
         faults = cmd.telemetry.faults;
         let tel = cmd.telemetry;
         let o = plant.observe();
@@ -155,6 +184,8 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
         report: metrics.report(),
         faults,
         link_error,
+        interrupted,
+        t_reached_s,
     })
 }
 
@@ -229,11 +260,44 @@ impl RunResult {
         };
         let mut v = serde_json::to_value(s).expect("plain data serialises");
         if let serde_json::Value::Object(m) = &mut v {
+            let cut_short = self.aborted() || self.interrupted.is_some();
+            m.insert("completed".into(), (!cut_short).into());
+            m.insert("aborted".into(), self.aborted().into());
+            m.insert("interrupted".into(), self.interrupted.is_some().into());
+            m.insert(
+                "signal".into(),
+                self.interrupted
+                    .map_or(serde_json::Value::Null, |s| interrupt::name(s).into()),
+            );
+            m.insert("t_reached_s".into(), self.t_reached_s.into());
+            m.insert("verdict".into(), self.verdict().into());
+            if cut_short && !self.report.diverged {
+                // Nothing is known about the part not run.
+                m.insert("diverged".into(), serde_json::Value::Null);
+            }
             for (k, x) in extra {
                 m.insert(k.clone(), x.clone());
             }
         }
         v
+    }
+
+    /// Whether the link failed before the end (the plant went to the safe output).
+    pub fn aborted(&self) -> bool {
+        self.link_error.is_some()
+    }
+
+    /// "diverged", "aborted", "interrupted" or "completed".
+    pub fn verdict(&self) -> &'static str {
+        if self.report.diverged {
+            "diverged"
+        } else if self.aborted() {
+            "aborted"
+        } else if self.interrupted.is_some() {
+            "interrupted"
+        } else {
+            "completed"
+        }
     }
 
     /// Writes `dir/run.csv` and `dir/summary.json`.
@@ -255,6 +319,15 @@ impl RunResult {
         let r = &self.report;
         let state = match (r.diverged, r.divergence, r.diverged_at_s) {
             (true, Some(d), Some(t)) => format!("DIVERGED ({d:?} at {t:.3} s)"),
+            _ if self.aborted() => format!(
+                "ABORTED at {:.3} s (link failed; bounded until then)",
+                self.t_reached_s
+            ),
+            _ if self.interrupted.is_some() => format!(
+                "INTERRUPTED by {} at {:.3} s (bounded until then)",
+                interrupt::name(self.interrupted.unwrap_or(0)),
+                self.t_reached_s
+            ),
             _ => "bounded".to_string(),
         };
         format!(
@@ -266,20 +339,37 @@ impl RunResult {
 
 /// Exit code of a run whose link failed (controller died, protocol violation, timeout).
 pub const EXIT_LINK_FAULT: u8 = 2;
+/// Exit code of a run that failed a check of its link (e.g. the realtime deadline verdict).
+pub const EXIT_CHECK_FAILED: u8 = 3;
 
 /// Runs the scenario of `args` behind `link`, writes its files, and prints one line. The entry
-/// point of `run`, `hil` and `pil`: `extra_summary` is called once after the last period (also
-/// after a link failure) and its keys (HIL/PIL figures) are merged into summary.json. The exit
-/// code is [`EXIT_LINK_FAULT`] when the link failed (the files are still written).
+/// point of `run`, `hil` and `pil`, and the one place that drives a link's lifecycle:
+/// SIGINT/SIGTERM handlers ([`interrupt`]), [`ControllerLink::configure`] with the scenario's
+/// [`Scenario::controller_spec`], the run, [`ControllerLink::finish`]; then `extra_summary` is
+/// called (also after a link failure) and the keys of both are merged into summary.json. Exit
+/// code: 128 + signal when interrupted (130 SIGINT, 143 SIGTERM), [`EXIT_LINK_FAULT`] when the
+/// link failed, [`EXIT_CHECK_FAILED`] when the link's checks failed (the files are written in
+/// every case).
 pub fn run_with_link(
     mode: ControllerMode,
     args: &ScenarioArgs,
     link: &mut dyn ControllerLink,
     extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
 ) -> anyhow::Result<ExitCode> {
+    interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     let scn = Scenario::from_args(mode, args)?;
+    if let Err(e) = link.configure(&scn.controller_spec()) {
+        let _ = link.finish();
+        let _ = extra_summary();
+        if let LinkError::Interrupted(sig) = e {
+            eprintln!("host-sim: {} before the run started", interrupt::name(sig));
+            return Ok(ExitCode::from(interrupt::exit_code(sig)));
+        }
+        anyhow::bail!("{e}");
+    }
     let result = run(&scn, link)?;
-    let extra = extra_summary();
+    let mut extra = link.finish();
+    extra.extend(extra_summary());
     result.write(&args.out, &scn, &extra)?;
     println!(
         "{} on the {:?} plant: {}",
@@ -287,14 +377,49 @@ pub fn run_with_link(
         scn.plant,
         result.one_line()
     );
-    println!("wrote {}", args.out.display());
-    match &result.link_error {
-        Some(e) => {
-            eprintln!("host-sim: link failed {e}; the plant held a safe zero input");
-            Ok(ExitCode::from(EXIT_LINK_FAULT))
-        }
-        None => Ok(ExitCode::SUCCESS),
+    if let Some(line) = deadline_line(&extra) {
+        println!("{line}");
     }
+    println!("wrote {}", args.out.display());
+    if let Some(sig) = result.interrupted {
+        eprintln!(
+            "host-sim: {} at t = {:.3} s; rows so far written",
+            interrupt::name(sig),
+            result.t_reached_s
+        );
+        return Ok(ExitCode::from(interrupt::exit_code(sig)));
+    }
+    if let Some(e) = &result.link_error {
+        eprintln!("host-sim: link failed {e}; the plant held a safe zero input");
+        return Ok(ExitCode::from(EXIT_LINK_FAULT));
+    }
+    if let Some(why) = extra.get(CHECK_FAILED_KEY).and_then(|v| v.as_str()) {
+        eprintln!("host-sim: {why}");
+        return Ok(ExitCode::from(EXIT_CHECK_FAILED));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The terminal line of a realtime link's deadline counters, if the summary has them.
+fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<String> {
+    let n = |k: &str| extra.get(k).and_then(|v| v.as_u64());
+    let misses = n("controller_misses")?;
+    Some(format!(
+        "deadlines: {} controller misses, {} plant overruns ({} misses on them), {} periods \
+         without a controller, of {} periods; round trip p50 {:.1} us, p99.9 {:.1} us (misses \
+         at their time-out); verdict {}",
+        misses,
+        n("plant_overruns").unwrap_or(0),
+        n("misses_on_overrun").unwrap_or(0),
+        n("absent_periods").unwrap_or(0),
+        n("link_samples").unwrap_or(0),
+        extra["round_trip_us"]["p50"].as_f64().unwrap_or(f64::NAN),
+        extra["round_trip_us"]["p999"].as_f64().unwrap_or(f64::NAN),
+        extra
+            .get("deadline_verdict")
+            .and_then(|v| v.as_str())
+            .unwrap_or("-")
+    ))
 }
 
 /// `host-sim run --controller MODE`.

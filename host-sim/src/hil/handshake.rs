@@ -1,0 +1,224 @@
+//! The hello that binds a controller to its run.
+//!
+//! Before the first sample, the plant sends a hello ([`FLAG_HELLO`] sample): its session token
+//! (64 random bits, given to the child it spawns as `--session`, or to `hil --attach` by the
+//! user) and, in its [`WireSpec`], the controller it needs: mode, |u1| and |u2| limits and
+//! [`crate::sim::link::coefficients_hash`] of the coefficients. The controller answers with its
+//! own spec, or refuses ([`FLAG_REJECT`]) a session other than the one it was started for
+//! ([`reason::WRONG_SESSION`]) or a spec it does not run ([`reason::SPEC_MISMATCH`]); the plant
+//! compares the answer again and refuses ([`FLAG_REFUSED`]) a controller that does not match.
+//! Both ends check, so neither trusts the other's comparison. After the hello every sample and
+//! command carries the session: the controller answers only the session it accepted
+//! ([`reason::NO_HELLO`] otherwise) and the plant takes only commands of its own session.
+
+use super::frame::{reason, WireSpec, FLAG_HELLO, FLAG_REFUSED, FLAG_REJECT};
+use crate::sim::link::ControllerSpec;
+use fip_shared::ControllerMode;
+
+impl WireSpec {
+    /// The spec on the wire of `spec`, from a controller started for `bound` (or any run).
+    pub fn of(spec: &ControllerSpec, bound: Option<u64>) -> Self {
+        Self::from_parts(
+            spec.mode,
+            spec.config.u1_max_v,
+            spec.config.u2_max_n,
+            spec.coefficients_hash(),
+            bound,
+        )
+    }
+
+    /// The spec on the wire from its parts.
+    pub fn from_parts(
+        mode: ControllerMode,
+        u1_max_v: f32,
+        u2_max_n: f32,
+        coefficients_hash: u64,
+        bound: Option<u64>,
+    ) -> Self {
+        Self {
+            bound_session: bound.unwrap_or(0),
+            coefficients_hash,
+            mode: mode as u32,
+            u1_max_v_bits: u1_max_v.to_bits(),
+            u2_max_n_bits: u2_max_n.to_bits(),
+            reserved: 0,
+        }
+    }
+
+    /// The mode's name (or the raw number if unknown).
+    pub fn mode_name(&self) -> String {
+        ControllerMode::ALL
+            .iter()
+            .find(|m| **m as u32 == self.mode)
+            .map_or_else(|| format!("mode #{}", self.mode), |m| m.name().to_string())
+    }
+
+    /// In words: "coordinated, |u1| <= 10 V, |u2| <= 1000 N, coefficients 0123..".
+    pub fn describe(&self) -> String {
+        format!(
+            "{}, |u1| <= {} V, |u2| <= {} N, coefficients {:016x}",
+            self.mode_name(),
+            f32::from_bits(self.u1_max_v_bits),
+            f32::from_bits(self.u2_max_n_bits),
+            self.coefficients_hash
+        )
+    }
+
+    /// What differs between the controller `wanted` and the one `offered` (None: they match).
+    /// The bound session is not part of it (see [`session_refusal`]).
+    pub fn mismatch(wanted: &WireSpec, offered: &WireSpec) -> Option<String> {
+        let mut diffs = Vec::new();
+        if wanted.mode != offered.mode {
+            diffs.push(format!(
+                "mode {} (this run needs {})",
+                offered.mode_name(),
+                wanted.mode_name()
+            ));
+        }
+        if wanted.u1_max_v_bits != offered.u1_max_v_bits {
+            diffs.push(format!(
+                "|u1| limit {} V (this run needs {} V)",
+                f32::from_bits(offered.u1_max_v_bits),
+                f32::from_bits(wanted.u1_max_v_bits)
+            ));
+        }
+        if wanted.u2_max_n_bits != offered.u2_max_n_bits {
+            diffs.push(format!(
+                "|u2| limit {} N (this run needs {} N)",
+                f32::from_bits(offered.u2_max_n_bits),
+                f32::from_bits(wanted.u2_max_n_bits)
+            ));
+        }
+        if wanted.coefficients_hash != offered.coefficients_hash {
+            diffs.push(format!(
+                "coefficients {:016x} (this run needs {:016x})",
+                offered.coefficients_hash, wanted.coefficients_hash
+            ));
+        }
+        (!diffs.is_empty()).then(|| diffs.join(", "))
+    }
+}
+
+/// Whether a controller started for `bound` may serve the plant of `session`: None if it may,
+/// else why not.
+pub fn session_refusal(bound: u64, session: u64) -> Option<String> {
+    (bound != 0 && bound != session).then(|| {
+        format!(
+            "it was started for session {}, this run is session {}",
+            format_session(bound),
+            format_session(session)
+        )
+    })
+}
+
+/// A fresh session token: 64 random bits, never 0 (0 means "any run").
+pub fn new_session() -> u64 {
+    rand::random::<u64>() | 1
+}
+
+/// The token as the CLI spells it (16 hex digits).
+pub fn format_session(token: u64) -> String {
+    format!("{token:016x}")
+}
+
+/// Parses `--session TOKEN` (hex, optionally `0x`-prefixed; not 0).
+pub fn parse_session(s: &str) -> anyhow::Result<u64> {
+    let digits = s.trim().trim_start_matches("0x");
+    let v = u64::from_str_radix(digits, 16)
+        .map_err(|e| anyhow::anyhow!("--session {s:?} is not a hex token: {e}"))?;
+    anyhow::ensure!(v != 0, "--session 0 is reserved (it means any run)");
+    Ok(v)
+}
+
+/// The plant's reading of a hello answer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum HelloVerdict {
+    /// The controller matches: the run may start.
+    Accepted,
+    /// The controller refused the hello (reason in words), or does not match what it said.
+    Refused(String),
+}
+
+/// Judges the answer `(flags, reason, offered)` of a controller (process `pid`) to the hello of
+/// session `session` asking for `wanted`.
+pub fn judge_answer(
+    session: u64,
+    wanted: &WireSpec,
+    flags: u32,
+    why: u32,
+    offered: &WireSpec,
+    pid: u32,
+) -> HelloVerdict {
+    debug_assert!(flags & FLAG_HELLO != 0);
+    let who = format!("the controller (pid {pid}, {})", offered.describe());
+    if flags & FLAG_REJECT != 0 {
+        let detail = match why {
+            reason::WRONG_SESSION => session_refusal(offered.bound_session, session)
+                .unwrap_or_else(|| reason::describe(why).to_string()),
+            reason::SPEC_MISMATCH => WireSpec::mismatch(wanted, offered)
+                .unwrap_or_else(|| reason::describe(why).to_string()),
+            _ => reason::describe(why).to_string(),
+        };
+        return HelloVerdict::Refused(format!("{who} refused this run: {detail}"));
+    }
+    if let Some(d) = session_refusal(offered.bound_session, session) {
+        return HelloVerdict::Refused(format!("{who} belongs to another run: {d}"));
+    }
+    if let Some(d) = WireSpec::mismatch(wanted, offered) {
+        return HelloVerdict::Refused(format!("{who} is not this run's controller: {d}"));
+    }
+    HelloVerdict::Accepted
+}
+
+/// The flag a plant puts on the sample that refuses a controller.
+pub const REFUSAL_FLAGS: u32 = FLAG_HELLO | FLAG_REFUSED;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(mode: ControllerMode, u1: f32) -> WireSpec {
+        WireSpec::from_parts(mode, u1, 1000.0, 42, None)
+    }
+
+    #[test]
+    fn every_part_of_the_spec_is_compared() {
+        let a = spec(ControllerMode::Coordinated, 10.0);
+        assert_eq!(WireSpec::mismatch(&a, &a), None);
+        let m = WireSpec::mismatch(&a, &spec(ControllerMode::Lqg, 10.0)).unwrap();
+        assert!(m.contains("mode lqg (this run needs coordinated)"), "{m}");
+        assert!(WireSpec::mismatch(&a, &spec(ControllerMode::Coordinated, 32.0)).is_some());
+        let mut b = a;
+        b.u2_max_n_bits = 0.5f32.to_bits();
+        assert!(WireSpec::mismatch(&a, &b).unwrap().contains("|u2|"));
+        let mut c = a;
+        c.coefficients_hash ^= 1;
+        assert!(WireSpec::mismatch(&a, &c).unwrap().contains("coefficients"));
+    }
+
+    #[test]
+    fn a_bound_controller_serves_only_its_session() {
+        assert_eq!(session_refusal(0, 7), None);
+        assert_eq!(session_refusal(7, 7), None);
+        assert!(session_refusal(7, 9).is_some());
+        let a = spec(ControllerMode::Lqg, 10.0);
+        let mut offered = a;
+        offered.bound_session = 9;
+        let v = judge_answer(7, &a, FLAG_HELLO, 0, &offered, 1);
+        assert!(matches!(v, HelloVerdict::Refused(m) if m.contains("another run")));
+        offered.bound_session = 7;
+        assert_eq!(
+            judge_answer(7, &a, FLAG_HELLO, 0, &offered, 1),
+            HelloVerdict::Accepted
+        );
+    }
+
+    #[test]
+    fn session_tokens_parse_back() {
+        let t = new_session();
+        assert_ne!(t, 0);
+        assert_eq!(parse_session(&format_session(t)).unwrap(), t);
+        assert!(parse_session("0").is_err());
+        assert!(parse_session("xyz").is_err());
+    }
+}

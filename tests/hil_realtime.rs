@@ -1,0 +1,248 @@
+//! Realtime HIL from the command line: the pacer really keeps wall time, the deadline counters
+//! add up and decide the exit code, a stalled controller fails the verdict, and SIGINT/SIGTERM
+//! end a run cleanly (rows so far, summary saying interrupted, node ended, no shared memory
+//! left, exit 130/143).
+
+use fip_tests::{host_sim_bin, iox_leftovers, out_dir, unique_rig};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+fn hil(service: &str, prefix: &str, out: &Path, args: &[&str]) -> Command {
+    let mut c = Command::new(host_sim_bin());
+    c.args(["hil", "--controller", "coordinated", "--mode", "realtime"])
+        .args(["--service", service, "--iox-prefix", prefix])
+        .arg("--out")
+        .arg(out)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
+/// A child killed (and reaped) if the test fails before waiting for it.
+struct Proc(Option<Child>);
+
+impl Proc {
+    fn wait(mut self, limit: Duration) -> Output {
+        let mut child = self.0.take().unwrap();
+        let until = Instant::now() + limit;
+        while child.try_wait().unwrap().is_none() {
+            if Instant::now() > until {
+                let _ = child.kill();
+                let o = child.wait_with_output().unwrap();
+                panic!("hung; stderr: {}", String::from_utf8_lossy(&o.stderr));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        child.wait_with_output().unwrap()
+    }
+    fn signal(&self, sig: &str) {
+        let pid = self.0.as_ref().unwrap().id().to_string();
+        assert!(Command::new("kill")
+            .args([sig, &pid])
+            .status()
+            .unwrap()
+            .success());
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Processes whose command line names `service` (the node a run started, if still there).
+fn processes_of(service: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if cmd.contains(service) && cmd.contains("controller") && !cmd.contains("hil ") {
+            found.push(format!("{}: {cmd}", e.file_name().to_string_lossy()));
+        }
+    }
+    found
+}
+
+fn u(s: &serde_json::Value, k: &str) -> u64 {
+    s[k].as_u64().unwrap_or_else(|| panic!("{k} missing: {s}"))
+}
+
+#[test]
+fn realtime_keeps_wall_time_and_its_counters_decide_the_exit() {
+    let (service, prefix) = unique_rig("rtwall");
+    let out = out_dir("rtwall");
+    let t0 = Instant::now();
+    let o = Proc(Some(
+        hil(&service, &prefix, &out, &["--link-only", "--duration", "2"])
+            .spawn()
+            .unwrap(),
+    ))
+    .wait(Duration::from_secs(60));
+    let wall = t0.elapsed().as_secs_f64();
+    let s = summary(&out);
+    // 1000 periods of 2 ms: a pacer that never sleeps would take a few ms.
+    let run_wall = s["wall_s"].as_f64().unwrap();
+    assert!(
+        (1.99..2.3).contains(&run_wall),
+        "the 2 s run took {run_wall} s of wall time"
+    );
+    assert!(wall >= 2.0, "the process took {wall} s");
+    assert_eq!(s["hil_mode"], "realtime");
+    assert_eq!(u(&s, "link_samples"), 1000);
+    let (answered, misses, on_overrun) = (
+        u(&s, "link_answered"),
+        u(&s, "controller_misses"),
+        u(&s, "misses_on_overrun"),
+    );
+    assert_eq!(answered + misses + on_overrun, 1000, "{s}");
+    assert_eq!(u(&s, "absent_periods"), 0);
+    assert!(u(&s, "plant_overruns") >= on_overrun);
+    // Misses are in the round-trip percentiles at their time-out value.
+    assert_eq!(s["round_trip_us"]["count"], 1000);
+    assert_eq!(
+        s["round_trip_answered_us"]["count"].as_u64().unwrap(),
+        answered
+    );
+    assert_eq!(s["max_miss_rate"], 0.001);
+    let pass = misses as f64 / 1000.0 <= 0.001 && u(&s, "plant_overruns") as f64 / 1000.0 <= 0.001;
+    assert_eq!(
+        s["deadline_verdict"],
+        if pass { "pass" } else { "fail" },
+        "{s}"
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(if pass { 0 } else { 3 }),
+        "{}",
+        stderr(&o)
+    );
+    assert!(stderr(&o).contains("controller misses"), "{}", stderr(&o));
+    eprintln!(
+        "2 s realtime: {misses} controller misses, {} plant overruns, round trip p50 {} us",
+        u(&s, "plant_overruns"),
+        s["round_trip_us"]["p50"]
+    );
+    assert!(iox_leftovers(&prefix).is_empty());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_stalled_controller_fails_the_deadline_verdict() {
+    let (service, prefix) = unique_rig("rtstall");
+    let out = out_dir("rtstall");
+    let mut node = Command::new(host_sim_bin());
+    node.args(["controller", "--mode", "coordinated", "--once"])
+        .args(["--service", &service, "--iox-prefix", &prefix])
+        .args(["--fault-stall-at", "200"])
+        .stderr(Stdio::null());
+    let node = Proc(Some(node.spawn().unwrap()));
+    let o = Proc(Some(
+        hil(
+            &service,
+            &prefix,
+            &out,
+            &[
+                "--attach",
+                "--link-only",
+                "--duration",
+                "1",
+                "--max-consecutive-misses",
+                "100000",
+            ],
+        )
+        .spawn()
+        .unwrap(),
+    ))
+    .wait(Duration::from_secs(60));
+    let s = summary(&out);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert_eq!(s["deadline_verdict"], "fail");
+    assert!(
+        stderr(&o).contains("controller miss rate"),
+        "{}",
+        stderr(&o)
+    );
+    // Samples 200..499 unanswered: charged to the controller (or, for a late release, apart);
+    // a few before 200 may have missed too on a loaded machine.
+    let missed = u(&s, "controller_misses") + u(&s, "misses_on_overrun");
+    assert!((300..=310).contains(&missed), "{s}");
+    assert_eq!(u(&s, "link_answered") + missed, 500, "{s}");
+    drop(node);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn interrupted(sig: &str, code: i32, tag: &str) {
+    let (service, prefix) = unique_rig(tag);
+    let out = out_dir(tag);
+    let p = Proc(Some(
+        hil(&service, &prefix, &out, &["--duration", "20"])
+            .spawn()
+            .unwrap(),
+    ));
+    std::thread::sleep(Duration::from_millis(2500));
+    assert!(
+        !processes_of(&service).is_empty(),
+        "the run's controller node is not running"
+    );
+    let t_sig = Instant::now();
+    p.signal(sig);
+    let o = p.wait(Duration::from_secs(20));
+    let took = t_sig.elapsed();
+    assert_eq!(o.status.code(), Some(code), "{}", stderr(&o));
+    assert!(took < Duration::from_secs(3), "took {took:?} to stop");
+    let s = summary(&out);
+    assert_eq!(s["interrupted"], true, "{s}");
+    assert_eq!(s["completed"], false);
+    assert_eq!(s["verdict"], "interrupted");
+    assert!(s["diverged"].is_null(), "{s}");
+    let t = s["t_reached_s"].as_f64().unwrap();
+    assert!((0.3..2.6).contains(&t), "t_reached_s {t}");
+    let csv = std::fs::read_to_string(out.join("run.csv")).unwrap();
+    let rows = csv.lines().count() - 1;
+    assert_eq!(
+        rows as f64,
+        (t / 0.002).round() + 1.0,
+        "rows vs t_reached_s {t}"
+    );
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("INTERRUPTED"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let left = iox_leftovers(&prefix);
+    assert!(left.is_empty(), "iceoryx2 resources left behind: {left:?}");
+    assert!(
+        processes_of(&service).is_empty(),
+        "{:?}",
+        processes_of(&service)
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn sigint_ends_a_realtime_run_cleanly_with_exit_130() {
+    interrupted("-INT", 130, "sigint");
+}
+
+#[test]
+fn sigterm_ends_a_realtime_run_cleanly_with_exit_143() {
+    interrupted("-TERM", 143, "sigterm");
+}
