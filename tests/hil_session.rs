@@ -82,7 +82,7 @@ fn judge_race_run(mode: &str, o: &Output, out: &Path, trial: u32) -> bool {
     }
     let s = summary(out);
     assert_eq!(s["controller"], mode, "trial {trial}");
-    assert_eq!(s["verdict"] == "aborted", false, "trial {trial}: {s}");
+    assert_ne!(s["verdict"], "aborted", "trial {trial}: {s}");
     let u2 = s["max_abs_u2_n"].as_f64().unwrap();
     match mode {
         "lqg" => assert_eq!(u2, 0.0, "trial {trial}: the lqg run used u2: {err}"),
