@@ -246,3 +246,86 @@ fn sigint_ends_a_realtime_run_cleanly_with_exit_130() {
 fn sigterm_ends_a_realtime_run_cleanly_with_exit_143() {
     interrupted("-TERM", 143, "sigterm");
 }
+
+/// The pid of the controller node a run started (its command line names the run's service).
+fn node_pid(service: &str) -> Option<String> {
+    processes_of(service)
+        .first()
+        .and_then(|l| l.split(':').next())
+        .map(str::to_string)
+}
+
+#[test]
+fn a_spawned_controller_killed_mid_run_is_restarted_and_answers_again() {
+    let (service, prefix) = unique_rig("respawn");
+    let out = out_dir("respawn");
+    let p = Proc(Some(
+        hil(
+            &service,
+            &prefix,
+            &out,
+            &[
+                "--link-only",
+                "--duration",
+                "4",
+                "--restart-wait-s",
+                "3",
+                "--max-miss-rate",
+                "1",
+            ],
+        )
+        .spawn()
+        .unwrap(),
+    ));
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = node_pid(&service).expect("the run's node is running");
+    assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
+    let o = p.wait(Duration::from_secs(30));
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("died"), "{err}");
+    assert!(err.contains("restarted the controller node"), "{err}");
+    assert!(err.contains("resynchronising"), "{err}");
+    let s = summary(&out);
+    assert_eq!(u(&s, "link_respawns"), 1, "{s}");
+    assert_eq!(u(&s, "link_reconnects"), 1, "{s}");
+    // The plant's time ran on (2000 periods in 4 s), the safe output held meanwhile, and the
+    // new node answered most of what came after.
+    assert_eq!(u(&s, "link_samples"), 2000);
+    let absent = u(&s, "absent_periods");
+    assert!(absent > 0, "{s}");
+    let after = u(&s, "link_answered_since_reconnect");
+    assert!(after > 500, "only {after} answered after the restart: {s}");
+    let run_wall = s["wall_s"].as_f64().unwrap();
+    assert!((3.99..4.5).contains(&run_wall), "wall {run_wall} s: the plant's time stopped");
+    assert!(iox_leftovers(&prefix).is_empty(), "{:?}", iox_leftovers(&prefix));
+    assert!(processes_of(&service).is_empty());
+    eprintln!("respawn: {absent} periods without a controller, {after} answered after");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn sigint_ends_an_in_process_run_cleanly_too() {
+    let out = out_dir("runint");
+    let p = Proc(Some(
+        Command::new(host_sim_bin())
+            .args(["run", "--controller", "decentralized", "--duration", "900"])
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    ));
+    std::thread::sleep(Duration::from_millis(1000));
+    p.signal("-INT");
+    let o = p.wait(Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["interrupted"], true);
+    let t = s["t_reached_s"].as_f64().unwrap();
+    assert!(t > 0.0 && t < 900.0, "{t}");
+    let rows = std::fs::read_to_string(out.join("run.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows as f64, (t / 0.002).round() + 1.0);
+    let _ = std::fs::remove_dir_all(&out);
+}
