@@ -51,12 +51,15 @@ pub const PLANT_SLACK: Duration = Duration::from_micros(200);
 /// Realtime: the default largest share of periods with a controller miss (and, apart, of plant
 /// overruns) a run may have and still pass.
 pub const DEFAULT_MAX_MISS_RATE: f64 = 0.001;
-/// Realtime: this many misses in a row end the run with [`LinkError::Timeout`] (0.1 s), unless
+/// Realtime: this many controller misses in a row (on-time releases) end the run with [`LinkError::Timeout`] (0.1 s), unless
 /// [`LinkOptions::max_consecutive_misses`] says otherwise.
 pub const MAX_CONSECUTIVE_MISSES: u32 = 50;
 /// Realtime: the wait for a command ends this long before the next release at the latest (the
 /// plant's integration step needs 4 us; the rest is margin), also after a late release.
 const INTEGRATION_MARGIN: Duration = Duration::from_micros(100);
+/// Realtime: after a late release (the plant catching up after a stall) the command is still
+/// waited for this long, even past the next release.
+const CATCH_UP_WAIT: Duration = Duration::from_micros(250);
 /// How long one hello waits for its answer before it is sent again.
 const HELLO_WAIT: Duration = Duration::from_millis(200);
 /// Realtime, controller away: a hello without answer is sent again after this long.
@@ -812,10 +815,11 @@ impl HilLink {
                 return self.lost_realtime(sample, what);
             }
         };
+        // Due within the deadline, and before the next release; a late release (catching up
+        // after a stall) still waits a little for its command, which usually comes in 50 us.
         let period = Duration::from_micros(SAMPLE_PERIOD_US);
         let wait_end = (t_send + COMMAND_DEADLINE)
-            .min(due + period - INTEGRATION_MARGIN)
-            .max(t_send);
+            .min((due + period - INTEGRATION_MARGIN).max(t_send + CATCH_UP_WAIT));
         loop {
             let slice_end = wait_end.min(Instant::now() + LIVENESS_SLICE);
             let received = self
@@ -847,13 +851,14 @@ impl HilLink {
             .round_trip
             .push(wait_end.duration_since(t_send).as_nanos() as f64);
         if overrun {
+            // The plant was late: not the controller's miss, and not evidence that it is silent.
             self.stats.misses_on_overrun += 1;
         } else {
             self.stats.controller_misses += 1;
-        }
-        self.consecutive_misses += 1;
-        if self.consecutive_misses > self.opts.max_consecutive_misses {
-            return Err(LinkError::Timeout { seq });
+            self.consecutive_misses += 1;
+            if self.consecutive_misses > self.opts.max_consecutive_misses {
+                return Err(LinkError::Timeout { seq });
+            }
         }
         self.stats.exchanged += 1;
         self.next_seq = Some(seq.wrapping_add(1));
