@@ -166,6 +166,10 @@ fn a_stalled_controller_fails_the_deadline_verdict() {
                 "1",
                 "--max-consecutive-misses",
                 "100000",
+                // Releases count as on time unless 100 ms late, so that the misses of the
+                // stalled node are charged to it even on a loaded test machine.
+                "--plant-slack-us",
+                "100000",
             ],
         )
         .spawn()
@@ -184,6 +188,7 @@ fn a_stalled_controller_fails_the_deadline_verdict() {
     // a few before 200 may have missed too on a loaded machine.
     let missed = u(&s, "controller_misses") + u(&s, "misses_on_overrun");
     assert!((300..=310).contains(&missed), "{s}");
+    assert!(u(&s, "controller_misses") >= 300, "{s}");
     assert_eq!(u(&s, "link_answered") + missed, 500, "{s}");
     drop(node);
     let _ = std::fs::remove_dir_all(&out);
@@ -198,10 +203,14 @@ fn interrupted(sig: &str, code: i32, tag: &str) {
             .unwrap(),
     ));
     std::thread::sleep(Duration::from_millis(2500));
-    assert!(
-        !processes_of(&service).is_empty(),
-        "the run's controller node is not running"
-    );
+    if processes_of(&service).is_empty() {
+        let o = p.wait(Duration::from_secs(5));
+        panic!(
+            "the run's controller node is not running; the run: {:?} {}",
+            o.status,
+            stderr(&o)
+        );
+    }
     let t_sig = Instant::now();
     p.signal(sig);
     let o = p.wait(Duration::from_secs(20));
@@ -279,7 +288,11 @@ fn a_spawned_controller_killed_mid_run_is_restarted_and_answers_again() {
     ));
     std::thread::sleep(Duration::from_millis(1500));
     let pid = node_pid(&service).expect("the run's node is running");
-    assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
+    assert!(Command::new("kill")
+        .args(["-KILL", &pid])
+        .status()
+        .unwrap()
+        .success());
     let o = p.wait(Duration::from_secs(30));
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
@@ -297,8 +310,15 @@ fn a_spawned_controller_killed_mid_run_is_restarted_and_answers_again() {
     let after = u(&s, "link_answered_since_reconnect");
     assert!(after > 500, "only {after} answered after the restart: {s}");
     let run_wall = s["wall_s"].as_f64().unwrap();
-    assert!((3.99..4.5).contains(&run_wall), "wall {run_wall} s: the plant's time stopped");
-    assert!(iox_leftovers(&prefix).is_empty(), "{:?}", iox_leftovers(&prefix));
+    assert!(
+        (3.99..4.5).contains(&run_wall),
+        "wall {run_wall} s: the plant's time stopped"
+    );
+    assert!(
+        iox_leftovers(&prefix).is_empty(),
+        "{:?}",
+        iox_leftovers(&prefix)
+    );
     assert!(processes_of(&service).is_empty());
     eprintln!("respawn: {absent} periods without a controller, {after} answered after");
     let _ = std::fs::remove_dir_all(&out);
@@ -325,7 +345,11 @@ fn sigint_ends_an_in_process_run_cleanly_too() {
     assert_eq!(s["interrupted"], true);
     let t = s["t_reached_s"].as_f64().unwrap();
     assert!(t > 0.0 && t < 900.0, "{t}");
-    let rows = std::fs::read_to_string(out.join("run.csv")).unwrap().lines().count() - 1;
+    let rows = std::fs::read_to_string(out.join("run.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
     assert_eq!(rows as f64, (t / 0.002).round() + 1.0);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -175,6 +175,7 @@ pub struct HilLink {
     stats: LinkStats,
     absent: Option<Absent>,
     last_refusal: Option<String>,
+    last_liveness: Instant,
     failed: bool,
     finished: bool,
     // Last: the plant thread's CPU mask is restored after everything else is gone.
@@ -232,6 +233,7 @@ impl HilLink {
             stats,
             absent: None,
             last_refusal: None,
+            last_liveness: Instant::now(),
             failed: false,
             finished: false,
             _pin: None,
@@ -838,9 +840,14 @@ impl HilLink {
                 }
                 continue;
             }
-            if let Peer::Dead { pid } = self.services.peer(&self.node) {
-                let what = self.describe_death(pid, seq, t_send.elapsed());
-                return self.lost_realtime(sample, what);
+            // The liveness check reads the node registry (tens of us, more in a debug build):
+            // at most once per LIVENESS_SLICE, not after every missed command.
+            if self.last_liveness.elapsed() >= LIVENESS_SLICE {
+                self.last_liveness = Instant::now();
+                if let Peer::Dead { pid } = self.services.peer(&self.node) {
+                    let what = self.describe_death(pid, seq, t_send.elapsed());
+                    return self.lost_realtime(sample, what);
+                }
             }
             if Instant::now() >= wait_end {
                 break;

@@ -416,16 +416,46 @@ where
                     if now >= until {
                         return Ok(None);
                     }
-                    if let Err(e) = self.listener.timed_wait(|_| {}, until - now) {
-                        // A signal cut the wait short: the caller polls the request.
-                        if crate::sim::interrupt::requested().is_some() {
-                            return Ok(None);
-                        }
-                        return Err(format!("event wait: {e:?}"));
-                    }
+                    self.wait_event(until - now)?;
                 }
             }
         }
+    }
+
+    /// Waits up to `timeout` for the other side's wake-up on the listener's socket.
+    ///
+    /// With `ppoll` on the listener's file descriptor, not `Listener::timed_wait`: that one sets
+    /// `SO_RCVTIMEO`, which the kernel counts in jiffies, so a 0.2-1 ms wait took 7-8 ms here
+    /// (strace of a realtime run with a stalled node), and every controller miss then made the
+    /// next releases late. `ppoll` sleeps on a high-resolution timer.
+    fn wait_event(&self, timeout: Duration) -> Result<(), String> {
+        // SAFETY: the descriptor belongs to the listener, which outlives this call; ppoll only
+        // reads it.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+        if rc > 0 {
+            // Consume the wake-up(s); the frames themselves are read by the caller.
+            self.listener
+                .try_wait(|_| {})
+                .map_err(|e| format!("event wait: {e:?}"))?;
+        } else if rc < 0 {
+            let e = std::io::Error::last_os_error();
+            // A signal cut the wait short: the caller polls the request.
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(format!("event wait: {e}"));
+            }
+        }
+        Ok(())
     }
 
     /// Drops every frame waiting in the queue; returns how many.
