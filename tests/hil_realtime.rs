@@ -190,7 +190,12 @@ fn a_stalled_controller_fails_the_deadline_verdict() {
     assert!((300..=310).contains(&missed), "{s}");
     assert!(u(&s, "controller_misses") >= 300, "{s}");
     assert_eq!(u(&s, "link_answered") + missed, 500, "{s}");
-    drop(node);
+    drop(node); // SIGKILL: the stalled node cannot clean up after itself
+    let config = fip_host_sim::hil::services::iox_config(&prefix).unwrap();
+    assert!(fip_host_sim::hil::services::cleanup_dead_nodes(&config) >= 1);
+    drop(fip_host_sim::hil::services::DomainGuard::new(&config));
+    let left = iox_leftovers(&prefix);
+    assert!(left.is_empty(), "iceoryx2 resources left behind: {left:?}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
