@@ -1,8 +1,9 @@
 //! Hardware-in-the-loop: the controller and the plant in separate processes, exchanging every
 //! sample and command over iceoryx2 shared memory.
 //!
-//! - [`frame`]: the framed records; [`services`]: service names, ports, liveness, cleanup;
-//!   [`wake`]: busy-poll and event wake-ups.
+//! - [`frame`]: the framed records; [`handshake`]: the hello that binds a controller to its
+//!   run (session token, mode, limits, coefficient hash); [`services`]: service names, the one
+//!   place the ports are built, liveness, cleanup; [`wake`]: busy-poll and event wake-ups.
 //! - [`plant_side`]: [`HilLink`], the plant's [`ControllerLink`](crate::sim::link::ControllerLink)
 //!   (lockstep or realtime), with liveness checks, resync and statistics ([`stats`], [`pacer`]).
 //! - [`controller_node`]: the controller behind the services (`host-sim controller`).
