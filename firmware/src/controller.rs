@@ -59,9 +59,11 @@ pub struct Config {
     /// What the adaptation does in a period whose command saturates (default: adapt, see
     /// [`AntiWindup`] for why). No effect while no limit binds.
     pub anti_windup: AntiWindup,
-    /// Observer-based anti-windup of the LQG: its Kalman filter is propagated with the u1 the
-    /// plant really receives, u_c1 + (sat(u1) - u1), instead of u_c1 alone (identical while
-    /// no limit binds).
+    /// Observer-based anti-windup of the LQG: its Kalman filter is propagated with
+    /// u_c1 + (sat(u1) - u1) instead of u_c1 alone (identical while no limit binds). With
+    /// u1 = u_c1 - u_ad1 that is sat(u1) + u_ad1: the u1 the plant really receives only while
+    /// u_ad1 = 0; otherwise the filter keeps treating the network's share as a disturbance, as
+    /// it does without saturation.
     pub lqg_sees_applied_u1: bool,
     /// Over periods that had no accepted sample (lost frames, refused samples; up to the hold
     /// limit), advance the model-based parts by their time update (the default), or leave

@@ -12,6 +12,17 @@
 //!   as printed. It ignores the rigid-body effect of u2 and of u_ad, which flips the sign of the
 //!   training signal's steady-state gain (host-sim design: `training_gain_steady_state`).
 //!
+//! **The fixed variant departs from Sections IV and VI**, and the paper's Lyapunov argument
+//! (24)-(26), written for the printed error dynamics, does not cover it: no proof of bounded
+//! signals is claimed here for the loop the firmware runs. The evidence that exists is
+//! numerical: the linearised sampled closed loop with the adaptation in it (the network
+//! linearised about M = 0, N = 0) has its largest real part at -0.003 1/s with the fixed
+//! variant on the nominal plant and on every plant of the robustness sweep (EI and tip mass
+//! x0.7 and x1.3; flexible and rigid), and at +0.74 to +0.77 1/s with the printed one, even on
+//! the rigid plant (`tests/linear_adaptive.rs`, `host-sim paper`'s `linear_adaptive_loop`); the
+//! slowest pole sits next to the sigma-modification leak Gamma_M k = 0.002 1/s. That says
+//! nothing about large weights, which the Frobenius bound (`adaptation`) keeps finite.
+//!
 //! The training signal is r = e_hat' P B-bar H-hat, one row-vector-matrix product with the
 //! designed P B-bar H-hat (9x2), stored transposed as `training_t` (2x9).
 

@@ -7,7 +7,8 @@
 //!
 //! Anti-windup (observer-based, Astrom and Wittenmark, "Computer-Controlled Systems", Sec. 9.4):
 //! when u1 saturates, [`LqgState::add_input_deficit`] adds Bd1 (sat(u1) - u1) to the prediction,
-//! so the filter predicts with the input the plant really received. While no limit binds the
+//! so the filter predicts with u_c1 + sat(u1) - u1 = sat(u1) + u_ad1: the input the plant really
+//! received while u_ad1 = 0 (the LQG's own share of it otherwise). While no limit binds the
 //! deficit is zero and the LQG is the LTI map above.
 
 use crate::linalg::{Mat, Row, Vector};

@@ -1,11 +1,17 @@
 //! The single-hidden-layer network of Section IV/VI: u_ad = M' sigma(N' mu), eq. (19), with 10
 //! sigmoid hidden neurons.
 //!
-//! Input mu (12): [1, y1, y2, y3 at k, the same at k-1 and k-2, u1, u2 at k-1]. The paper's mu
+//! Input mu (12): [1, y1, y2, y3 at k, the same at k-1 and k-2, u1, u2 at k-1], as Section VI
+//! builds it ("2 delayed values of y1, y2 and y3, as well as the inputs u"). The general mu of
 //! (18) also lists u(t) and x_c: u(k) would be an algebraic loop (u depends on u_ad), so the
-//! previous period's applied u is used; x_c (the LQG and filter states) is left out because it
-//! is itself a linear function of the delayed outputs and inputs already in mu (as the prototype
-//! did). Units are raw SI (m, rad, m/s^2, V, N).
+//! previous period's applied u is used; x_c (the LQG and filter states) is left out because
+//! Section VI's mu leaves it out. (It is not redundant: x_c is an infinite-history filter state,
+//! not a function of the three taps in mu.) Units are raw SI (m, rad, m/s^2, V, N).
+//!
+//! With the initial weights M(0) = 0, N(0) = 0 every hidden neuron gets the same update (the
+//! update of N is proportional to M, which starts equal in every row), so the ten neurons act as
+//! one: the network then works as integral action on the training signal (the `integral`
+//! baseline matches it to about 2 %, see the README).
 
 use crate::linalg::{exp, Mat, Vector};
 
