@@ -5,7 +5,7 @@
 
 use fip_host_sim::plant::integrator::{Rk4, StateVec, MAX_STATE};
 use fip_host_sim::plant::model::MAX_DOF;
-use fip_host_sim::plant::{Input, Model, Plant, PlantKind};
+use fip_host_sim::plant::{Input, Method, Model, Plant, PlantKind};
 use fip_host_sim::Params;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -31,8 +31,9 @@ struct Drift {
     substeps: usize,
 }
 
-fn drift(kind: PlantKind, theta0: f64, bend_j: f64, substeps: usize) -> Drift {
+fn drift(kind: PlantKind, theta0: f64, bend_j: f64, method: Method, substeps: usize) -> Drift {
     let mut p = lossless();
+    p.integrator.method = method;
     p.integrator.substeps_per_period = substeps;
     let mut plant = Plant::new(&p, kind).unwrap();
     let m = plant.model().clone();
@@ -75,7 +76,7 @@ fn drift(kind: PlantKind, theta0: f64, bend_j: f64, substeps: usize) -> Drift {
 /// The brief's case at the automatic step: a tilted start (the cart pushed at 0.3 m/s), no input,
 /// a swing over the bottom and back; the beam is excited by the swing itself.
 fn check_conservation(kind: PlantKind, theta0: f64) {
-    let d = drift(kind, theta0, 0.0, 0);
+    let d = drift(kind, theta0, 0.0, Params::nominal().integrator.method, 0);
     // Relative to the smaller of |E0| and the largest kinetic energy of the swing.
     let rel_e = d.de / d.e0.abs().min(d.t_max);
     let rel_p = d.dp / d.p_scale;
@@ -94,9 +95,9 @@ fn check_conservation(kind: PlantKind, theta0: f64) {
 /// the integrator's alone, shrinking at RK4's order as the step is halved.
 #[test]
 fn drift_of_a_bent_start_is_the_integrators() {
-    let d10 = drift(PlantKind::Flexible, 0.5, 1e-3, 10);
-    let d20 = drift(PlantKind::Flexible, 0.5, 1e-3, 20);
-    let d40 = drift(PlantKind::Flexible, 0.5, 1e-3, 40);
+    let d10 = drift(PlantKind::Flexible, 0.5, 1e-3, Method::Rk4, 10);
+    let d20 = drift(PlantKind::Flexible, 0.5, 1e-3, Method::Rk4, 20);
+    let d40 = drift(PlantKind::Flexible, 0.5, 1e-3, Method::Rk4, 40);
     let rel = |d: &Drift| d.de / d.e0;
     println!(
         "bent start, max |thd| {:.1} rad/s: rel |dE| {:.2e} (10 sub-steps), {:.2e} (20), {:.2e} (40)",
@@ -107,6 +108,41 @@ fn drift_of_a_bent_start_is_the_integrators() {
     );
     assert!(rel(&d10) / rel(&d20) > 16.0 && rel(&d20) / rel(&d40) > 16.0);
     assert!(rel(&d40) < 1e-7);
+}
+
+/// Free swing from 37 degrees for 2.5 s (over the bottom: |thd| up to about 8 rad/s), lossless,
+/// with the default integrator and with the reference one (`params/reference-rk4-10.toml`):
+/// the energy drift stays below 1e-6 of E0 for both, on the nominal 3-mode plant and with 8 modes.
+#[test]
+fn energy_drift_of_a_37_degree_swing() {
+    let reference = fip_host_sim::bench::plant::with_reference_integrator(&lossless());
+    for (name, base) in [("default", lossless()), ("rk4-10", reference)] {
+        for modes in [3, 8] {
+            let mut p = base.clone();
+            p.beam.modes = modes;
+            let mut plant = Plant::new(&p, PlantKind::Flexible).unwrap();
+            plant.reset(37f64.to_radians());
+            let e0 = plant.observe().energy_j;
+            let (mut de, mut thd_max) = (0.0f64, 0.0f64);
+            let (mut swing, ev0) = (0.0f64, plant.evaluations());
+            for _ in 0..1250 {
+                plant.advance();
+                let o = plant.observe();
+                de = de.max((o.energy_j - e0).abs());
+                thd_max = thd_max.max(o.thetadot_rad_s.abs());
+                swing = swing.max((o.theta_rad - 37f64.to_radians()).abs());
+            }
+            let rel = de / e0.abs();
+            println!(
+                "{name}, {modes} modes, {} steps/period ({:.1} evaluations): swing {swing:.2} rad, \
+                 max |thd| {thd_max:.1} rad/s, E0 {e0:.4} J, max |dE|/E0 {rel:.2e}",
+                plant.substeps(),
+                (plant.evaluations() - ev0) as f64 / 1250.0
+            );
+            assert!(swing > 1.2, "not a swing over the bottom: {swing}");
+            assert!(rel < 1e-6, "{name}, {modes} modes: energy drift {rel:e}");
+        }
+    }
 }
 
 #[test]

@@ -30,13 +30,30 @@ pub struct Params {
     pub integrator: Integrator,
 }
 
-/// The plant's fixed-step integrator (RK4, see `plant::integrator`).
+/// The plant's fixed-step integrator (see `plant::integrator`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Integrator {
-    /// RK4 sub-steps per 2 ms control period; 0 = chosen from the fastest linearised pole
-    /// (`plant::integrator::auto_substeps`).
+    /// The method.
+    pub method: Method,
+    /// Steps per 2 ms control period; 0 = chosen from the fastest linearised pole by the
+    /// method's rule (`plant::integrator::auto_substeps`).
     pub substeps_per_period: usize,
+}
+
+/// An integration method of the plant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Classical fourth-order Runge-Kutta (4 evaluations a step).
+    Rk4,
+    /// Dormand-Prince 5(4), first same as last (6 evaluations a step after the first).
+    Dp5,
+    /// Exponential RK of order 2 (ETD2RK): the plant linearised about upright propagated
+    /// exactly, the nonlinear remainder explicitly (2 evaluations a step).
+    Etd2,
+    /// Exponential RK of order 4 (Cox-Matthews ETDRK4, 4 evaluations a step).
+    Etd4,
 }
 
 /// The cart.

@@ -18,9 +18,10 @@ pub mod sensors;
 use crate::params::{Limits, Params};
 use anyhow::Result;
 use fip_shared::{SensorSample, SAMPLE_PERIOD_S, SAMPLE_PERIOD_US};
-use integrator::{Rk4, StateVec, System, MAX_STATE};
+use integrator::{Dp5, Etd, EtdMatrices, Rk4, StateVec, System, MAX_STATE};
+use std::cell::Cell;
 pub use linear::LinearModel;
-use model::MAX_DOF;
+pub use crate::params::Method;
 pub use model::{Input, Model};
 use sensors::Sensors;
 
@@ -67,7 +68,54 @@ impl System for Model {
         dpos.copy_from_slice(vel);
         self.accelerations(pos, vel, *u, dvel);
     }
+
+    fn derivative_out(&self, x: &StateVec, u: &Input, dx: &mut StateVec) -> f64 {
+        let dof = self.dof();
+        let (pos, vel) = x[..2 * dof].split_at(dof);
+        let (dpos, dvel) = dx[..2 * dof].split_at_mut(dof);
+        dpos.copy_from_slice(vel);
+        self.accelerations(pos, vel, *u, dvel)
+    }
 }
+
+/// The model with a count of its evaluations (what the integrator costs, noise-free).
+struct Counted<'a> {
+    model: &'a Model,
+    count: &'a Cell<u64>,
+}
+
+impl System for Counted<'_> {
+    type Input = Input;
+
+    fn dim(&self) -> usize {
+        self.model.dim()
+    }
+
+    fn derivative(&self, x: &StateVec, u: &Input, dx: &mut StateVec) {
+        self.count.set(self.count.get() + 1);
+        self.model.derivative(x, u, dx);
+    }
+
+    fn derivative_out(&self, x: &StateVec, u: &Input, dx: &mut StateVec) -> f64 {
+        self.count.set(self.count.get() + 1);
+        self.model.derivative_out(x, u, dx)
+    }
+}
+
+/// The derivative at the current state under a held input (keyed by the input's bits), and y3
+/// from the same evaluation.
+#[derive(Clone, Copy, Debug)]
+struct Derivative {
+    u_bits: (u64, u64),
+    dx: StateVec,
+    y3: f64,
+}
+
+fn input_bits(u: &Input) -> (u64, u64) {
+    (u.u1_v.to_bits(), u.u2_n.to_bits())
+}
+
+const ONES: StateVec = [1.0; MAX_STATE];
 
 /// What the plant is doing now (true values, SI units).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -104,8 +152,15 @@ pub struct Observation {
 pub struct Plant {
     kind: PlantKind,
     model: Model,
+    method: Method,
     rk: Rk4,
+    dp: Dp5,
+    etd: Option<Etd>,
     x: StateVec,
+    /// f(x, u) at the current state for the input it names: one evaluation serves `sample`,
+    /// `observe` and the integrator's first stage (the same bits as evaluating again).
+    now: Cell<Option<Derivative>>,
+    evaluations: Cell<u64>,
     period_index: u64,
     held: Input,
     sensors: Sensors,
@@ -115,24 +170,41 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// A plant of `kind` at rest upright, t = 0. The RK4 sub-step count is
-    /// `integrator.substeps_per_period`, or chosen from the fastest linearised pole when 0.
+    /// A plant of `kind` at rest upright, t = 0. The integrator is `integrator.method` with
+    /// `integrator.substeps_per_period` steps per period, or, when 0, the count its accuracy
+    /// rule sets from the fastest linearised pole ([`integrator::auto_substeps`]).
     pub fn new(params: &Params, kind: PlantKind) -> Result<Plant> {
         params.validate()?;
         let model = Model::of_kind(params, kind)?;
+        let method = params.integrator.method;
         let substeps = match params.integrator.substeps_per_period {
             0 => integrator::auto_substeps(
+                method,
                 linear::linearize(&model)?.fastest_pole_rad_s(),
                 SAMPLE_PERIOD_S,
             ),
             n => n,
         };
         let seed = params.sensors.seed;
+        let etd = match method {
+            Method::Etd2 | Method::Etd4 => {
+                let a = linear::linearize(&model)?.a;
+                let h = SAMPLE_PERIOD_S / substeps as f64;
+                let order = if method == Method::Etd2 { 2 } else { 4 };
+                Some(Etd::new(EtdMatrices::new(&a, h), order))
+            }
+            _ => None,
+        };
         Ok(Plant {
             kind,
             model,
+            method,
             rk: Rk4::default(),
+            dp: Dp5::default(),
+            etd,
             x: [0.0; MAX_STATE],
+            now: Cell::new(None),
+            evaluations: Cell::new(0),
             period_index: 0,
             held: Input::default(),
             sensors: Sensors::new(&params.sensors, seed),
@@ -153,6 +225,7 @@ impl Plant {
     pub fn reset(&mut self, theta0_rad: f64) {
         self.x = [0.0; MAX_STATE];
         self.x[1] = theta0_rad;
+        self.now.set(None);
         self.period_index = 0;
         self.held = Input::default();
         self.sensors.reseed(self.seed);
@@ -199,9 +272,78 @@ impl Plant {
     /// Integrates one control period d = 2 ms with the held input (allocation-free).
     pub fn advance(&mut self) {
         let h = SAMPLE_PERIOD_S / self.substeps as f64;
-        self.rk
-            .advance(&self.model, &mut self.x, &self.held, h, self.substeps);
+        let fx = self.derivative_now();
+        let sys = Counted {
+            model: &self.model,
+            count: &self.evaluations,
+        };
+        match self.method {
+            Method::Rk4 => {
+                self.rk
+                    .advance_from(&sys, &mut self.x, &self.held, h, self.substeps, &fx.dx);
+                self.now.set(None);
+            }
+            Method::Dp5 => {
+                self.dp.set_first_stage(&fx.dx);
+                let (mut err, mut y3) = (0.0, 0.0);
+                for _ in 0..self.substeps {
+                    y3 = self
+                        .dp
+                        .step(&sys, &mut self.x, &self.held, h, &ONES, &mut err);
+                }
+                self.now.set(Some(Derivative {
+                    u_bits: fx.u_bits,
+                    dx: *self.dp.first_stage(),
+                    y3,
+                }));
+            }
+            Method::Etd2 | Method::Etd4 => {
+                let etd = self.etd.as_mut().expect("made with the method");
+                let mut f = fx.dx;
+                for i in 0..self.substeps {
+                    if i > 0 {
+                        sys.derivative(&self.x, &self.held, &mut f);
+                    }
+                    etd.step(&sys, &mut self.x, &self.held, &f);
+                }
+                self.now.set(None);
+            }
+        }
         self.period_index += 1;
+    }
+
+    /// f(x, u) and y3 at the current state and held input: the cached evaluation when there
+    /// is one for this input, else a new one (counted, and cached).
+    fn derivative_now(&self) -> Derivative {
+        let bits = input_bits(&self.held);
+        if let Some(d) = self.now.get() {
+            if d.u_bits == bits {
+                return d;
+            }
+        }
+        let mut dx = [0.0; MAX_STATE];
+        let sys = Counted {
+            model: &self.model,
+            count: &self.evaluations,
+        };
+        let y3 = sys.derivative_out(&self.x, &self.held, &mut dx);
+        let d = Derivative {
+            u_bits: bits,
+            dx,
+            y3,
+        };
+        self.now.set(Some(d));
+        d
+    }
+
+    /// Model evaluations since the plant was made (the integrator's cost, noise-free).
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations.get()
+    }
+
+    /// The integration method.
+    pub fn method(&self) -> Method {
+        self.method
     }
 
     /// Time t = k d (s).
@@ -238,7 +380,7 @@ impl Plant {
         &self.model
     }
 
-    /// RK4 sub-steps per control period.
+    /// Integrator steps per control period.
     pub fn substeps(&self) -> usize {
         self.substeps
     }
@@ -259,6 +401,7 @@ impl Plant {
     pub fn set_state(&mut self, pos: &[f64], vel: &[f64]) {
         let dof = self.model.dof();
         self.x = [0.0; MAX_STATE];
+        self.now.set(None);
         for (i, p) in pos.iter().take(dof).enumerate() {
             self.x[i] = *p;
         }
@@ -268,8 +411,6 @@ impl Plant {
     }
 
     fn y3_true(&self) -> f64 {
-        let (pos, vel) = self.pos_vel();
-        let mut acc = [0.0; MAX_DOF];
-        self.model.accelerations(pos, vel, self.held, &mut acc)
+        self.derivative_now().y3
     }
 }
