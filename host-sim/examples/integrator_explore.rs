@@ -18,7 +18,11 @@ fn energy_drift(p: &Params, theta0_deg: f64, secs: f64) -> (f64, usize, f64) {
         plant.advance();
         de = de.max((plant.observe().energy_j - e0).abs());
     }
-    (de / e0.abs(), plant.substeps(), (plant.evaluations() - ev0) as f64 / n as f64)
+    (
+        de / e0.abs(),
+        plant.substeps(),
+        (plant.evaluations() - ev0) as f64 / n as f64,
+    )
 }
 
 fn main() {
@@ -37,10 +41,19 @@ fn main() {
         let (metric, v) = c.worst();
         println!(
             "{:32} worst {:18} {:.2e}  div {:?}@{:?} vs {:?}@{:?}  evals {:?}",
-            c.name, metric, v, c.default.divergence, c.default.diverged_at_s,
-            c.reference.divergence, c.reference.diverged_at_s, c.evaluations_per_period
+            c.name,
+            metric,
+            v,
+            c.default.divergence,
+            c.default.diverged_at_s,
+            c.reference.divergence,
+            c.reference.diverged_at_s,
+            c.evaluations_per_period
         );
     }
-    println!("{}", serde_json::to_string_pretty(&m.summary_json()).unwrap());
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&m.summary_json()).unwrap()
+    );
     println!("took {:.1} s", t0.elapsed().as_secs_f64());
 }

@@ -74,7 +74,7 @@ pub fn collect(
 ) -> anyhow::Result<()> {
     let params = Params::nominal();
     let mut plant = Plant::new(&params, PlantKind::Flexible)?;
-    let mut reference = Plant::new(&with_reference_integrator(&params), PlantKind::Flexible)?;
+    let reference = Plant::new(&with_reference_integrator(&params), PlantKind::Flexible)?;
 
     // One period as the runners use it, on a swinging plant with a varying input.
     plant.reset(0.2);
@@ -94,26 +94,51 @@ pub fn collect(
     });
     let p = super::Percentiles::of(&mut samples);
 
-    // Whole open-loop runs (10 s simulated each), timed end to end: default and reference
-    // alternating, `rounds` times each, so that both see the same machine; medians reported.
+    // Whole open-loop runs (10 s simulated each), timed end to end: the default, the reference
+    // and the candidates alternating, `rounds` times each, so that all see the same machine;
+    // medians reported, and the speed-up as the median of the per-round ratios.
     let rounds = if quick { 3 } else { 9 };
     let runs = if quick { 1 } else { 2 };
-    let (mut fast, mut slow) = (Vec::new(), Vec::new());
-    let (mut fast_wall, mut slow_wall) = (Vec::new(), Vec::new());
-    let mut ratios = Vec::new();
-    let (mut fast_evals, mut slow_evals) = (0.0, 0.0);
+    let mut plants = vec![plant.clone(), reference.clone()];
+    for (_, text) in CANDIDATES {
+        plants.push(Plant::new(&candidate(&params, text)?, PlantKind::Flexible)?);
+    }
+    let mut cpu_rf: Vec<Vec<f64>> = vec![Vec::new(); plants.len()];
+    let mut wall_rf: Vec<Vec<f64>> = vec![Vec::new(); plants.len()];
+    let mut speedup: Vec<Vec<f64>> = vec![Vec::new(); plants.len()];
+    let mut evals = vec![0.0; plants.len()];
     for _ in 0..rounds {
-        let a = open_loop(&mut plant, runs);
-        let b = open_loop(&mut reference, runs);
-        fast.push(a.simulated_s / a.cpu_s);
-        slow.push(b.simulated_s / b.cpu_s);
-        fast_wall.push(a.simulated_s / a.wall_s);
-        slow_wall.push(b.simulated_s / b.wall_s);
-        ratios.push(b.cpu_s / a.cpu_s);
-        fast_evals = a.evaluations as f64 / a.periods as f64;
-        slow_evals = b.evaluations as f64 / b.periods as f64;
+        let figs: Vec<OpenLoop> = plants.iter_mut().map(|p| open_loop(p, runs)).collect();
+        for (i, f) in figs.iter().enumerate() {
+            cpu_rf[i].push(f.simulated_s / f.cpu_s);
+            wall_rf[i].push(f.simulated_s / f.wall_s);
+            speedup[i].push(figs[1].cpu_s / f.cpu_s);
+            evals[i] = f.evaluations as f64 / f.periods as f64;
+        }
     }
     let median = |v: &mut Vec<f64>| super::Percentiles::of(v).p50;
+    let mut candidates = Vec::new();
+    for (i, (name, text)) in CANDIDATES.iter().enumerate() {
+        let mut c = json!({
+            "integrator": name,
+            "plant_evaluations_per_period": evals[2 + i],
+            "open_loop_realtime_factor": median(&mut cpu_rf[2 + i]),
+            "speedup_over_rk4_10": median(&mut speedup[2 + i]),
+        });
+        if !quick {
+            let p = candidate(&params, text)?;
+            let q = accuracy_matrix(&p, 2)?;
+            c["max_rel_diff_vs_rk4_10"] = json!(q.worst().2);
+            let mut pu = p.clone();
+            pu.sensors.quantize = false;
+            let u = compare_integrators(&pu, &converged_integrator(), 2)?;
+            c["max_rel_diff_vs_rk4_80_unquantised"] = u.summary_json()["max_rel_diff"].clone();
+            c["max_rel_diff_vs_rk4_80_unquantised_by_metric"] =
+                u.summary_json()["max_rel_diff_by_metric"].clone();
+        }
+        candidates.push(c);
+    }
+    let (fast_evals, slow_evals) = (evals[0], evals[1]);
 
     out.insert(
         "plant_step_ns".into(),
@@ -121,24 +146,25 @@ pub fn collect(
     );
     out.insert(
         "open_loop_realtime_factor".into(),
-        json!(median(&mut fast)),
+        json!(median(&mut cpu_rf[0])),
     );
     out.insert(
         "open_loop_realtime_factor_wall".into(),
-        json!(median(&mut fast_wall)),
+        json!(median(&mut wall_rf[0])),
     );
     out.insert(
         "open_loop_realtime_factor_rk4_10".into(),
-        json!(median(&mut slow)),
+        json!(median(&mut cpu_rf[1])),
     );
     out.insert(
         "open_loop_realtime_factor_rk4_10_wall".into(),
-        json!(median(&mut slow_wall)),
+        json!(median(&mut wall_rf[1])),
     );
     out.insert(
         "open_loop_speedup_over_rk4_10".into(),
-        json!(median(&mut ratios)),
+        json!(median(&mut speedup[0])),
     );
+    out.insert("plant_integrator_candidates".into(), json!(candidates));
     out.insert("plant_evaluations_per_period".into(), json!(fast_evals));
     out.insert(
         "plant_evaluations_per_period_rk4_10".into(),
@@ -153,8 +179,47 @@ pub fn collect(
     if !quick {
         let m = accuracy_matrix(&params, 2)?;
         out.insert("plant_accuracy".into(), m.summary_json());
+        let mut pu = params.clone();
+        pu.sensors.quantize = false;
+        let u = compare_integrators(&pu, &converged_integrator(), 2)?;
+        out.insert(
+            "plant_accuracy_vs_rk4_80_unquantised".into(),
+            u.summary_json(),
+        );
     }
     Ok(())
+}
+
+/// The other integrators measured (name, `[integrator]` TOML): each at about a third of the
+/// reference's evaluations or fewer.
+pub const CANDIDATES: [(&str, &str); 3] = [
+    (
+        "rk4-3",
+        "[integrator]\nmethod = \"rk4\"\nsubsteps_per_period = 3\n",
+    ),
+    (
+        "dp5-2",
+        "[integrator]\nmethod = \"dp5\"\nsubsteps_per_period = 2\n",
+    ),
+    (
+        "etd4-3",
+        "[integrator]\nmethod = \"etd4\"\nsubsteps_per_period = 3\n",
+    ),
+];
+
+/// `params` with the `[integrator]` of `toml_text`.
+pub fn candidate(params: &Params, toml_text: &str) -> anyhow::Result<Params> {
+    let mut p = params.clone();
+    p.integrator = Params::from_toml_str(toml_text)?.integrator;
+    Ok(p)
+}
+
+/// RK4 with 80 sub-steps: converged to about 2e-4 on the unquantised matrix (against 40).
+pub fn converged_integrator() -> crate::params::Integrator {
+    crate::params::Integrator {
+        method: crate::params::Method::Rk4,
+        substeps_per_period: 80,
+    }
 }
 
 /// One case of the accuracy matrix.
@@ -329,7 +394,20 @@ pub fn compare_integrators(
     reference: &crate::params::Integrator,
     threads: usize,
 ) -> anyhow::Result<AccuracyMatrix> {
-    let jobs = accuracy_scenarios(params);
+    compare_integrators_on(params, reference, threads, |_| true)
+}
+
+/// [`compare_integrators`] on the cases whose name `keep` accepts.
+pub fn compare_integrators_on(
+    params: &Params,
+    reference: &crate::params::Integrator,
+    threads: usize,
+    keep: impl Fn(&str) -> bool,
+) -> anyhow::Result<AccuracyMatrix> {
+    let jobs: Vec<_> = accuracy_scenarios(params)
+        .into_iter()
+        .filter(|(name, _)| keep(name))
+        .collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<std::sync::Mutex<Option<anyhow::Result<AccuracyCase>>>> =
         jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
@@ -358,7 +436,11 @@ pub fn compare_integrators(
     });
     let mut cases = Vec::new();
     for r in results {
-        cases.push(r.into_inner().expect("not poisoned").expect("every job ran")?);
+        cases.push(
+            r.into_inner()
+                .expect("not poisoned")
+                .expect("every job ran")?,
+        );
     }
     Ok(AccuracyMatrix { cases })
 }

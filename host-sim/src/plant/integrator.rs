@@ -525,7 +525,65 @@ mod tests {
         let ratio = e1 / e2;
         assert!((ratio - 32.0).abs() < 3.0, "error ratio {ratio}");
         // The local estimate is h^5-order: halving h divides it by about 32.
-        assert!((est1 / est2 - 32.0).abs() < 4.0, "estimate ratio {}", est1 / est2);
+        assert!(
+            (est1 / est2 - 32.0).abs() < 4.0,
+            "estimate ratio {}",
+            est1 / est2
+        );
+    }
+
+    /// x'' = -w^2 x - x^3 with the linear part A = [[0, 1], [-w^2, 0]].
+    struct Duffing(f64);
+    impl System for Duffing {
+        type Input = ();
+        fn dim(&self) -> usize {
+            2
+        }
+        fn derivative(&self, x: &StateVec, _: &(), dx: &mut StateVec) {
+            dx[0] = x[1];
+            dx[1] = -self.0 * self.0 * x[0] - x[0].powi(3);
+        }
+    }
+
+    fn etd_run(order: u8, w: f64, steps: usize, x0: f64) -> f64 {
+        let a = nalgebra::DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -w * w, 0.0]);
+        let h = 1.0 / steps as f64;
+        let mut etd = Etd::new(EtdMatrices::new(&a, h), order);
+        let sys = Duffing(w);
+        let mut x = [0.0; MAX_STATE];
+        x[0] = x0;
+        let mut f = [0.0; MAX_STATE];
+        for _ in 0..steps {
+            sys.derivative(&x, &(), &mut f);
+            etd.step(&sys, &mut x, &(), &f);
+        }
+        x[0]
+    }
+
+    #[test]
+    fn etd_is_exact_on_the_linear_part_and_of_its_order_on_the_rest() {
+        // Linear (x0 tiny, so x^3 is below rounding): exact at any step, even |s| h = 30.
+        let (w, x0) = (30.0, 1e-9);
+        let exact = x0 * (w * 1.0f64).cos();
+        for order in [2, 4] {
+            assert!((etd_run(order, w, 1, x0) - exact).abs() < 1e-12 * x0);
+        }
+        // Nonlinear: against a fine RK4, the error falls at the method's order.
+        let truth = {
+            let mut x = [0.0; MAX_STATE];
+            x[0] = 1.0;
+            Rk4::default().advance(&Duffing(3.0), &mut x, &(), 1e-4, 10_000);
+            x[0]
+        };
+        for (order, ratio_expected) in [(2u8, 4.0), (4, 16.0)] {
+            let e1 = (etd_run(order, 3.0, 50, 1.0) - truth).abs();
+            let e2 = (etd_run(order, 3.0, 100, 1.0) - truth).abs();
+            let r = e1 / e2;
+            assert!(
+                r > 0.8 * ratio_expected && r < 1.3 * ratio_expected,
+                "order {order}: error ratio {r}"
+            );
+        }
     }
 
     #[test]

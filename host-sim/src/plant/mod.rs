@@ -15,15 +15,15 @@ pub mod model;
 pub mod modes;
 pub mod sensors;
 
+pub use crate::params::Method;
 use crate::params::{Limits, Params};
 use anyhow::Result;
 use fip_shared::{SensorSample, SAMPLE_PERIOD_S, SAMPLE_PERIOD_US};
 use integrator::{Dp5, Etd, EtdMatrices, Rk4, StateVec, System, MAX_STATE};
-use std::cell::Cell;
 pub use linear::LinearModel;
-pub use crate::params::Method;
 pub use model::{Input, Model};
 use sensors::Sensors;
+use std::cell::Cell;
 
 /// Which plant model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
