@@ -331,6 +331,17 @@ mod tests {
     }
 
     #[test]
+    fn integrator_method_is_read_and_checked() {
+        assert_eq!(Params::nominal().integrator.method, Method::Rk4);
+        let p = Params::from_toml_str("[integrator]\nmethod = \"etd4\"\nsubsteps_per_period = 3\n")
+            .unwrap();
+        assert_eq!(p.integrator.method, Method::Etd4);
+        assert_eq!(p.integrator.substeps_per_period, 3);
+        let e = Params::from_toml_str("[integrator]\nmethod = \"euler\"\n").unwrap_err();
+        assert!(format!("{e:#}").contains("euler"), "{e:#}");
+    }
+
+    #[test]
     fn wrong_type_is_named() {
         let e = Params::from_toml_str("[beam]\nmodes = \"three\"\n").unwrap_err();
         assert!(format!("{e:#}").contains("beam.modes"), "{e:#}");
