@@ -89,7 +89,7 @@ fn unquantised_runs_converge_in_the_step() {
             } else {
                 1e-3
             };
-            if !(v <= bound) {
+            if v.is_nan() || v > bound {
                 failures.push(format!("{name}, {}: {metric} {v:e}", c.name));
             }
         }
