@@ -1,4 +1,12 @@
-//! Temporary exploration: matrix of candidate A against candidate B.
+//! The accuracy matrix (`bench::plant::accuracy_scenarios`: every controller mode at 5, 10, 15
+//! degrees and on the sweep plants) of parameters A against the `[integrator]` of B, one line a
+//! case and the summary JSON last. Arguments are TOML overrides, `\n` for newlines:
+//!
+//! ```sh
+//! cargo run --release -p fip-host-sim --example integrator_pair -- \
+//!   '[sensors]\nquantize = false\n[integrator]\nmethod = "etd4"\nsubsteps_per_period = 3' \
+//!   '[integrator]\nsubsteps_per_period = 80'
+//! ```
 use fip_host_sim::bench::plant::compare_integrators;
 use fip_host_sim::Params;
 fn main() {

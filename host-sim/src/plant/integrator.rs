@@ -1,23 +1,38 @@
-//! Fixed-step classical RK4 with preallocated stages, apart from the model: anything that gives
-//! a state derivative ([`System`]) can be stepped.
+//! Fixed-step integrators with preallocated stages, apart from the model: anything that gives a
+//! state derivative ([`System`]) can be stepped. The plant's `[integrator]` picks one:
+//! classical RK4 ([`Rk4`], the default and the reference), Dormand-Prince 5(4) ([`Dp5`], first
+//! same as last, embedded error estimate) and exponential Runge-Kutta of order 2 and 4 ([`Etd`]:
+//! the linearised plant propagated exactly, the nonlinear remainder explicit).
 //!
 //! # Sub-step choice
-//! The control period d = 2 ms is split into `N` equal RK4 steps h = d/N with the input held
-//! (zero-order hold). RK4 is stable for |s h| < 2.78 on the imaginary axis; on an undamped
+//! The control period d = 2 ms is split into `N` equal steps h = d/N with the input held
+//! (zero-order hold). RK4 is stable for |s h| < 2.83 on the imaginary axis; on an undamped
 //! oscillator its amplitude error per step is about (omega h)^6/144 and its phase error about
 //! (omega h)^5/120. The automatic rule ([`auto_substeps`]) takes the fastest pole s_max of the
-//! plant linearised about upright and sets `N = ceil(|s_max| d / 0.25)`, i.e. |s_max| h <= 0.25:
-//! ten times inside the stability limit.
+//! plant linearised about upright and sets `N = ceil(|s_max| d / 0.25)` for RK4, i.e.
+//! |s_max| h <= 0.25.
 //!
 //! Measured (nominal 3-mode plant; `host-sim plant-info`, `tests/plant_conservation.rs`):
 //! the fastest pole is the third coupled beam mode, |s_max| = 1225 rad/s (195 Hz), so N = 10,
 //! h = 0.2 ms. Lossless and unforced from a 0.5 rad tilt over 3 s (a swing over the bottom and
-//! back, |thd| up to 9 rad/s), the energy drifts by 2.3e-9 of E0 and the horizontal momentum by
-//! 1.4e-11 of the cart's. A beam bent at the start with 1 mJ in every mode swings much harder
-//! (|thd| 18 rad/s): drift 1.2e-5 at N = 10, 3.7e-7 at 20, 1.0e-8 at 40 (RK4's order: the
-//! drift is the integrator's, not the model's). With 8 modes the rule gives N = 76. One period
-//! costs about 2.6 us on this machine (`host-sim bench --json`), i.e. ~40 model evaluations of
-//! a few hundred ns each: the sub-step count, not the model, sets the real-time factor.
+//! back, |thd| up to 9 rad/s), the energy drifts by 2.3e-9 of E0; from 37 degrees over 2.5 s by
+//! 3.4e-9 (8 modes: 6.8e-11 at N = 76). A beam bent at the start with 1 mJ in every mode swings
+//! much harder (|thd| 18 rad/s): drift 1.2e-5 at N = 10, 3.7e-7 at 20, 1.0e-8 at 40 (RK4's
+//! order: the drift is the integrator's, not the model's).
+//!
+//! # Why the default stays RK4 at |s_max| h <= 0.25 (issue 15, `host-sim bench --json`)
+//! The run metrics' rms y3 weights the 195 Hz mode by omega^2, so it must be integrated with
+//! little numerical damping: RK4 at 3 sub-steps (equivalent damping ratio 2.3e-3 there, 6e-6
+//! at 10) moves rms y3 by 11 % on unquantised runs; Dormand-Prince at 2 steps has
+//! |R(i omega h)| > 1 there (omega h = 1.22) and the LQG-only limit cycle blows up; ETDRK4 at 3
+//! steps is closer to converged than RK4-10 on the stable loops (3.5e-4 against 1.1e-3) but
+//! 19 % off on the strongly nonlinear LQG-only limit cycle, unstable on an 8-mode large swing at
+//! one step, and its dense propagator products cost more than the evaluations they save. And on
+//! the quantised runs no integrator other than a bit-identical one reproduces the metrics to
+//! 0.1 %: RK4 at 20 or 80 sub-steps differs from 10 or 40 by up to 36 %, because one encoder
+//! count flipping a period earlier sends the adaptive loops into other vibration episodes.
+//! One evaluation per (state, input) is shared between the plant's `sample`, `observe` and the
+//! first stage ([`Rk4::advance_from`]), which changes no bit.
 
 /// Largest state length (positions and velocities of up to 10 degrees of freedom).
 pub const MAX_STATE: usize = 2 * super::model::MAX_DOF;
