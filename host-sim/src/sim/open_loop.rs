@@ -45,9 +45,10 @@ pub fn run_cli(args: &ScenarioArgs) -> anyhow::Result<ExitCode> {
     csv::write_file(&path, &rows)?;
     let last = rows.last().copied().unwrap_or_default();
     eprintln!(
-        "open-loop: {} periods ({} RK4 sub-steps each), theta {:.3} rad and x {:.3} m at t = {:.3} s; wrote {}",
+        "open-loop: {} periods ({} {:?} sub-steps each), theta {:.3} rad and x {:.3} m at t = {:.3} s; wrote {}",
         rows.len(),
         plant.substeps(),
+        plant.method(),
         last.theta_rad,
         last.x_m,
         last.t_s,
