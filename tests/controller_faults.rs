@@ -7,18 +7,7 @@ use fip_firmware::coefficients::COEFFICIENTS;
 use fip_firmware::shlnn::{self, Weights};
 use fip_firmware::{Config, Controller, ControllerMode, GuardConfig, SensorSample};
 use fip_shared::status;
-
-fn sample(k: u32) -> SensorSample {
-    let t = k as f32 * 0.002;
-    SensorSample {
-        seq: k,
-        t_us: k as u64 * 2000,
-        y1_m: 0.02 * libm::sinf(t),
-        y2_rad: 0.1 * libm::cosf(2.0 * t),
-        y3_m_s2: libm::sinf(40.0 * t),
-        ..Default::default()
-    }
-}
+use fip_tests::sine_sample as sample;
 
 /// Runs the clean sequence and one with `bad` replacing sample `at`; returns both outputs.
 fn with_fault(

@@ -3,23 +3,12 @@
 //! loop on the nonlinear flexible plant; and the settings that must be refused.
 
 use fip_firmware::settings::{Limit, SettingsError};
-use fip_firmware::{Config, Controller, ControllerMode, SensorSample};
+use fip_firmware::{Config, Controller, ControllerMode};
 use fip_host_sim::params::Params;
 use fip_host_sim::plant::{Plant, PlantKind};
 use fip_shared::frame::ControllerSettings;
 use fip_shared::{status, ActuatorCommand};
-
-fn sample(k: u32) -> SensorSample {
-    let t = k as f32 * 0.002;
-    SensorSample {
-        seq: k,
-        t_us: k as u64 * 2000,
-        y1_m: 0.02 * libm::sinf(t),
-        y2_rad: 0.1 * libm::cosf(2.0 * t),
-        y3_m_s2: libm::sinf(40.0 * t),
-        ..Default::default()
-    }
-}
+use fip_tests::sine_sample as sample;
 
 fn held(c: &ActuatorCommand) -> bool {
     c.status & status::SAFE_HOLD != 0

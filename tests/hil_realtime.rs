@@ -3,15 +3,10 @@
 //! end a run cleanly (rows so far, summary saying interrupted, node ended, no shared memory
 //! left, exit 130/143).
 
-use fip_tests::{host_sim_bin, iox_leftovers, out_dir, unique_rig};
+use fip_tests::{host_sim_bin, iox_leftovers, out_dir, summary, unique_rig, Proc};
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn summary(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).expect("summary.json is JSON")
-}
 
 fn hil(service: &str, prefix: &str, out: &Path, args: &[&str]) -> Command {
     let mut c = Command::new(host_sim_bin());
@@ -24,42 +19,6 @@ fn hil(service: &str, prefix: &str, out: &Path, args: &[&str]) -> Command {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     c
-}
-
-/// A child killed (and reaped) if the test fails before waiting for it.
-struct Proc(Option<Child>);
-
-impl Proc {
-    fn wait(mut self, limit: Duration) -> Output {
-        let mut child = self.0.take().unwrap();
-        let until = Instant::now() + limit;
-        while child.try_wait().unwrap().is_none() {
-            if Instant::now() > until {
-                let _ = child.kill();
-                let o = child.wait_with_output().unwrap();
-                panic!("hung; stderr: {}", String::from_utf8_lossy(&o.stderr));
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        child.wait_with_output().unwrap()
-    }
-    fn signal(&self, sig: &str) {
-        let pid = self.0.as_ref().unwrap().id().to_string();
-        assert!(Command::new("kill")
-            .args([sig, &pid])
-            .status()
-            .unwrap()
-            .success());
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
 }
 
 fn stderr(o: &Output) -> String {

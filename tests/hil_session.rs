@@ -2,15 +2,10 @@
 //! answered by each other's controller, a node of another mode, limits or session is refused,
 //! and every controller setting reaches the node as it reaches the in-process controller.
 
-use fip_tests::{host_sim_bin, iox_leftovers, out_dir, unique_rig};
+use fip_tests::{host_sim_bin, iox_leftovers, out_dir, summary, unique_rig, Proc};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
-
-fn summary(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).expect("summary.json is JSON")
-}
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
 
 fn hil(mode: &str, service: &str, prefix: &str, out: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(host_sim_bin());
@@ -23,42 +18,6 @@ fn hil(mode: &str, service: &str, prefix: &str, out: &Path, extra: &[&str]) -> C
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     c
-}
-
-/// A child killed (and reaped) if the test fails before waiting for it.
-struct Proc(Option<Child>);
-
-impl Proc {
-    fn wait(mut self, limit: Duration) -> Output {
-        let mut child = self.0.take().unwrap();
-        let until = Instant::now() + limit;
-        while child.try_wait().unwrap().is_none() {
-            if Instant::now() > until {
-                let _ = child.kill();
-                let o = child.wait_with_output().unwrap();
-                panic!("hung; stderr: {}", String::from_utf8_lossy(&o.stderr));
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        child.wait_with_output().unwrap()
-    }
-    fn signal(&self, sig: &str) {
-        let pid = self.0.as_ref().unwrap().id().to_string();
-        assert!(Command::new("kill")
-            .args([sig, &pid])
-            .status()
-            .unwrap()
-            .success());
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
 }
 
 fn spawn(mut c: Command) -> Proc {

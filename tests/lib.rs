@@ -2,8 +2,9 @@
 
 use fip_shared::ActuatorCommand;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Output};
 use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 /// The `host-sim` binary of the profile these tests were built with, built once on first use
 /// (`cargo build -p fip-host-sim --bin host-sim`; `CARGO_BIN_EXE_*` does not cross crates).
@@ -101,6 +102,63 @@ pub fn out_dir(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("create test output dir");
     d
+}
+
+/// A child killed (and reaped) if the test fails before waiting for it.
+pub struct Proc(pub Option<Child>);
+
+impl Proc {
+    /// Waits up to `limit` for the child to end (killed, and the test failed, past it).
+    pub fn wait(mut self, limit: Duration) -> Output {
+        let mut child = self.0.take().unwrap();
+        let until = Instant::now() + limit;
+        while child.try_wait().unwrap().is_none() {
+            if Instant::now() > until {
+                let _ = child.kill();
+                let o = child.wait_with_output().unwrap();
+                panic!("hung; stderr: {}", String::from_utf8_lossy(&o.stderr));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        child.wait_with_output().unwrap()
+    }
+    /// Sends `sig` (e.g. `-INT`) to the child with kill(1).
+    pub fn signal(&self, sig: &str) {
+        let pid = self.0.as_ref().unwrap().id().to_string();
+        assert!(Command::new("kill")
+            .args([sig, &pid])
+            .status()
+            .unwrap()
+            .success());
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The summary.json written into `dir`.
+pub fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+/// Sample k of a smooth synthetic sequence on the 2 ms grid (the controller tests' input).
+pub fn sine_sample(k: u32) -> fip_shared::SensorSample {
+    let t = k as f32 * 0.002;
+    fip_shared::SensorSample {
+        seq: k,
+        t_us: k as u64 * 2000,
+        y1_m: 0.02 * libm::sinf(t),
+        y2_rad: 0.1 * libm::cosf(2.0 * t),
+        y3_m_s2: libm::sinf(40.0 * t),
+        ..Default::default()
+    }
 }
 
 pub mod pil {

@@ -30,6 +30,8 @@ mod hw {
     mod handlers;
     pub mod link;
     pub mod outputs;
+    // Shared with the mps2-an386 image.
+    #[path = "../../../../src/bin/common/stack.rs"]
     pub mod stack;
     pub mod timers;
     pub mod watchdog;

@@ -19,6 +19,7 @@ mod log;
 #[cfg(target_os = "none")]
 mod meter;
 #[cfg(target_os = "none")]
+#[path = "../common/stack.rs"]
 mod stack;
 #[cfg(target_os = "none")]
 mod uart;

@@ -31,7 +31,8 @@ pub fn paint() {
     let mut a = (sp - MARGIN_BYTES) & !3;
     while a >= bottom() + 4 {
         a -= 4;
-        // SAFETY: unused stack below the live frames (interrupts are off: nothing else runs).
+        // SAFETY: unused stack below the live frames (called at start-up, interrupts off:
+        // nothing else runs).
         unsafe { write_volatile(a as *mut u32, PAINT) };
     }
 }
