@@ -434,7 +434,9 @@ fn lockstep_resynchronises_on_seq_after_a_restart() {
     // from 50 on by the second controller.
     assert_eq!(s["link_answered"], 1000);
     assert_eq!(s["link_answered_since_reconnect"], 950);
-    assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
+    // The killed node's resources are cleaned by whoever opens the rig next: the plant
+    // (`link_dead_nodes_cleaned`) or, when it starts first, the second node. Which one is a
+    // race; that someone did is what `assert_clean` checks once both have ended.
     let o2 = wait_output(second, Duration::from_secs(10));
     assert!(o2.status.success(), "second controller: {}", stderr(&o2));
     rig.assert_clean();
