@@ -156,9 +156,23 @@ impl Params {
 
     /// The nominal plant with the keys of `path` overriding it.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
+        Ok(Self::load_with_sha256(path)?.0)
+    }
+
+    /// [`Self::load`], with the SHA-256 of the file's bytes (64 hex digits): the file is read
+    /// once, so the hash is of the very bytes parsed. Refuses anything but a regular file
+    /// before opening it (a named pipe would block the open, a directory cannot be read).
+    pub fn load_with_sha256(path: &Path) -> Result<(Self, String)> {
+        use sha2::{Digest, Sha256};
+        check_regular_file(path)?;
+        let bytes = std::fs::read(path)
             .with_context(|| format!("cannot read parameter file {}", path.display()))?;
-        Self::from_toml_str(&text).with_context(|| format!("in parameter file {}", path.display()))
+        let sha = crate::sim::link::hex(&Sha256::digest(&bytes));
+        let text = String::from_utf8(bytes)
+            .map_err(|_| anyhow::anyhow!("parameter file {} is not UTF-8 text", path.display()))?;
+        let params = Self::from_toml_str(&text)
+            .with_context(|| format!("in parameter file {}", path.display()))?;
+        Ok((params, sha))
     }
 
     /// The nominal plant, or the nominal plant overridden by `path` when given.
@@ -230,9 +244,10 @@ impl Params {
                 self.beam.damping_ratio
             );
         }
-        if self.integrator.substeps_per_period > 100_000 {
+        let max = crate::plant::integrator::MAX_SUBSTEPS;
+        if self.integrator.substeps_per_period > max {
             bail!(
-                "integrator.substeps_per_period = {} must be at most 100000 (0 = automatic)",
+                "integrator.substeps_per_period = {} must be at most {max} (0 = automatic)",
                 self.integrator.substeps_per_period
             );
         }
@@ -241,6 +256,33 @@ impl Params {
         }
         Ok(())
     }
+}
+
+/// Refuses a parameter path that is not a regular file (after symlinks), naming what it is,
+/// without opening it.
+pub fn check_regular_file(path: &Path) -> Result<()> {
+    use std::os::unix::fs::FileTypeExt;
+    let meta = std::fs::metadata(path)
+        .with_context(|| format!("--params {}: cannot stat the file", path.display()))?;
+    let ft = meta.file_type();
+    if ft.is_file() {
+        return Ok(());
+    }
+    let what = if ft.is_dir() {
+        "a directory"
+    } else if ft.is_fifo() {
+        "a named pipe"
+    } else if ft.is_socket() {
+        "a socket"
+    } else if ft.is_char_device() || ft.is_block_device() {
+        "a device"
+    } else {
+        "not a regular file"
+    };
+    bail!(
+        "--params {} is {what}: a parameter file must be a regular file",
+        path.display()
+    )
 }
 
 /// Recursively lays `user` over `base`, refusing keys the nominal file does not have.
@@ -255,6 +297,13 @@ fn merge(base: &mut toml::Table, user: toml::Table, prefix: &str) -> Result<()> 
             (Some(toml::Value::Table(b)), toml::Value::Table(u)) => merge(b, u, &name)?,
             (Some(toml::Value::Table(_)), _) => bail!("{name} must be a table"),
             (Some(slot), v) => {
+                // Every integer key of the set is unsigned (counts, the seed): a negative one is
+                // refused here naming the key (the deserializer's message names only the type).
+                if let (toml::Value::Integer(_), toml::Value::Integer(i)) = (&*slot, &v) {
+                    if *i < 0 {
+                        bail!("{name} = {i} must not be negative (an unsigned integer)");
+                    }
+                }
                 if std::mem::discriminant(slot) != std::mem::discriminant(&v)
                     && !matches!(
                         (&*slot, &v),
@@ -311,6 +360,43 @@ mod tests {
             let e = Params::from_toml_str(text).unwrap_err();
             assert!(format!("{e:#}").contains(key), "{text}: {e:#}");
         }
+    }
+
+    #[test]
+    fn negative_unsigned_keys_are_named() {
+        for key in ["beam.modes", "sensors.seed", "integrator.substeps_per_period"] {
+            let (table, k) = key.split_once('.').unwrap();
+            let e = Params::from_toml_str(&format!("[{table}]\n{k} = -1\n")).unwrap_err();
+            let msg = format!("{e:#}");
+            assert!(msg.contains(key) && msg.contains("negative"), "{key}: {msg}");
+        }
+    }
+
+    #[test]
+    fn a_parameter_path_must_be_a_regular_file() {
+        let dir = std::env::temp_dir().join(format!("fip-params-kind-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = Params::load(&dir).unwrap_err();
+        assert!(format!("{e:#}").contains("a directory"), "{e:#}");
+        let fifo = dir.join("pipe.toml");
+        let _ = std::fs::remove_file(&fifo);
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+        assert!(made.success());
+        // Would block forever in open(2) if it were opened.
+        let e = Params::load(&fifo).unwrap_err();
+        assert!(format!("{e:#}").contains("a named pipe"), "{e:#}");
+        let file = dir.join("ok.toml");
+        std::fs::write(&file, "[beam]\nei_nm2 = 2.5\n").unwrap();
+        let (p, sha) = Params::load_with_sha256(&file).unwrap();
+        assert_eq!(p.beam.ei_nm2, 2.5);
+        // `printf '[beam]\nei_nm2 = 2.5\n' | sha256sum`
+        assert_eq!(
+            sha,
+            "715e96f8a4bd328f04872a7221a0439012174dd3b5a8ddb4e9eaa078cf51e539"
+        );
+        std::fs::write(&file, "[beam]\nei_nm2 = 2.5 \n").unwrap();
+        assert_ne!(Params::load_with_sha256(&file).unwrap().1, sha);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

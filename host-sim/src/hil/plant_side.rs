@@ -950,6 +950,10 @@ impl ControllerLink for HilLink {
         self.shut_down();
         self.summary()
     }
+
+    fn name(&self) -> String {
+        "hil".into()
+    }
 }
 
 impl Drop for HilLink {

@@ -93,15 +93,30 @@ impl Rk4 {
     }
 }
 
+/// Most sub-steps per period, automatic or given (`integrator.substeps_per_period`).
+pub const MAX_SUBSTEPS: usize = 100_000;
+
 /// Sub-steps per period `period_s` for a system whose fastest pole has magnitude
-/// `fastest_pole_rad_s`: `ceil(|s_max| d / AUTO_OMEGA_H)`, at least 1.
-pub fn auto_substeps(fastest_pole_rad_s: f64, period_s: f64) -> usize {
+/// `fastest_pole_rad_s`: `ceil(|s_max| d / AUTO_OMEGA_H)`, at least 1. Refused, naming the
+/// pole and the count it would need, when that is more than [`MAX_SUBSTEPS`] (or infinite):
+/// such a plant (e.g. an absurdly stiff beam) is not run with a silently capped, inaccurate
+/// step.
+pub fn auto_substeps(fastest_pole_rad_s: f64, period_s: f64) -> anyhow::Result<usize> {
     let n = (fastest_pole_rad_s * period_s / AUTO_OMEGA_H).ceil();
-    if n.is_finite() && n >= 1.0 {
-        n.min(100_000.0) as usize
+    if n > MAX_SUBSTEPS as f64 {
+        anyhow::bail!(
+            "the automatic RK4 sub-step count would be {n:.0} per {:.0} ms period (fastest \
+             linearised pole {fastest_pole_rad_s:.4e} rad/s, |s| h <= {AUTO_OMEGA_H}), more than \
+             the {MAX_SUBSTEPS} allowed: check the parameters (beam.ei_nm2, beam.modes, the \
+             masses), or set integrator.substeps_per_period explicitly",
+            period_s * 1e3
+        );
+    }
+    Ok(if n.is_finite() && n >= 1.0 {
+        n as usize
     } else {
         1
-    }
+    })
 }
 
 #[cfg(test)]
@@ -135,7 +150,12 @@ mod tests {
 
     #[test]
     fn auto_rule() {
-        assert_eq!(auto_substeps(1000.0, 0.002), 8);
-        assert_eq!(auto_substeps(f64::NAN, 0.002), 1);
+        assert_eq!(auto_substeps(1000.0, 0.002).unwrap(), 8);
+        assert_eq!(auto_substeps(f64::NAN, 0.002).unwrap(), 1);
+        // At the limit it passes; one more is refused with the pole and the count named.
+        assert_eq!(auto_substeps(12.5e6, 0.002).unwrap(), MAX_SUBSTEPS);
+        let e = auto_substeps(12.6e6, 0.002).unwrap_err().to_string();
+        assert!(e.contains("100800") && e.contains("1.2600e7"), "{e}");
+        assert!(auto_substeps(f64::INFINITY, 0.002).is_err());
     }
 }

@@ -124,7 +124,7 @@ impl Plant {
             0 => integrator::auto_substeps(
                 linear::linearize(&model)?.fastest_pole_rad_s(),
                 SAMPLE_PERIOD_S,
-            ),
+            )?,
             n => n,
         };
         let seed = params.sensors.seed;

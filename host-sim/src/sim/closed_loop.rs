@@ -4,14 +4,14 @@
 use super::interrupt;
 use super::link::{ControllerLink, ControllerSpec, InProcess, LinkError, CHECK_FAILED_KEY};
 use super::metrics::{DivergenceRule, Metrics, PeriodValues, Report};
-use crate::cli::common::{PlantArg, ScenarioArgs};
+use crate::cli::common::{DesignFor, PlantArg, ScenarioArgs};
 use crate::params::Params;
 use crate::plant::{Plant, PlantKind};
 use crate::report::csv::{ControllerColumns, Row};
 use anyhow::Context;
 use fip_shared::{ControllerMode, FaultCounters, SAMPLE_PERIOD_S};
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Everything that defines one closed-loop run.
@@ -34,12 +34,41 @@ pub struct Scenario {
 impl Scenario {
     /// The scenario the CLI options describe.
     pub fn from_args(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<Self> {
+        Ok(Self::with_setup(mode, args)?.0)
+    }
+
+    /// The scenario the CLI options describe and how its controller is set up (the design
+    /// `--design-for` asks for, the parameter file's hash): what [`run_with_link`] runs and
+    /// records. The parameter file is read once.
+    pub fn with_setup(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<(Self, RunSetup)> {
         args.validate()?;
-        let mut params = Params::load_or_nominal(args.params.as_deref())?;
+        let (mut params, params_sha256) = match args.params.as_deref() {
+            Some(p) => {
+                let (params, sha) = Params::load_with_sha256(p)?;
+                (params, Some(sha))
+            }
+            None => (Params::nominal(), None),
+        };
         if let Some(seed) = args.seed {
             params.sensors.seed = seed;
         }
-        Ok(Self {
+        let coefficients = match args.design_for {
+            DesignFor::Nominal => fip_firmware::coefficients::COEFFICIENTS,
+            DesignFor::Params => design_for(&params)?,
+        };
+        let setup = RunSetup {
+            params_file: args.params.clone(),
+            params_sha256,
+            designed_for: args.design_for,
+            coefficients,
+            csv_every: args.csv_every,
+        };
+        let scn = Self::from_params(mode, args, params);
+        Ok((scn, setup))
+    }
+
+    fn from_params(mode: ControllerMode, args: &ScenarioArgs, params: Params) -> Self {
+        Self {
             mode,
             plant: match args.plant {
                 PlantArg::Flexible => PlantKind::Flexible,
@@ -49,7 +78,7 @@ impl Scenario {
             theta0_rad: args.theta0_deg.to_radians(),
             duration_s: args.duration,
             stop_on_divergence: true,
-        })
+        }
     }
 
     /// Number of control periods.
@@ -84,6 +113,104 @@ impl Scenario {
     }
 }
 
+/// The controller designed for `params` at run time (the same design `host-sim design
+/// --params FILE --emit` bakes into a firmware build), rounded to its f32 coefficients.
+pub fn design_for(params: &Params) -> anyhow::Result<fip_firmware::Coefficients> {
+    let design = crate::design::Design::new(params, &crate::design::DesignConfig::default())
+        .context("designing the controller for the --params plant")?;
+    Ok(crate::design::codegen::coefficients(&design))
+}
+
+/// How a run's controller is set up and what else reproduces the run: the keys
+/// [`run_with_link`] adds to summary.json besides the scenario's.
+#[derive(Clone, Debug)]
+pub struct RunSetup {
+    /// The `--params` file, if one was given.
+    pub params_file: Option<PathBuf>,
+    /// SHA-256 of its bytes (hex).
+    pub params_sha256: Option<String>,
+    /// The plant the controller was designed for.
+    pub designed_for: DesignFor,
+    /// The coefficients the controller runs with.
+    pub coefficients: fip_firmware::Coefficients,
+    /// Every how many periods a row goes to run.csv.
+    pub csv_every: u32,
+}
+
+impl RunSetup {
+    /// The controller of `scn` with these coefficients.
+    pub fn spec(&self, scn: &Scenario) -> ControllerSpec {
+        ControllerSpec {
+            coefficients: self.coefficients,
+            ..scn.controller_spec()
+        }
+    }
+
+    /// One line for the terminal: which plant the controller was designed for.
+    pub fn design_line(&self) -> String {
+        let sha = super::link::coefficients_sha256_hex(&self.coefficients);
+        match (self.designed_for, &self.params_file) {
+            (DesignFor::Params, Some(p)) => format!(
+                "controller designed for the --params plant ({}), coefficients {}",
+                p.display(),
+                &sha[..16]
+            ),
+            (_, Some(p)) => format!(
+                "controller designed for the NOMINAL plant, not for {} (the plant run); \
+                 --design-for params redesigns it; coefficients {}",
+                p.display(),
+                &sha[..16]
+            ),
+            (_, None) => format!(
+                "controller designed for the nominal plant, coefficients {}",
+                &sha[..16]
+            ),
+        }
+    }
+
+    /// The reproducibility keys of summary.json (see the README): `params`, `params_file`,
+    /// `params_sha256`, `seed`, `version`, `git_commit`, `link`, `designed_for`,
+    /// `coefficients_sha256`, `csv_every`, `command_line` and `cwd`.
+    pub fn summary_keys(&self, scn: &Scenario, link: &str) -> serde_json::Map<String, serde_json::Value> {
+        use serde_json::{json, Value};
+        let mut m = serde_json::Map::new();
+        m.insert(
+            "params".into(),
+            serde_json::to_value(&scn.params).expect("plain data serialises"),
+        );
+        m.insert(
+            "params_file".into(),
+            self.params_file
+                .as_ref()
+                .map_or(Value::Null, |p| json!(p.display().to_string())),
+        );
+        m.insert(
+            "params_sha256".into(),
+            self.params_sha256.as_ref().map_or(Value::Null, |s| json!(s)),
+        );
+        m.insert("seed".into(), json!(scn.params.sensors.seed));
+        m.insert("version".into(), json!(crate::provenance::VERSION));
+        m.insert("git_commit".into(), json!(crate::provenance::GIT_COMMIT));
+        m.insert("link".into(), json!(link));
+        m.insert("designed_for".into(), json!(self.designed_for.name()));
+        m.insert(
+            "coefficients_sha256".into(),
+            json!(super::link::coefficients_sha256_hex(&self.coefficients)),
+        );
+        m.insert("csv_every".into(), json!(self.csv_every));
+        m.insert(
+            "command_line".into(),
+            json!(std::env::args().skip(1).collect::<Vec<_>>()),
+        );
+        m.insert(
+            "cwd".into(),
+            std::env::current_dir()
+                .map_or(Value::Null, |d| json!(d.display().to_string())),
+        );
+        m
+    }
+}
+
 /// A finished run.
 #[derive(Clone, Debug)]
 pub struct RunResult {
@@ -110,6 +237,18 @@ pub struct RunResult {
 /// the rows so far. The link is used as it is (configured by the caller, see
 /// [`run_with_link`]).
 pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunResult> {
+    run_observed(scn, link, 1, &mut |_| {})
+}
+
+/// [`run`], keeping the row of every `keep_every`-th period only (k = 0, N, 2N, ...; the
+/// metrics still see every period) and calling `on_period(k)` after each period (progress).
+pub fn run_observed(
+    scn: &Scenario,
+    link: &mut dyn ControllerLink,
+    keep_every: u32,
+    on_period: &mut dyn FnMut(u32),
+) -> anyhow::Result<RunResult> {
+    let keep_every = keep_every.max(1);
     let mut plant = Plant::new(&scn.params, scn.plant)?;
     plant.reset(scn.theta0_rad);
     let periods = scn.periods();
@@ -117,7 +256,7 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
         DivergenceRule::new(scn.params.limits.track_half_m),
         SAMPLE_PERIOD_S,
     );
-    let mut rows = Vec::with_capacity(periods as usize + 1);
+    let mut rows = Vec::with_capacity((periods / keep_every) as usize + 1);
     let mut faults = FaultCounters::default();
     let mut link_error = None;
     let mut interrupted = None;
@@ -161,7 +300,10 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
             norm_n: tel.norm_n as f64,
         };
         let row = Row::of_period(&o, &sample, (applied.u1_v, applied.u2_n), Some(ctrl));
-        rows.push(row);
+        if k % keep_every == 0 {
+            rows.push(row);
+        }
+        on_period(k);
         let diverged = metrics.add(&PeriodValues {
             t_s: o.t_s,
             x_m: o.x_m,
@@ -357,8 +499,9 @@ pub fn run_with_link(
     extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
 ) -> anyhow::Result<ExitCode> {
     interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
-    let scn = Scenario::from_args(mode, args)?;
-    if let Err(e) = link.configure(&scn.controller_spec()) {
+    let (scn, setup) = Scenario::with_setup(mode, args)?;
+    println!("{}", setup.design_line());
+    if let Err(e) = link.configure(&setup.spec(&scn)) {
         let _ = link.finish();
         let _ = extra_summary();
         if let LinkError::Interrupted(sig) = e {
@@ -367,8 +510,16 @@ pub fn run_with_link(
         }
         anyhow::bail!("{e}");
     }
-    let result = run(&scn, link)?;
-    let mut extra = link.finish();
+    let bar = progress_bar(u64::from(scn.periods()) + 1, scn.duration_s);
+    let result = run_observed(&scn, link, setup.csv_every, &mut |k| {
+        if k % 250 == 0 {
+            bar.set_position(u64::from(k));
+        }
+    });
+    bar.finish_and_clear();
+    let result = result?;
+    let mut extra = setup.summary_keys(&scn, &link.name());
+    extra.extend(link.finish());
     extra.extend(extra_summary());
     result.write(&args.out, &scn, &extra)?;
     println!(
@@ -400,6 +551,24 @@ pub fn run_with_link(
     Ok(ExitCode::SUCCESS)
 }
 
+/// A progress bar over the run's periods on stderr when it is a terminal (hidden otherwise,
+/// and for runs of 10 s or less, which take well under a second in-process).
+fn progress_bar(periods: u64, duration_s: f64) -> indicatif::ProgressBar {
+    use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+    use std::io::IsTerminal;
+    let target = if std::io::stderr().is_terminal() && duration_s > 10.0 {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    };
+    let bar = ProgressBar::with_draw_target(Some(periods), target);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} periods, {elapsed} elapsed, eta {eta}")
+            .expect("a valid template"),
+    );
+    bar
+}
+
 /// The terminal line of a realtime link's deadline counters, if the summary has them.
 fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<String> {
     let n = |k: &str| extra.get(k).and_then(|v| v.as_u64());
@@ -424,7 +593,7 @@ fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<S
 
 /// `host-sim run --controller MODE`.
 pub fn run_cli(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<ExitCode> {
-    let scn = Scenario::from_args(mode, args)?;
-    let mut link = scn.in_process_link();
+    // Configured by `run_with_link` with the scenario's design (`--design-for`).
+    let mut link = InProcess::new(mode);
     run_with_link(mode, args, &mut link, &mut serde_json::Map::new)
 }

@@ -85,12 +85,98 @@ impl ControllerSpec {
     }
 }
 
-/// The hash both ends of a link compare to know they run the same coefficients: 64-bit FNV-1a
-/// over their `Debug` text, which prints every `f32` as the shortest decimal that parses back to
-/// the same bits (so any change of any coefficient's bits, and any change of the set's layout,
-/// changes the text; only the sign of a zero and NaN payloads are not told apart).
+/// SHA-256 of a coefficient set: the one fingerprint of a controller's design, recorded in
+/// summary.json (`coefficients_sha256`) and, cut to 64 bits ([`coefficients_hash`]), compared
+/// by both ends of a HIL link. Hashed in a fixed order, each value's bits little-endian: the
+/// period (f32, then the u64 of us), then the blocks as `Coefficients` declares them (lqg,
+/// reference, accel, observer, adaptation, integral), each block's fields as declared, each
+/// matrix in nalgebra's column-major storage order. The destructuring below is exhaustive, so a
+/// field added to the set does not compile until it is hashed.
+pub fn coefficients_sha256(c: &Coefficients) -> [u8; 32] {
+    use fip_firmware::{accel_loop, adaptation, error_observer, integral, lqg, reference_model};
+    use sha2::{Digest, Sha256};
+    let Coefficients {
+        period_s,
+        period_us,
+        lqg,
+        reference,
+        accel,
+        observer,
+        adaptation,
+        integral,
+    } = c;
+    let lqg::LqgCoeffs { k, l, acl } = lqg;
+    let reference_model::ReferenceCoeffs {
+        acl: r_acl,
+        k: r_k,
+        c3,
+        d3_u1,
+    } = reference;
+    let accel_loop::AccelCoeffs { a, b, ka } = accel;
+    let error_observer::ObserverCoeffs {
+        ad,
+        bd,
+        l: o_l,
+        training_t,
+    } = observer;
+    let adaptation::AdaptationCoeffs {
+        gamma_m,
+        gamma_n,
+        sigma_k,
+        dt_s,
+        m_max,
+        n_max,
+    } = adaptation;
+    let integral::IntegralCoeffs {
+        gain,
+        leak,
+        dt_s: i_dt_s,
+        u_max,
+    } = integral;
+    let blocks: [&[f32]; 14] = [
+        k.as_slice(),
+        l.as_slice(),
+        acl.as_slice(),
+        r_acl.as_slice(),
+        r_k.as_slice(),
+        c3.as_slice(),
+        &[*d3_u1],
+        &[*a, *b, *ka],
+        ad.as_slice(),
+        bd.as_slice(),
+        o_l.as_slice(),
+        training_t.as_slice(),
+        &[*gamma_m, *gamma_n, *sigma_k, *dt_s, *m_max, *n_max],
+        &[*gain, *leak, *i_dt_s, *u_max],
+    ];
+    let mut h = Sha256::new();
+    h.update(period_s.to_bits().to_le_bytes());
+    h.update(period_us.to_le_bytes());
+    for block in blocks {
+        for v in block {
+            h.update(v.to_bits().to_le_bytes());
+        }
+    }
+    h.finalize().into()
+}
+
+/// [`coefficients_sha256`] as 64 lower-case hex digits.
+pub fn coefficients_sha256_hex(c: &Coefficients) -> String {
+    hex(&coefficients_sha256(c))
+}
+
+/// Lower-case hex of `bytes`.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The hash both ends of a link compare to know they run the same coefficients: the first 8
+/// bytes (big-endian) of [`coefficients_sha256`], so the handshake and summary.json name a
+/// design by the same fingerprint (the hex of this is the first 16 digits of
+/// `coefficients_sha256`).
 pub fn coefficients_hash(c: &Coefficients) -> u64 {
-    fnv1a64(format!("{c:?}").as_bytes())
+    let d = coefficients_sha256(c);
+    u64::from_be_bytes(d[..8].try_into().expect("8 bytes"))
 }
 
 /// 64-bit FNV-1a.
@@ -111,6 +197,12 @@ pub trait ControllerLink {
     fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
         let _ = spec;
         Ok(())
+    }
+
+    /// What summary.json records as the run's `link`: "in-process", "hil", "pil:BOARD"; the
+    /// default ("custom") is for links of tests and tools.
+    fn name(&self) -> String {
+        "custom".into()
     }
 
     /// The command answering `sample` (same `seq`).
@@ -159,6 +251,10 @@ impl InProcess {
 }
 
 impl ControllerLink for InProcess {
+    fn name(&self) -> String {
+        "in-process".into()
+    }
+
     fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
         *self = Self::of(spec);
         Ok(())
@@ -180,5 +276,36 @@ mod tests {
         b.period_s = f32::from_bits(b.period_s.to_bits() ^ 1);
         assert_ne!(coefficients_hash(&a), coefficients_hash(&b));
         assert_eq!(coefficients_hash(&a), coefficients_hash(&a.clone()));
+    }
+
+    #[test]
+    fn the_sha256_sees_one_bit_of_any_block_and_the_handshake_hash_is_its_prefix() {
+        let a = fip_firmware::coefficients::COEFFICIENTS;
+        let base = coefficients_sha256_hex(&a);
+        assert_eq!(base.len(), 64);
+        assert_eq!(format!("{:016x}", coefficients_hash(&a)), base[..16]);
+        let flip = |v: &mut f32| *v = f32::from_bits(v.to_bits() ^ 1);
+        let mut variants = Vec::new();
+        let mut b = a;
+        flip(&mut b.lqg.l[(3, 1)]);
+        variants.push(b);
+        let mut b = a;
+        flip(&mut b.observer.training_t[(1, 8)]);
+        variants.push(b);
+        let mut b = a;
+        flip(&mut b.integral.u_max);
+        variants.push(b);
+        let mut b = a;
+        b.period_us += 1;
+        variants.push(b);
+        for v in variants {
+            assert_ne!(coefficients_sha256_hex(&v), base);
+        }
+        // Two entries swapped: the order counts.
+        let mut b = a;
+        let (x, y) = (b.lqg.k[(0, 0)], b.lqg.k[(0, 1)]);
+        b.lqg.k[(0, 0)] = y;
+        b.lqg.k[(0, 1)] = x;
+        assert_ne!(coefficients_sha256_hex(&b), base);
     }
 }
