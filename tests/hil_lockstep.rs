@@ -21,6 +21,7 @@ fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
         u1_max_v: None,
         u2_max_n: None,
         session: None,
+        design: None,
         extra: Vec::new(),
     }
 }

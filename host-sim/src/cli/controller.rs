@@ -53,6 +53,13 @@ pub struct Args {
     /// Echo over UDP to this plant address instead of iceoryx2 (benchmark twin).
     #[arg(long, hide = true)]
     pub udp_peer: Option<String>,
+    /// Parameter file of the plant (with `--design-for params`: the node designs its
+    /// controller for it, as `hil --design-for params` does for the plant side).
+    #[arg(long)]
+    pub params: Option<std::path::PathBuf>,
+    /// The plant the controller is designed for (`nominal`: the compiled-in coefficients).
+    #[arg(long = "design-for", value_enum, default_value_t = super::common::DesignFor::Nominal)]
+    pub design_for: super::common::DesignFor,
     /// Test fault: corrupt the command answering sample K.
     #[arg(long, hide = true)]
     pub fault_corrupt_command_at: Option<u32>,
@@ -110,7 +117,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         (None, None, None) => NodeFault::None,
         _ => anyhow::bail!("one fault at a time"),
     };
+    let coefficients = match (args.design_for, &args.params) {
+        (super::common::DesignFor::Nominal, _) => None,
+        (super::common::DesignFor::Params, None) => {
+            anyhow::bail!("--design-for params needs --params FILE")
+        }
+        (super::common::DesignFor::Params, Some(p)) => Some(crate::sim::closed_loop::design_for(
+            &crate::Params::load(p)?,
+        )?),
+    };
     controller_node::run(&NodeOptions {
+        coefficients,
         service: args.service,
         iox_prefix: args.iox_prefix,
         mode: args.mode.into(),

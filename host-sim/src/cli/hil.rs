@@ -152,8 +152,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if session.is_some() && !args.attach {
         anyhow::bail!("--session is for --attach (a started node gets a fresh token)");
     }
-    // The controller of this run: the scenario's (limits from the params), as `run` has it.
-    let mut spec = Scenario::from_args(mode, sa)?.controller_spec();
+    // The controller of this run: the scenario's (limits from the params, the design
+    // `--design-for` asks for), as `run` has it.
+    let (scn, setup) = Scenario::with_setup(mode, sa)?;
+    let mut spec = setup.spec(&scn);
     if let Some(v) = args.u1_max_v {
         spec.config.u1_max_v = v;
     }
@@ -195,7 +197,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             Ok(l)
         })
     } else {
-        HilLink::start(&spec, opts)
+        // A node designed for the --params plant designs the same coefficients from the same
+        // file; the handshake's coefficient hash proves it.
+        let design_params = (sa.design_for == crate::cli::common::DesignFor::Params)
+            .then(|| sa.params.clone())
+            .flatten();
+        HilLink::start_designed(&spec, opts, design_params)
     };
     let mut link = match link {
         Ok(l) => l,

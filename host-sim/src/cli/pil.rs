@@ -74,8 +74,20 @@ pub type Runner = fn(
     &mut dyn FnMut() -> Map<String, Value>,
 ) -> anyhow::Result<ExitCode>;
 
+/// Why PIL refuses `--design-for params`: the target runs the coefficients compiled into its
+/// image, and the PIL link carries only the runtime settings (limits, variants), not a design.
+pub const PIL_DESIGN_FOR_PARAMS: &str = "--design-for params is not available over PIL: the \
+    Cortex-M4F image runs the coefficients compiled into it (the nominal design), and the PIL \
+    link carries only the runtime settings, not coefficients. To run a controller designed for \
+    your plant on the target, bake it into the image: `host-sim design --params FILE --emit \
+    firmware/src/coefficients.rs`, rebuild the firmware, and pass it with --firmware ELF (or \
+    use `run`/`hil --design-for params`)";
+
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.scenario.design_for == super::common::DesignFor::Params {
+        anyhow::bail!("{PIL_DESIGN_FOR_PARAMS}");
+    }
     if args.bridge {
         return run_bridge(args);
     }
@@ -257,6 +269,9 @@ pub fn extras(
 
 /// The command with the scenario runner given (tests pass their own).
 pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
+    if args.scenario.design_for == super::common::DesignFor::Params {
+        anyhow::bail!("{PIL_DESIGN_FOR_PARAMS}");
+    }
     args.scenario.validate()?;
     let mode = ControllerMode::from(args.controller);
     let realtime = args.mode == PilMode::Realtime;
@@ -351,6 +366,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         let mut link = RtLink {
             inner: &mut shared,
             counters: &rt_counters,
+            name: format!("pil:{}", args.board.name()),
         };
         runner(mode, &args.scenario, &mut link, &mut end)?
     };
@@ -389,9 +405,14 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
 struct RtLink<'a, 'b> {
     inner: &'a mut SharedLink<'b>,
     counters: &'a std::cell::Cell<Option<crate::pil::link::RealtimeCounters>>,
+    name: String,
 }
 
 impl ControllerLink for RtLink<'_, '_> {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         let r = self.inner.exchange(sample);
         if let Some(rt) = &self.inner.realtime {

@@ -63,12 +63,20 @@ pub struct NodeOptions {
     pub idle_exit: Option<Duration>,
     /// Fault injection (tests only).
     pub fault: NodeFault,
+    /// The coefficients the controller runs with (`controller --design-for params`); `None`:
+    /// the nominal ones compiled into the firmware.
+    pub coefficients: Option<fip_firmware::Coefficients>,
 }
 
 impl NodeOptions {
     /// The controller this node runs.
     pub fn spec(&self) -> ControllerSpec {
-        ControllerSpec::new(self.mode, node_config(self))
+        ControllerSpec {
+            coefficients: self
+                .coefficients
+                .unwrap_or(fip_firmware::coefficients::COEFFICIENTS),
+            ..ControllerSpec::new(self.mode, node_config(self))
+        }
     }
 }
 
@@ -547,7 +555,8 @@ fn node_config(opts: &NodeOptions) -> fip_firmware::Config {
 
 /// A fresh controller as the node runs it.
 fn new_controller(opts: &NodeOptions) -> Controller {
-    Controller::with_config(opts.mode, node_config(opts))
+    let spec = opts.spec();
+    Controller::with_coefficients(spec.mode, spec.config, spec.coefficients)
 }
 
 /// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`), printed
@@ -593,6 +602,7 @@ mod tests {
             once: true,
             idle_exit: None,
             fault: NodeFault::None,
+            coefficients: None,
         };
         let mut c = new_controller(&opts);
         // A 10 degree tilt asks for about 33 V.

@@ -247,7 +247,19 @@ impl HilLink {
     /// the options). Only from the `host-sim` binary; elsewhere (tests) spawn a
     /// [`NodeCommand`] with its path.
     pub fn start(spec: &ControllerSpec, opts: LinkOptions) -> anyhow::Result<Self> {
+        Self::start_designed(spec, opts, None)
+    }
+
+    /// [`Self::start`] with the node designing its controller for the plant of
+    /// `design_params` (`controller --params FILE --design-for params`), so that it runs the
+    /// coefficients `spec` has when they were designed from that file.
+    pub fn start_designed(
+        spec: &ControllerSpec,
+        opts: LinkOptions,
+        design_params: Option<std::path::PathBuf>,
+    ) -> anyhow::Result<Self> {
         let mut cmd = NodeCommand::this_exe(&opts.service, &opts.iox_prefix, spec.mode)?;
+        cmd.design = design_params.map(|p| (p, spec.coefficients));
         cmd.u1_max_v = Some(spec.config.u1_max_v);
         cmd.u2_max_n = Some(spec.config.u2_max_n);
         cmd.rt_priority = opts.rt_priority;

@@ -28,6 +28,10 @@ pub struct NodeCommand {
     pub u2_max_n: Option<f32>,
     /// The session the node serves (`--session`; set by [`super::HilLink::spawn_and_connect`]).
     pub session: Option<u64>,
+    /// Design the node's controller for this parameter file (`--params P --design-for
+    /// params`), with the coefficients that design gives (what the plant's hello asks for);
+    /// `None`: the nominal coefficients.
+    pub design: Option<(PathBuf, fip_firmware::Coefficients)>,
     /// Further arguments (e.g. fault injection).
     pub extra: Vec<String>,
 }
@@ -47,11 +51,13 @@ impl NodeCommand {
             u1_max_v: None,
             u2_max_n: None,
             session: None,
+            design: None,
             extra: Vec::new(),
         })
     }
 
-    /// The controller the node runs (mode and limits; the nominal coefficients).
+    /// The controller the node runs (mode, limits, and the nominal coefficients or those of
+    /// [`Self::design`]).
     pub fn spec(&self) -> crate::sim::link::ControllerSpec {
         let mut config = fip_firmware::Config::default();
         if let Some(v) = self.u1_max_v {
@@ -60,7 +66,11 @@ impl NodeCommand {
         if let Some(v) = self.u2_max_n {
             config.u2_max_n = v;
         }
-        crate::sim::link::ControllerSpec::new(self.mode, config)
+        let mut spec = crate::sim::link::ControllerSpec::new(self.mode, config);
+        if let Some((_, c)) = &self.design {
+            spec.coefficients = *c;
+        }
+        spec
     }
 
     /// The command line (after the executable).
@@ -85,6 +95,12 @@ impl NodeCommand {
         if let Some(v) = self.u2_max_n {
             a.push("--u2-max-n".into());
             a.push(v.to_string());
+        }
+        if let Some((p, _)) = &self.design {
+            a.push("--params".into());
+            a.push(p.display().to_string());
+            a.push("--design-for".into());
+            a.push("params".into());
         }
         if let Some(t) = self.session {
             a.push("--session".into());

@@ -160,7 +160,7 @@ impl LinkStats {
     /// The keys this link adds to summary.json.
     pub fn summary(&self, realtime: bool) -> Map<String, Value> {
         let mut m = Map::new();
-        m.insert("link".into(), json!("iceoryx2"));
+        m.insert("transport".into(), json!("iceoryx2"));
         m.insert("link_samples".into(), json!(self.exchanged));
         m.insert("link_answered".into(), json!(self.answered));
         m.insert(

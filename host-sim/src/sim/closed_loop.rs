@@ -518,9 +518,11 @@ pub fn run_with_link(
     });
     bar.finish_and_clear();
     let result = result?;
-    let mut extra = setup.summary_keys(&scn, &link.name());
-    extra.extend(link.finish());
+    let name = link.name();
+    let mut extra = link.finish();
     extra.extend(extra_summary());
+    // The reproducibility keys are this runner's: they win over a link's of the same name.
+    extra.extend(setup.summary_keys(&scn, &name));
     result.write(&args.out, &scn, &extra)?;
     println!(
         "{} on the {:?} plant: {}",
