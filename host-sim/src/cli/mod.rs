@@ -11,6 +11,7 @@ pub mod hil;
 pub mod paper;
 pub mod pil;
 pub mod plant_info;
+pub mod rerun;
 pub mod run;
 pub mod sweep;
 
@@ -44,6 +45,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Robustness maps: a grid or Monte Carlo sweep over plant parameters and the tilt.
     Sweep(sweep::Args),
+    /// Repeats a run from its DIR/summary.json (`--check`: and compares run.csv byte for byte).
+    Rerun(rerun::Args),
     /// Joins the shards of a sweep (`sweep --shard K/N`) into one sweep.csv and its maps.
     SweepMerge(sweep::MergeArgs),
 }
@@ -51,7 +54,18 @@ pub enum Command {
 /// Parses the command line, runs the command, and turns an error into a message and exit code 1.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    match dispatch(cli.command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("host-sim: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs one parsed command.
+pub fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
+    match command {
         Command::PlantInfo(a) => plant_info::run(a),
         Command::Design(a) => design::run(a),
         Command::Run(a) => run::run(a),
@@ -62,12 +76,6 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::SweepMerge(a) => sweep::run_merge(a),
-    };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("host-sim: error: {e:#}");
-            ExitCode::FAILURE
-        }
+        Command::Rerun(a) => rerun::run(a),
     }
 }

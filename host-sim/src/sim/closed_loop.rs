@@ -52,6 +52,10 @@ impl Scenario {
         if let Some(seed) = args.seed {
             params.sensors.seed = seed;
         }
+        let kind: PlantKind = args.plant.into();
+        // The plant is built once here so that what it refuses (e.g. a sub-step count past the
+        // limit) is refused before a link is started.
+        Plant::new(&params, kind)?;
         let coefficients = match args.design_for {
             DesignFor::Nominal => fip_firmware::coefficients::COEFFICIENTS,
             DesignFor::Params => design_for(&params)?,
@@ -198,10 +202,7 @@ impl RunSetup {
             json!(super::link::coefficients_sha256_hex(&self.coefficients)),
         );
         m.insert("csv_every".into(), json!(self.csv_every));
-        m.insert(
-            "command_line".into(),
-            json!(std::env::args().skip(1).collect::<Vec<_>>()),
-        );
+        m.insert("command_line".into(), json!(command_line()));
         m.insert(
             "cwd".into(),
             std::env::current_dir()
@@ -209,6 +210,23 @@ impl RunSetup {
         );
         m
     }
+}
+
+static COMMAND_LINE: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+
+/// Records `argv` (after the executable) as the command line of the runs of this process in
+/// their summary.json, instead of the process's own (`host-sim rerun` records the command it
+/// repeats, so a repeat can be repeated). Only the first call counts.
+pub fn set_command_line(argv: Vec<String>) {
+    let _ = COMMAND_LINE.set(argv);
+}
+
+/// The command line summary.json records: [`set_command_line`]'s, else this process's.
+pub fn command_line() -> Vec<String> {
+    COMMAND_LINE
+        .get()
+        .cloned()
+        .unwrap_or_else(|| std::env::args().skip(1).collect())
 }
 
 /// A finished run.
