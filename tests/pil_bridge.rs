@@ -22,7 +22,7 @@ fn the_hil_plant_side_drives_the_firmware_through_the_bridge() {
         duration: 2.0,
         seed: None,
         out: scratch("bridge-unused"),
-            ..Default::default()
+        ..Default::default()
     };
     let scn = Scenario::from_args(mode, &args).unwrap();
     let service = format!("fip/pil-bridge-test-{}", std::process::id());

@@ -77,7 +77,7 @@ fn paper_scenario(mode: ControllerMode) -> Scenario {
         duration: 10.0,
         seed: None,
         out: scratch("paper-unused"),
-            ..Default::default()
+        ..Default::default()
     };
     Scenario::from_args(mode, &args).unwrap()
 }

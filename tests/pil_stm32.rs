@@ -57,7 +57,7 @@ fn the_coordinated_4s_run_on_the_stm32_matches_in_process_byte_for_byte() {
         duration: 4.0,
         seed: None,
         out: scratch("stm32-unused"),
-            ..Default::default()
+        ..Default::default()
     };
     let scn = Scenario::from_args(ControllerMode::Coordinated, &args).unwrap();
     let mut host_link = scn.in_process_link();

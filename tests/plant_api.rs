@@ -126,7 +126,7 @@ fn open_loop_cli_writes_run_csv() {
         duration: 0.5,
         seed: None,
         out: dir.clone(),
-            ..Default::default()
+        ..Default::default()
     };
     fip_host_sim::sim::open_loop::run_cli(&args).unwrap();
     let text = std::fs::read_to_string(dir.join("run.csv")).unwrap();

@@ -364,11 +364,18 @@ mod tests {
 
     #[test]
     fn negative_unsigned_keys_are_named() {
-        for key in ["beam.modes", "sensors.seed", "integrator.substeps_per_period"] {
+        for key in [
+            "beam.modes",
+            "sensors.seed",
+            "integrator.substeps_per_period",
+        ] {
             let (table, k) = key.split_once('.').unwrap();
             let e = Params::from_toml_str(&format!("[{table}]\n{k} = -1\n")).unwrap_err();
             let msg = format!("{e:#}");
-            assert!(msg.contains(key) && msg.contains("negative"), "{key}: {msg}");
+            assert!(
+                msg.contains(key) && msg.contains("negative"),
+                "{key}: {msg}"
+            );
         }
     }
 
@@ -380,7 +387,10 @@ mod tests {
         assert!(format!("{e:#}").contains("a directory"), "{e:#}");
         let fifo = dir.join("pipe.toml");
         let _ = std::fs::remove_file(&fifo);
-        let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+        let made = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
         assert!(made.success());
         // Would block forever in open(2) if it were opened.
         let e = Params::load(&fifo).unwrap_err();

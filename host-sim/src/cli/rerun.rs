@@ -46,8 +46,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     println!("rerun: host-sim {}", argv.join(" "));
     let cli = Cli::try_parse_from(std::iter::once("host-sim".to_string()).chain(argv.clone()))
         .map_err(|e| anyhow::anyhow!("the repeated command does not parse: {e}"))?;
-    if !matches!(cli.command, Command::Run(_) | Command::Hil(_) | Command::Pil(_)) {
-        anyhow::bail!("{} records no run, hil or pil command", summary_path.display());
+    if !matches!(
+        cli.command,
+        Command::Run(_) | Command::Hil(_) | Command::Pil(_)
+    ) {
+        anyhow::bail!(
+            "{} records no run, hil or pil command",
+            summary_path.display()
+        );
     }
     crate::sim::closed_loop::set_command_line(argv);
     let code = super::dispatch(cli.command)?;
@@ -55,8 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("the repeat wrote no {}/summary.json", out.display()))?;
     let new: Value = serde_json::from_str(&new_text)?;
     for key in ["version", "git_commit", "coefficients_sha256"] {
-        if summary.get(key).is_some() && summary.get(key) != new.get(key)
-        {
+        if summary.get(key).is_some() && summary.get(key) != new.get(key) {
             eprintln!(
                 "rerun: {key} differs: recorded {}, now {}",
                 summary[key],
@@ -104,14 +109,15 @@ pub fn first_difference(a: &[u8], b: &[u8]) -> Option<(usize, usize)> {
 
 /// The command that repeats the run of `summary`, writing to `out`.
 fn command_of(summary: &Value, out: &Path) -> anyhow::Result<Vec<String>> {
-    let recorded: Option<Vec<String>> = summary
-        .get("command_line")
-        .and_then(|v| v.as_array())
-        .map(|a| {
-            a.iter()
-                .filter_map(|s| s.as_str().map(String::from))
-                .collect()
-        });
+    let recorded: Option<Vec<String>> =
+        summary
+            .get("command_line")
+            .and_then(|v| v.as_array())
+            .map(|a| {
+                a.iter()
+                    .filter_map(|s| s.as_str().map(String::from))
+                    .collect()
+            });
     let parses = |argv: &[String]| {
         matches!(
             Cli::try_parse_from(std::iter::once("host-sim").chain(argv.iter().map(|s| s.as_str())))
@@ -166,7 +172,10 @@ fn params_file_for(
         .and_then(|v| v.as_str())
         .map(PathBuf::from)
         .or(had_params.map(PathBuf::from));
-    let cwd = summary.get("cwd").and_then(|v| v.as_str()).map(PathBuf::from);
+    let cwd = summary
+        .get("cwd")
+        .and_then(|v| v.as_str())
+        .map(PathBuf::from);
     let recorded_sha = summary.get("params_sha256").and_then(|v| v.as_str());
     let Some(params_value) = summary.get("params").filter(|v| v.is_object()) else {
         // An older summary without the resolved parameters: the file as recorded.
@@ -179,8 +188,7 @@ fn params_file_for(
             (Some(c), true) => c.join(f),
             _ => f.clone(),
         };
-        if let (Ok((_, sha)), Some(want)) = (crate::Params::load_with_sha256(&path), recorded_sha)
-        {
+        if let (Ok((_, sha)), Some(want)) = (crate::Params::load_with_sha256(&path), recorded_sha) {
             if sha == want {
                 return Ok(Some(path));
             }

@@ -40,7 +40,10 @@ impl Scenario {
     /// The scenario the CLI options describe and how its controller is set up (the design
     /// `--design-for` asks for, the parameter file's hash): what [`run_with_link`] runs and
     /// records. The parameter file is read once.
-    pub fn with_setup(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<(Self, RunSetup)> {
+    pub fn with_setup(
+        mode: ControllerMode,
+        args: &ScenarioArgs,
+    ) -> anyhow::Result<(Self, RunSetup)> {
         args.validate()?;
         let (mut params, params_sha256) = match args.params.as_deref() {
             Some(p) => {
@@ -175,7 +178,11 @@ impl RunSetup {
     /// The reproducibility keys of summary.json (see the README): `params`, `params_file`,
     /// `params_sha256`, `seed`, `version`, `git_commit`, `link`, `designed_for`,
     /// `coefficients_sha256`, `csv_every`, `command_line` and `cwd`.
-    pub fn summary_keys(&self, scn: &Scenario, link: &str) -> serde_json::Map<String, serde_json::Value> {
+    pub fn summary_keys(
+        &self,
+        scn: &Scenario,
+        link: &str,
+    ) -> serde_json::Map<String, serde_json::Value> {
         use serde_json::{json, Value};
         let mut m = serde_json::Map::new();
         m.insert(
@@ -190,7 +197,9 @@ impl RunSetup {
         );
         m.insert(
             "params_sha256".into(),
-            self.params_sha256.as_ref().map_or(Value::Null, |s| json!(s)),
+            self.params_sha256
+                .as_ref()
+                .map_or(Value::Null, |s| json!(s)),
         );
         m.insert("seed".into(), json!(scn.params.sensors.seed));
         m.insert("version".into(), json!(crate::provenance::VERSION));
@@ -205,8 +214,7 @@ impl RunSetup {
         m.insert("command_line".into(), json!(command_line()));
         m.insert(
             "cwd".into(),
-            std::env::current_dir()
-                .map_or(Value::Null, |d| json!(d.display().to_string())),
+            std::env::current_dir().map_or(Value::Null, |d| json!(d.display().to_string())),
         );
         m
     }
