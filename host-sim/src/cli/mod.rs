@@ -32,6 +32,12 @@ pub enum Command {
     /// Design the controller from the plant parameters (and emit the firmware's coefficients).
     Design(design::Args),
     /// Run a scenario in-process (open loop, or closed loop with a controller).
+    ///
+    /// The controller is designed for the NOMINAL plant (the coefficients compiled into the
+    /// firmware) unless `--design-for params` redesigns it for the `--params` plant; every run
+    /// prints which, and records it in summary.json (`designed_for`, `coefficients_sha256`,
+    /// with the parameters, their file's SHA-256, the seed, the build and the link), so that
+    /// `host-sim rerun DIR --check` can repeat it to the byte.
     Run(run::Args),
     /// The paper's cases: the main job.
     Paper(paper::Args),

@@ -34,7 +34,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         (Some(Scenario::OpenLoop), Some(_)) => {
             anyhow::bail!("--scenario open-loop takes no --controller")
         }
-        (Some(Scenario::OpenLoop), None) => crate::sim::open_loop::run_cli(&args.scenario_args),
+        (Some(Scenario::OpenLoop), None) => {
+            let sa = &args.scenario_args;
+            if sa.design_for != super::common::DesignFor::Nominal {
+                anyhow::bail!("--scenario open-loop has no controller to design (--design-for)");
+            }
+            if sa.csv_every != 1 {
+                anyhow::bail!(
+                    "--csv-every applies to closed-loop runs (open loop writes every period)"
+                );
+            }
+            crate::sim::open_loop::run_cli(sa)
+        }
         (_, Some(c)) => crate::sim::closed_loop::run_cli(c.into(), &args.scenario_args),
         (Some(Scenario::ClosedLoop), None) => anyhow::bail!("closed-loop needs --controller"),
         (None, None) => anyhow::bail!("give --scenario open-loop or --controller MODE"),
