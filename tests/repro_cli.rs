@@ -427,7 +427,7 @@ fn csv_every_thins_the_csv_only() {
         assert_eq!(ja[k], jb[k], "{k}");
     }
     assert_eq!(jb["csv_every"], 10);
-    // No progress bar when stderr is not a terminal (a 12 s run would show one on a terminal).
+    // No progress bar when stderr is not a terminal (on a terminal every run shows one).
     let o = host_sim(&[
         "run",
         "--controller",

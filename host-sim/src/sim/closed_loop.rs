@@ -536,9 +536,9 @@ pub fn run_with_link(
         }
         anyhow::bail!("{e}");
     }
-    let bar = progress_bar(u64::from(scn.periods()) + 1, scn.duration_s);
+    let bar = progress_bar(u64::from(scn.periods()) + 1);
     let result = run_observed(&scn, link, setup.csv_every, &mut |k| {
-        if k % 250 == 0 {
+        if k % 50 == 0 {
             bar.set_position(u64::from(k));
         }
     });
@@ -579,12 +579,13 @@ pub fn run_with_link(
     Ok(ExitCode::SUCCESS)
 }
 
-/// A progress bar over the run's periods on stderr when it is a terminal (hidden otherwise,
-/// and for runs of 10 s or less, which take well under a second in-process).
-fn progress_bar(periods: u64, duration_s: f64) -> indicatif::ProgressBar {
+/// A progress bar over the run's periods on stderr when it is a terminal (hidden otherwise).
+/// Shown for every run, not only long ones: a short run with a large sub-step count can take
+/// minutes (100000 sub-steps: about 42 s per simulated second); it is cleared at the end.
+fn progress_bar(periods: u64) -> indicatif::ProgressBar {
     use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
     use std::io::IsTerminal;
-    let target = if std::io::stderr().is_terminal() && duration_s > 10.0 {
+    let target = if std::io::stderr().is_terminal() {
         ProgressDrawTarget::stderr()
     } else {
         ProgressDrawTarget::hidden()
