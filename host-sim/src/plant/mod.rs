@@ -182,7 +182,7 @@ impl Plant {
                 method,
                 linear::linearize(&model)?.fastest_pole_rad_s(),
                 SAMPLE_PERIOD_S,
-            ),
+            )?,
             n => n,
         };
         let seed = params.sensors.seed;

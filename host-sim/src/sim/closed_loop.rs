@@ -4,14 +4,14 @@
 use super::interrupt;
 use super::link::{ControllerLink, ControllerSpec, InProcess, LinkError, CHECK_FAILED_KEY};
 use super::metrics::{DivergenceRule, Metrics, PeriodValues, Report};
-use crate::cli::common::{PlantArg, ScenarioArgs};
+use crate::cli::common::{DesignFor, PlantArg, ScenarioArgs};
 use crate::params::Params;
 use crate::plant::{Plant, PlantKind};
 use crate::report::csv::{ControllerColumns, Row};
 use anyhow::Context;
 use fip_shared::{ControllerMode, FaultCounters, SAMPLE_PERIOD_S};
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Everything that defines one closed-loop run.
@@ -34,12 +34,48 @@ pub struct Scenario {
 impl Scenario {
     /// The scenario the CLI options describe.
     pub fn from_args(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<Self> {
+        Ok(Self::with_setup(mode, args)?.0)
+    }
+
+    /// The scenario the CLI options describe and how its controller is set up (the design
+    /// `--design-for` asks for, the parameter file's hash): what [`run_with_link`] runs and
+    /// records. The parameter file is read once.
+    pub fn with_setup(
+        mode: ControllerMode,
+        args: &ScenarioArgs,
+    ) -> anyhow::Result<(Self, RunSetup)> {
         args.validate()?;
-        let mut params = Params::load_or_nominal(args.params.as_deref())?;
+        let (mut params, params_sha256) = match args.params.as_deref() {
+            Some(p) => {
+                let (params, sha) = Params::load_with_sha256(p)?;
+                (params, Some(sha))
+            }
+            None => (Params::nominal(), None),
+        };
         if let Some(seed) = args.seed {
             params.sensors.seed = seed;
         }
-        Ok(Self {
+        let kind: PlantKind = args.plant.into();
+        // The plant is built once here so that what it refuses (e.g. a sub-step count past the
+        // limit) is refused before a link is started.
+        Plant::new(&params, kind)?;
+        let coefficients = match args.design_for {
+            DesignFor::Nominal => fip_firmware::coefficients::COEFFICIENTS,
+            DesignFor::Params => design_for(&params)?,
+        };
+        let setup = RunSetup {
+            params_file: args.params.clone(),
+            params_sha256,
+            designed_for: args.design_for,
+            coefficients,
+            csv_every: args.csv_every,
+        };
+        let scn = Self::from_params(mode, args, params);
+        Ok((scn, setup))
+    }
+
+    fn from_params(mode: ControllerMode, args: &ScenarioArgs, params: Params) -> Self {
+        Self {
             mode,
             plant: match args.plant {
                 PlantArg::Flexible => PlantKind::Flexible,
@@ -49,7 +85,7 @@ impl Scenario {
             theta0_rad: args.theta0_deg.to_radians(),
             duration_s: args.duration,
             stop_on_divergence: true,
-        })
+        }
     }
 
     /// Number of control periods.
@@ -84,6 +120,123 @@ impl Scenario {
     }
 }
 
+/// The controller designed for `params` at run time (the same design `host-sim design
+/// --params FILE --emit` bakes into a firmware build), rounded to its f32 coefficients.
+pub fn design_for(params: &Params) -> anyhow::Result<fip_firmware::Coefficients> {
+    let design = crate::design::Design::new(params, &crate::design::DesignConfig::default())
+        .context("designing the controller for the --params plant")?;
+    Ok(crate::design::codegen::coefficients(&design))
+}
+
+/// How a run's controller is set up and what else reproduces the run: the keys
+/// [`run_with_link`] adds to summary.json besides the scenario's.
+#[derive(Clone, Debug)]
+pub struct RunSetup {
+    /// The `--params` file, if one was given.
+    pub params_file: Option<PathBuf>,
+    /// SHA-256 of its bytes (hex).
+    pub params_sha256: Option<String>,
+    /// The plant the controller was designed for.
+    pub designed_for: DesignFor,
+    /// The coefficients the controller runs with.
+    pub coefficients: fip_firmware::Coefficients,
+    /// Every how many periods a row goes to run.csv.
+    pub csv_every: u32,
+}
+
+impl RunSetup {
+    /// The controller of `scn` with these coefficients.
+    pub fn spec(&self, scn: &Scenario) -> ControllerSpec {
+        ControllerSpec {
+            coefficients: self.coefficients,
+            ..scn.controller_spec()
+        }
+    }
+
+    /// One line for the terminal: which plant the controller was designed for.
+    pub fn design_line(&self) -> String {
+        let sha = super::link::coefficients_sha256_hex(&self.coefficients);
+        match (self.designed_for, &self.params_file) {
+            (DesignFor::Params, Some(p)) => format!(
+                "controller designed for the --params plant ({}), coefficients {}",
+                p.display(),
+                &sha[..16]
+            ),
+            (_, Some(p)) => format!(
+                "controller designed for the NOMINAL plant, not for {} (the plant run); \
+                 --design-for params redesigns it; coefficients {}",
+                p.display(),
+                &sha[..16]
+            ),
+            (_, None) => format!(
+                "controller designed for the nominal plant, coefficients {}",
+                &sha[..16]
+            ),
+        }
+    }
+
+    /// The reproducibility keys of summary.json (see the README): `params`, `params_file`,
+    /// `params_sha256`, `seed`, `version`, `git_commit`, `link`, `designed_for`,
+    /// `coefficients_sha256`, `csv_every`, `command_line` and `cwd`.
+    pub fn summary_keys(
+        &self,
+        scn: &Scenario,
+        link: &str,
+    ) -> serde_json::Map<String, serde_json::Value> {
+        use serde_json::{json, Value};
+        let mut m = serde_json::Map::new();
+        m.insert(
+            "params".into(),
+            serde_json::to_value(&scn.params).expect("plain data serialises"),
+        );
+        m.insert(
+            "params_file".into(),
+            self.params_file
+                .as_ref()
+                .map_or(Value::Null, |p| json!(p.display().to_string())),
+        );
+        m.insert(
+            "params_sha256".into(),
+            self.params_sha256
+                .as_ref()
+                .map_or(Value::Null, |s| json!(s)),
+        );
+        m.insert("seed".into(), json!(scn.params.sensors.seed));
+        m.insert("version".into(), json!(crate::provenance::VERSION));
+        m.insert("git_commit".into(), json!(crate::provenance::GIT_COMMIT));
+        m.insert("link".into(), json!(link));
+        m.insert("designed_for".into(), json!(self.designed_for.name()));
+        m.insert(
+            "coefficients_sha256".into(),
+            json!(super::link::coefficients_sha256_hex(&self.coefficients)),
+        );
+        m.insert("csv_every".into(), json!(self.csv_every));
+        m.insert("command_line".into(), json!(command_line()));
+        m.insert(
+            "cwd".into(),
+            std::env::current_dir().map_or(Value::Null, |d| json!(d.display().to_string())),
+        );
+        m
+    }
+}
+
+static COMMAND_LINE: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+
+/// Records `argv` (after the executable) as the command line of the runs of this process in
+/// their summary.json, instead of the process's own (`host-sim rerun` records the command it
+/// repeats, so a repeat can be repeated). Only the first call counts.
+pub fn set_command_line(argv: Vec<String>) {
+    let _ = COMMAND_LINE.set(argv);
+}
+
+/// The command line summary.json records: [`set_command_line`]'s, else this process's.
+pub fn command_line() -> Vec<String> {
+    COMMAND_LINE
+        .get()
+        .cloned()
+        .unwrap_or_else(|| std::env::args().skip(1).collect())
+}
+
 /// A finished run.
 #[derive(Clone, Debug)]
 pub struct RunResult {
@@ -110,6 +263,18 @@ pub struct RunResult {
 /// the rows so far. The link is used as it is (configured by the caller, see
 /// [`run_with_link`]).
 pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunResult> {
+    run_observed(scn, link, 1, &mut |_| {})
+}
+
+/// [`run`], keeping the row of every `keep_every`-th period only (k = 0, N, 2N, ...; the
+/// metrics still see every period) and calling `on_period(k)` after each period (progress).
+pub fn run_observed(
+    scn: &Scenario,
+    link: &mut dyn ControllerLink,
+    keep_every: u32,
+    on_period: &mut dyn FnMut(u32),
+) -> anyhow::Result<RunResult> {
+    let keep_every = keep_every.max(1);
     let mut plant = Plant::new(&scn.params, scn.plant)?;
     plant.reset(scn.theta0_rad);
     let periods = scn.periods();
@@ -117,7 +282,7 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
         DivergenceRule::new(scn.params.limits.track_half_m),
         SAMPLE_PERIOD_S,
     );
-    let mut rows = Vec::with_capacity(periods as usize + 1);
+    let mut rows = Vec::with_capacity((periods / keep_every) as usize + 1);
     let mut faults = FaultCounters::default();
     let mut link_error = None;
     let mut interrupted = None;
@@ -161,7 +326,10 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
             norm_n: tel.norm_n as f64,
         };
         let row = Row::of_period(&o, &sample, (applied.u1_v, applied.u2_n), Some(ctrl));
-        rows.push(row);
+        if k % keep_every == 0 {
+            rows.push(row);
+        }
+        on_period(k);
         let diverged = metrics.add(&PeriodValues {
             t_s: o.t_s,
             x_m: o.x_m,
@@ -357,8 +525,9 @@ pub fn run_with_link(
     extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
 ) -> anyhow::Result<ExitCode> {
     interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
-    let scn = Scenario::from_args(mode, args)?;
-    if let Err(e) = link.configure(&scn.controller_spec()) {
+    let (scn, setup) = Scenario::with_setup(mode, args)?;
+    println!("{}", setup.design_line());
+    if let Err(e) = link.configure(&setup.spec(&scn)) {
         let _ = link.finish();
         let _ = extra_summary();
         if let LinkError::Interrupted(sig) = e {
@@ -367,9 +536,19 @@ pub fn run_with_link(
         }
         anyhow::bail!("{e}");
     }
-    let result = run(&scn, link)?;
+    let bar = progress_bar(u64::from(scn.periods()) + 1);
+    let result = run_observed(&scn, link, setup.csv_every, &mut |k| {
+        if k % 50 == 0 {
+            bar.set_position(u64::from(k));
+        }
+    });
+    bar.finish_and_clear();
+    let result = result?;
+    let name = link.name();
     let mut extra = link.finish();
     extra.extend(extra_summary());
+    // The reproducibility keys are this runner's: they win over a link's of the same name.
+    extra.extend(setup.summary_keys(&scn, &name));
     result.write(&args.out, &scn, &extra)?;
     println!(
         "{} on the {:?} plant: {}",
@@ -400,6 +579,25 @@ pub fn run_with_link(
     Ok(ExitCode::SUCCESS)
 }
 
+/// A progress bar over the run's periods on stderr when it is a terminal (hidden otherwise).
+/// Shown for every run, not only long ones: a short run with a large sub-step count can take
+/// minutes (100000 sub-steps: about 42 s per simulated second); it is cleared at the end.
+fn progress_bar(periods: u64) -> indicatif::ProgressBar {
+    use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+    use std::io::IsTerminal;
+    let target = if std::io::stderr().is_terminal() {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    };
+    let bar = ProgressBar::with_draw_target(Some(periods), target);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} periods, {elapsed} elapsed, eta {eta}")
+            .expect("a valid template"),
+    );
+    bar
+}
+
 /// The terminal line of a realtime link's deadline counters, if the summary has them.
 fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<String> {
     let n = |k: &str| extra.get(k).and_then(|v| v.as_u64());
@@ -424,7 +622,7 @@ fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<S
 
 /// `host-sim run --controller MODE`.
 pub fn run_cli(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<ExitCode> {
-    let scn = Scenario::from_args(mode, args)?;
-    let mut link = scn.in_process_link();
+    // Configured by `run_with_link` with the scenario's design (`--design-for`).
+    let mut link = InProcess::new(mode);
     run_with_link(mode, args, &mut link, &mut serde_json::Map::new)
 }
