@@ -324,6 +324,8 @@ impl Controller {
     /// predict, the reference model runs on); the acceleration filter, the delay line and the
     /// adaptation wait for a measurement. Measured in `tests/controller_faults.rs`
     /// (`coasting_over_lost_periods_measures_better_than_skipping_them`).
+    // Out of line: the rare path need not be inlined into `step` (it cost 1.9 KB of flash).
+    #[inline(never)]
     fn coast(&mut self) {
         let c = &self.coeffs;
         let st = &mut self.state;
