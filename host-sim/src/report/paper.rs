@@ -59,6 +59,7 @@ impl Study {
         sensitivity: bool,
     ) -> anyhow::Result<Self> {
         let mut summary = Map::new();
+        summary.insert("provenance".into(), crate::provenance::json());
         let mut table = String::new();
         writeln!(
             table,

@@ -179,15 +179,6 @@ pub fn coefficients_hash(c: &Coefficients) -> u64 {
     u64::from_be_bytes(d[..8].try_into().expect("8 bytes"))
 }
 
-/// 64-bit FNV-1a.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
 /// "Configure the controller, send a sample, get the command for it, finish."
 pub trait ControllerLink {
     /// Sets up the controller of the run (before the first exchange). A link that cannot run

@@ -69,7 +69,10 @@ impl Axis {
                 if n == 1 {
                     lo
                 } else {
-                    lo + (hi - lo) * i as f64 / (n - 1) as f64
+                    // Rounded to 12 significant digits: 0.05 + 0.15 * 2/3 is 0.15, not
+                    // 0.15000000000000002, in the file and in the parameters run.
+                    let v = lo + (hi - lo) * i as f64 / (n - 1) as f64;
+                    format!("{v:.11e}").parse().unwrap_or(v)
                 }
             })
             .collect();
@@ -407,6 +410,8 @@ mod tests {
         assert_eq!(s.len(), 12);
         assert_eq!(s.point(0).values, vec![1.0, 0.05]);
         assert_eq!(s.point(1).values, vec![1.0, 0.1]);
+        // 0.05 + 0.15 * 2/3 in f64 is 0.15000000000000002: the grid holds 0.15.
+        assert_eq!(s.point(2).values, vec![1.0, 0.15]);
         assert_eq!(s.point(4).values, vec![2.0, 0.05]);
         assert_eq!(s.point(11).values, vec![3.0, 0.2]);
     }
