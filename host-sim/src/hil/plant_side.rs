@@ -672,6 +672,32 @@ impl HilLink {
         cmd
     }
 
+    /// Receives until `until` for the command answering `seq` (sent at `t_send`): frames of
+    /// another session and late answers are counted and skipped; `Ok(None)` when none came.
+    fn answer_until(
+        &mut self,
+        seq: u32,
+        t_send: Instant,
+        until: Instant,
+    ) -> Result<Option<ActuatorCommand>, LinkError> {
+        while let Some(frame) = self
+            .endpoint
+            .receive_until(until)
+            .map_err(LinkError::Disconnected)?
+        {
+            match self.judge(&frame, seq) {
+                Verdict::Answer(cmd) => {
+                    let rt = t_send.elapsed().as_nanos() as f64;
+                    return Ok(Some(self.answered(seq, cmd, rt)));
+                }
+                Verdict::Foreign => self.stats.foreign_frames += 1,
+                Verdict::Late => self.stats.late_commands += 1,
+                Verdict::Fail(e) => return Err(e),
+            }
+        }
+        Ok(None)
+    }
+
     fn exchange_lockstep(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         let seq = sample.seq;
         self.check_seq(seq)?;
@@ -679,21 +705,8 @@ impl HilLink {
         let mut give_up = t_send + self.opts.command_timeout;
         loop {
             let slice_end = give_up.min(Instant::now() + LIVENESS_SLICE);
-            let received = self
-                .endpoint
-                .receive_until(slice_end)
-                .map_err(LinkError::Disconnected)?;
-            if let Some(frame) = received {
-                match self.judge(&frame, seq) {
-                    Verdict::Answer(cmd) => {
-                        let rt = t_send.elapsed().as_nanos() as f64;
-                        return Ok(self.answered(seq, cmd, rt));
-                    }
-                    Verdict::Foreign => self.stats.foreign_frames += 1,
-                    Verdict::Late => self.stats.late_commands += 1,
-                    Verdict::Fail(e) => return Err(e),
-                }
-                continue;
+            if let Some(cmd) = self.answer_until(seq, t_send, slice_end)? {
+                return Ok(cmd);
             }
             if let Some(sig) = interrupt::requested() {
                 return Err(LinkError::Interrupted(sig));
@@ -836,21 +849,8 @@ impl HilLink {
             .min((due + period - INTEGRATION_MARGIN).max(t_send + CATCH_UP_WAIT));
         loop {
             let slice_end = wait_end.min(Instant::now() + LIVENESS_SLICE);
-            let received = self
-                .endpoint
-                .receive_until(slice_end)
-                .map_err(LinkError::Disconnected)?;
-            if let Some(frame) = received {
-                match self.judge(&frame, seq) {
-                    Verdict::Answer(cmd) => {
-                        let rt = t_send.elapsed().as_nanos() as f64;
-                        return Ok(self.answered(seq, cmd, rt));
-                    }
-                    Verdict::Foreign => self.stats.foreign_frames += 1,
-                    Verdict::Late => self.stats.late_commands += 1,
-                    Verdict::Fail(e) => return Err(e),
-                }
-                continue;
+            if let Some(cmd) = self.answer_until(seq, t_send, slice_end)? {
+                return Ok(cmd);
             }
             // The liveness check reads the node registry (tens of us, more in a debug build):
             // at most once per LIVENESS_SLICE, not after every missed command.
