@@ -102,31 +102,27 @@ pub struct PilReport {
     pub machine: Machine,
 }
 
+/// Mean and largest of `v` (0 when empty).
+fn mean_max(v: &[u32]) -> (f64, u32) {
+    if v.is_empty() {
+        return (0.0, 0);
+    }
+    let sum: u64 = v.iter().map(|&x| x as u64).sum();
+    (
+        sum as f64 / v.len() as f64,
+        v.iter().copied().max().unwrap_or(0),
+    )
+}
+
 impl PilReport {
     /// Mean and largest instructions per step (0 without steps).
     pub fn instructions_mean_max(&self) -> (f64, u32) {
-        let n = self.instructions.len();
-        if n == 0 {
-            return (0.0, 0);
-        }
-        let sum: u64 = self.instructions.iter().map(|&i| i as u64).sum();
-        (
-            sum as f64 / n as f64,
-            self.instructions.iter().copied().max().unwrap_or(0),
-        )
+        mean_max(&self.instructions)
     }
 
     /// Mean and largest bytes per exchange (0 without exchanges).
     pub fn period_bytes_mean_max(&self) -> (f64, u32) {
-        let n = self.period_bytes.len();
-        if n == 0 {
-            return (0.0, 0);
-        }
-        let sum: u64 = self.period_bytes.iter().map(|&b| b as u64).sum();
-        (
-            sum as f64 / n as f64,
-            self.period_bytes.iter().copied().max().unwrap_or(0),
-        )
+        mean_max(&self.period_bytes)
     }
 }
 
