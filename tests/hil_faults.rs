@@ -216,7 +216,8 @@ fn controller_restarted_while_plant_waits() {
     assert!(err.contains("resynchronising"), "plant stderr: {err}");
     let s = rig.summary();
     assert_eq!(s["link_reconnects"], 1);
-    assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
+    // Who removes the killed node's resources (this plant or the second node) is a race; that
+    // someone did is what `assert_clean` checks at the end.
     // The plant's time ran on while the controller was away: the periods without it were held
     // at the safe output (at least the 300 ms the test waited before starting the second one),
     // and the second controller answered what came after.
