@@ -31,7 +31,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         eprintln!("design: wrote {}", path.display());
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&design.to_json())?);
+        let mut json = design.to_json();
+        // The f32 coefficients the firmware runs, for controllers outside this workspace.
+        json["firmware_coefficients"] = codegen::coefficients_json(&codegen::coefficients(&design));
+        println!("{}", serde_json::to_string_pretty(&json)?);
     } else if args.emit.is_none() {
         println!("K = {:.6}", design.k);
         println!("L = {:.6}", design.l);

@@ -47,6 +47,13 @@ pub struct Args {
     /// the hello with this run's mode, limits and coefficients).
     #[arg(long)]
     pub attach: bool,
+    /// With --attach: accept an external controller (not the firmware's: e.g. the Python ones
+    /// of examples/python), and only such a one. It must still answer with this run's session,
+    /// mode and limits, and with this design's coefficient hash or 0 (its own law); who
+    /// answered is recorded in summary.json (`controller_origin`, `controller_pid`,
+    /// `controller_node`). See docs/protocol.md.
+    #[arg(long, requires = "attach")]
+    pub external: bool,
     /// The run's session token (16 hex digits; default: a fresh random one). A node started
     /// with `controller --session TOKEN` serves only the plant with that token.
     #[arg(long)]
@@ -181,6 +188,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         pin: !args.no_pin,
         rt_priority: args.rt_priority,
         fault,
+        external: args.external,
     };
     if let Some(p) = args.rt_priority {
         if wake != Wake::Event {

@@ -179,6 +179,78 @@ pub fn coefficients(design: &Design) -> Coefficients {
     }
 }
 
+/// The firmware's coefficients as JSON (`host-sim design --json`, key `firmware_coefficients`):
+/// every f32 exactly (written as the f64 of the same value, so a reader that parses f64 and
+/// rounds to f32 gets the same bits), matrices as arrays of rows, and `sha256`, the
+/// [`crate::sim::link::coefficients_sha256`] a foreign controller recomputes from these values
+/// for the HIL handshake (docs/protocol.md, "Coefficient hash"). The destructuring is
+/// exhaustive: a field added to the set does not compile until it is written here.
+pub fn coefficients_json(c: &Coefficients) -> serde_json::Value {
+    use serde_json::json;
+    let Coefficients {
+        period_s,
+        period_us,
+        lqg,
+        reference,
+        accel,
+        observer,
+        adaptation,
+        integral,
+    } = c;
+    let LqgCoeffs { k, l, acl } = lqg;
+    let ReferenceCoeffs {
+        acl: r_acl,
+        k: r_k,
+        c3,
+        d3_u1,
+    } = reference;
+    let AccelCoeffs { a, b, ka } = accel;
+    let ObserverCoeffs {
+        ad,
+        bd,
+        l: o_l,
+        training_t,
+    } = observer;
+    let AdaptationCoeffs {
+        gamma_m,
+        gamma_n,
+        sigma_k,
+        dt_s,
+        m_max,
+        n_max,
+    } = adaptation;
+    let IntegralCoeffs {
+        gain,
+        leak,
+        dt_s: i_dt_s,
+        u_max,
+    } = integral;
+    fn m<const R: usize, const C: usize>(m: &FMat<R, C>) -> serde_json::Value {
+        m.row_iter()
+            .map(|r| r.iter().map(|&v| f64::from(v)).collect::<Vec<f64>>())
+            .collect()
+    }
+    let f = |v: &f32| f64::from(*v);
+    json!({
+        "period_s": f(period_s),
+        "period_us": period_us,
+        "lqg": { "k": m(k), "l": m(l), "acl": m(acl) },
+        "reference": { "acl": m(r_acl), "k": m(r_k), "c3": m(c3), "d3_u1": f(d3_u1) },
+        "accel": { "a": f(a), "b": f(b), "ka": f(ka) },
+        "observer": { "ad": m(ad), "bd": m(bd), "l": m(o_l), "training_t": m(training_t) },
+        "adaptation": {
+            "gamma_m": f(gamma_m), "gamma_n": f(gamma_n), "sigma_k": f(sigma_k),
+            "dt_s": f(dt_s), "m_max": f(m_max), "n_max": f(n_max),
+        },
+        "integral": { "gain": f(gain), "leak": f(leak), "dt_s": f(i_dt_s), "u_max": f(u_max) },
+        "sha256": crate::sim::link::coefficients_sha256_hex(c),
+        "hash_order": "period_s (f32), period_us (u64), then lqg k, l, acl; reference acl, k, \
+                       c3, d3_u1; accel a, b, ka; observer ad, bd, l, training_t; adaptation \
+                       gamma_m, gamma_n, sigma_k, dt_s, m_max, n_max; integral gain, leak, \
+                       dt_s, u_max; each value's bits little-endian, matrices column by column",
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,7 +36,7 @@ pub mod reason {
     pub const DUPLICATE: u32 = 3;
     /// The hello's session is not the one the controller was started for.
     pub const WRONG_SESSION: u32 = 4;
-    /// The controller's mode, limits or coefficients are not the ones the plant asked for.
+    /// The controller's mode, limits, coefficients or origin are not the ones the plant asked for.
     pub const SPEC_MISMATCH: u32 = 5;
     /// A sample of a session that did not say hello (or was refused).
     pub const NO_HELLO: u32 = 6;
@@ -48,7 +48,7 @@ pub mod reason {
             OUT_OF_ORDER => "out-of-order sequence number (sample lost or reordered)",
             DUPLICATE => "duplicated or replayed sequence number",
             WRONG_SESSION => "the controller belongs to another run (session mismatch)",
-            SPEC_MISMATCH => "the controller's mode, limits or coefficients differ",
+            SPEC_MISMATCH => "the controller's mode, limits, coefficients or origin differ",
             NO_HELLO => "sample of a session that did not complete the hello",
             _ => "unknown reason",
         }
@@ -92,9 +92,19 @@ pub struct WireSpec {
     pub u1_max_v_bits: u32,
     /// |u2| limit (N), as f32 bits.
     pub u2_max_n_bits: u32,
-    /// Reserved (0).
-    pub reserved: u32,
+    /// Who implements the controller: [`ORIGIN_FIRMWARE`] (0, `fip_firmware` in the node or
+    /// the PIL bridge) or [`ORIGIN_EXTERNAL`] (1, any other implementation, e.g. the Python
+    /// controllers of `examples/python`). A hello asks for one origin; only that one is accepted
+    /// (docs/protocol.md, "Foreign controllers").
+    pub origin: u32,
 }
+
+/// [`WireSpec::origin`]: the `fip_firmware` controller (node or PIL bridge).
+pub const ORIGIN_FIRMWARE: u32 = 0;
+/// [`WireSpec::origin`]: an external implementation (not `fip_firmware`); the plant accepts it
+/// only when asked (`hil --attach --external`). With a coefficient hash of 0 it declares that it
+/// runs its own law, not this design.
+pub const ORIGIN_EXTERNAL: u32 = 1;
 
 /// A sensor sample on the wire.
 #[repr(C)]

@@ -11,7 +11,9 @@
 //! command carries the session: the controller answers only the session it accepted
 //! ([`reason::NO_HELLO`] otherwise) and the plant takes only commands of its own session.
 
-use super::frame::{reason, WireSpec, FLAG_HELLO, FLAG_REFUSED, FLAG_REJECT};
+use super::frame::{
+    reason, WireSpec, FLAG_HELLO, FLAG_REFUSED, FLAG_REJECT, ORIGIN_EXTERNAL, ORIGIN_FIRMWARE,
+};
 use crate::sim::link::ControllerSpec;
 use fip_shared::ControllerMode;
 
@@ -41,8 +43,30 @@ impl WireSpec {
             mode: mode as u32,
             u1_max_v_bits: u1_max_v.to_bits(),
             u2_max_n_bits: u2_max_n.to_bits(),
-            reserved: 0,
+            origin: ORIGIN_FIRMWARE,
         }
+    }
+
+    /// The same spec asked from (or offered by) an external implementation.
+    pub fn external(self) -> Self {
+        Self {
+            origin: ORIGIN_EXTERNAL,
+            ..self
+        }
+    }
+
+    /// The origin in words ("firmware", "external", or the raw number).
+    pub fn origin_name(&self) -> String {
+        match self.origin {
+            ORIGIN_FIRMWARE => "firmware".into(),
+            ORIGIN_EXTERNAL => "external".into(),
+            o => format!("origin #{o}"),
+        }
+    }
+
+    /// Whether an external controller declares its own law (coefficient hash 0), not a design.
+    pub fn own_law(&self) -> bool {
+        self.origin == ORIGIN_EXTERNAL && self.coefficients_hash == 0
     }
 
     /// The mode's name (or the raw number if unknown).
@@ -53,14 +77,24 @@ impl WireSpec {
             .map_or_else(|| format!("mode #{}", self.mode), |m| m.name().to_string())
     }
 
-    /// In words: "coordinated, |u1| <= 10 V, |u2| <= 1000 N, coefficients 0123..".
+    /// In words: "coordinated, |u1| <= 10 V, |u2| <= 1000 N, coefficients 0123.." (and
+    /// "external" / "its own law" for an external controller).
     pub fn describe(&self) -> String {
+        let coefficients = if self.own_law() {
+            "its own law".to_string()
+        } else {
+            format!("coefficients {:016x}", self.coefficients_hash)
+        };
         format!(
-            "{}, |u1| <= {} V, |u2| <= {} N, coefficients {:016x}",
+            "{}{}, |u1| <= {} V, |u2| <= {} N, {coefficients}",
+            if self.origin == ORIGIN_FIRMWARE {
+                String::new()
+            } else {
+                format!("{} ", self.origin_name())
+            },
             self.mode_name(),
             f32::from_bits(self.u1_max_v_bits),
             f32::from_bits(self.u2_max_n_bits),
-            self.coefficients_hash
         )
     }
 
@@ -89,7 +123,20 @@ impl WireSpec {
                 f32::from_bits(wanted.u2_max_n_bits)
             ));
         }
-        if wanted.coefficients_hash != offered.coefficients_hash {
+        if wanted.origin != offered.origin {
+            diffs.push(match (wanted.origin, offered.origin) {
+                (ORIGIN_FIRMWARE, ORIGIN_EXTERNAL) => "an external controller (this run needs \
+                     the firmware's; pass --external to `hil --attach` to accept one)"
+                    .to_string(),
+                _ => format!(
+                    "origin {} (this run needs {})",
+                    offered.origin_name(),
+                    wanted.origin_name()
+                ),
+            });
+        }
+        // An external controller's own law (hash 0) is not compared with the design.
+        if wanted.coefficients_hash != offered.coefficients_hash && !offered.own_law() {
             diffs.push(format!(
                 "coefficients {:016x} (this run needs {:016x})",
                 offered.coefficients_hash, wanted.coefficients_hash
@@ -194,6 +241,30 @@ mod tests {
         let mut c = a;
         c.coefficients_hash ^= 1;
         assert!(WireSpec::mismatch(&a, &c).unwrap().contains("coefficients"));
+    }
+
+    #[test]
+    fn an_external_controller_is_accepted_only_when_asked() {
+        let firmware = spec(ControllerMode::Lqg, 10.0);
+        let external = firmware.external();
+        let m = WireSpec::mismatch(&firmware, &external).unwrap();
+        assert!(m.contains("--external"), "{m}");
+        assert!(WireSpec::mismatch(&external, &firmware).is_some());
+        assert_eq!(WireSpec::mismatch(&external, &external), None);
+        // Its own law (hash 0) passes the coefficient check; another design does not.
+        let mut own = external;
+        own.coefficients_hash = 0;
+        assert_eq!(WireSpec::mismatch(&external, &own), None);
+        assert!(own.describe().contains("its own law"), "{}", own.describe());
+        let mut other = external;
+        other.coefficients_hash ^= 1;
+        assert!(WireSpec::mismatch(&external, &other)
+            .unwrap()
+            .contains("coefficients"));
+        // A firmware controller cannot claim hash 0 to skip the check.
+        let mut zero = firmware;
+        zero.coefficients_hash = 0;
+        assert!(WireSpec::mismatch(&firmware, &zero).is_some());
     }
 
     #[test]

@@ -114,6 +114,22 @@ pub struct LinkOptions {
     pub rt_priority: Option<i32>,
     /// Fault injection (tests only).
     pub fault: PlantFault,
+    /// Accept an external controller (not `fip_firmware`, e.g. `examples/python`) instead of
+    /// the firmware's: the hello asks for [`super::frame::ORIGIN_EXTERNAL`] (`hil --attach
+    /// --external`).
+    pub external: bool,
+}
+
+/// The controller that answered the hello, as recorded in summary.json.
+#[derive(Clone, Debug)]
+struct AnsweredBy {
+    /// The pid its answer carries.
+    pid: u32,
+    /// Its spec.
+    spec: WireSpec,
+    /// The name of the node of that pid in iceoryx2's registry (None: no live node of the rig
+    /// has that pid).
+    node: Option<String>,
 }
 
 impl LinkOptions {
@@ -135,6 +151,7 @@ impl LinkOptions {
             pin: true,
             rt_priority: None,
             fault: PlantFault::None,
+            external: false,
         }
     }
 }
@@ -175,6 +192,7 @@ pub struct HilLink {
     stats: LinkStats,
     absent: Option<Absent>,
     last_refusal: Option<String>,
+    answered_by: Option<AnsweredBy>,
     last_liveness: Instant,
     failed: bool,
     finished: bool,
@@ -233,6 +251,7 @@ impl HilLink {
             stats,
             absent: None,
             last_refusal: None,
+            answered_by: None,
             last_liveness: Instant::now(),
             failed: false,
             finished: false,
@@ -316,7 +335,20 @@ impl HilLink {
 
     /// The keys this link adds to summary.json (see [`summary_of`]).
     pub fn summary(&self) -> Map<String, Value> {
-        summary_of(&self.stats, &self.opts)
+        let mut m = summary_of(&self.stats, &self.opts);
+        // Who answered (the last accepted hello): its origin and pid as its answer says, and
+        // the node iceoryx2's registry has for that pid (null: none of the rig's nodes).
+        if let Some(a) = &self.answered_by {
+            m.insert("controller_origin".into(), a.spec.origin_name().into());
+            m.insert("controller_pid".into(), a.pid.into());
+            m.insert(
+                "controller_node".into(),
+                a.node.clone().map_or(Value::Null, Value::from),
+            );
+            m.insert("controller_spec".into(), a.spec.describe().into());
+            m.insert("controller_own_law".into(), a.spec.own_law().into());
+        }
+        m
     }
 
     /// Whether a controller is attached: alive and subscribed to samples, publishing commands.
@@ -409,6 +441,13 @@ impl HilLink {
         }
         let h = frame.header;
         let verdict = judge_answer(self.session, wanted, h.flags, h.reason, &frame.spec, h.pid);
+        if verdict == HelloVerdict::Accepted {
+            self.answered_by = Some(AnsweredBy {
+                pid: h.pid,
+                spec: frame.spec,
+                node: self.services.node_name_of(&self.node, h.pid),
+            });
+        }
         if let HelloVerdict::Refused(msg) = &verdict {
             if h.flags & FLAG_REJECT == 0 {
                 // The controller accepted, this side does not: tell it.
@@ -927,7 +966,10 @@ impl HilLink {
 impl ControllerLink for HilLink {
     /// Says hello with `spec` (once; again only if the spec changes): see [`super::handshake`].
     fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
-        let wanted = WireSpec::of(spec, None);
+        let mut wanted = WireSpec::of(spec, None);
+        if self.opts.external {
+            wanted = wanted.external();
+        }
         if self.configured == Some(wanted) {
             return Ok(());
         }

@@ -137,6 +137,24 @@ impl Services {
         peer
     }
 
+    /// The name of the live node (other than `own`) of process `pid` on this rig, from
+    /// iceoryx2's node registry: who holds the seat a hello answer says `pid` holds.
+    pub fn node_name_of(&self, own: &Node<Ipc>, pid: u32) -> Option<String> {
+        let own_id = *own.id();
+        let mut name = None;
+        let _ = self.sample.nodes(|state| {
+            if let NodeState::Alive(view) = state {
+                if let Some(d) = view.details().as_ref() {
+                    if *view.id() != own_id && i64::from(d.process_id().value()) == i64::from(pid) {
+                        name = Some(d.name().as_str().to_string());
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        });
+        name
+    }
+
     /// Removes what dead nodes left in these services and in the node registry; returns how
     /// many dead nodes were cleaned up.
     pub fn cleanup_dead(&self, own: &Node<Ipc>) -> u64 {
