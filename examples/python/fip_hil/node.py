@@ -129,7 +129,10 @@ class Rig:
 
     def wait(self, timeout_s: float):
         """Sleeps on the plant's `sample_ready` event, at most `timeout_s`."""
-        self.listener.timed_wait(iox.Duration.from_secs_f64(timeout_s))
+        try:
+            self.listener.timed_wait(iox.Duration.from_secs_f64(timeout_s))
+        except iox.ListenerWaitError:
+            pass  # a signal cut the wait short: the caller looks at it
 
     def send(self, frame: CommandFrame, wake: bool):
         wire.seal(frame)

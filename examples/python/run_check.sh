@@ -1,0 +1,174 @@
+#!/usr/bin/env bash
+# The Python controllers in the loop (called by .ci/test): a venv with iceoryx2 0.10.0 and numpy
+# (target/py-venv, made once and reused), then 10 s lockstep HIL runs of the rigid plant from a
+# 10 degree tilt, seed 1, with the Rust node and with examples/python's LQG, compared:
+#   - Python LQG in float64 (numpy): bounded, rms x / theta / y3 errors within 1 % of the Rust
+#     run's on the plant with ideal encoders; on the nominal plant (quantised encoders) printed;
+#   - Python LQG in the firmware's f32 order (--arith exact): run.csv identical to the Rust run's;
+#   - the handshake: an external controller is refused unless the plant says --external, a
+#     controller of another session is refused; summary.json names who answered (pid, node).
+# Exits non-zero on any failed check.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+ROOT=$PWD
+VENV=${FIP_PY_VENV:-$ROOT/target/py-venv}
+OUT=$ROOT/target/py-check
+PY=$VENV/bin/python
+
+if ! "$PY" -c 'import iceoryx2, numpy' 2>/dev/null; then
+    echo "creating $VENV (iceoryx2==0.10.0, numpy)"
+    rm -rf "$VENV"
+    python3 -m venv "$VENV"
+    "$VENV/bin/pip" install -q iceoryx2==0.10.0 numpy
+fi
+"$PY" -c 'import iceoryx2, numpy, sys; print("python", sys.version.split()[0], "numpy", numpy.__version__)'
+
+cargo build -q -p fip-host-sim --bin host-sim
+HS=$ROOT/target/debug/host-sim
+rm -rf "$OUT" && mkdir -p "$OUT"
+"$HS" design --json >"$OUT/design.json"
+printf '[sensors]\nquantize = false\n' >"$OUT/ideal-encoders.toml"
+
+PREFIX="fippy$$_"
+export PYTHONPATH=$ROOT/examples/python
+pids=()
+cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
+trap cleanup EXIT
+token() { "$PY" -c 'import secrets; print("%016x" % (secrets.randbits(64) | 1))'; }
+COMMON=(--controller lqg --plant rigid --duration 10 --seed 1 --iox-prefix "$PREFIX")
+
+# The Rust node (started by the plant).
+rust() { # NAME [hil args...]
+    local name=$1
+    shift
+    "$HS" hil "${COMMON[@]}" --service "fippy/$name" --out "$OUT/$name" "$@" 2>&1 | grep -E '^lqg on' | sed "s/^/[$name] /"
+}
+# A Python controller started first, then the plant attaching: PY_ARGS, then -- and hil args.
+python_run() { # NAME PYFIRST(1|0) [python args...] -- [hil args...]
+    local name=$1 first=$2
+    shift 2
+    local pyargs=()
+    while [ "$1" != -- ]; do pyargs+=("$1"); shift; done
+    shift
+    local session
+    session=$(token)
+    local svc="fippy/$name"
+    if [ "$first" = 0 ]; then
+        "$HS" hil "${COMMON[@]}" --attach --session "$session" --service "$svc" --out "$OUT/$name" "$@" \
+            >"$OUT/$name.plant.log" 2>&1 &
+        local plant=$!
+        sleep 0.5
+    fi
+    "$PY" -m fip_hil --service "$svc" --iox-prefix "$PREFIX" --session "$session" \
+        --design "$OUT/design.json" --idle-exit-s 20 "${pyargs[@]}" >"$OUT/$name.py.log" 2>&1 &
+    local py=$!
+    pids+=("$py")
+    echo "$py" >"$OUT/$name.pid"
+    local rc=0
+    if [ "$first" = 1 ]; then
+        sleep 0.5
+        "$HS" hil "${COMMON[@]}" --attach --session "$session" --service "$svc" --out "$OUT/$name" "$@" \
+            >"$OUT/$name.plant.log" 2>&1 || rc=$?
+    else
+        wait "$plant" || rc=$?
+    fi
+    # A controller that refused the plant waits for another one: end it when its plant is gone.
+    for _ in $(seq 50); do kill -0 "$py" 2>/dev/null || break; sleep 0.1; done
+    kill "$py" 2>/dev/null || true
+    wait "$py" || true
+    grep -E '^lqg on' "$OUT/$name.plant.log" | sed "s/^/[$name] /" || true
+    sed "s/^/[$name] /" "$OUT/$name.py.log" | tail -1
+    return $rc
+}
+
+echo "--- nominal rigid plant (quantised encoders)"
+rust rust-nominal --wake event
+python_run py-f64-nominal 1 --controller lqg --arith float64 -- --external --wake event
+python_run py-exact-nominal 0 --controller lqg --arith exact -- --external
+echo "--- rigid plant with ideal encoders (sensors.quantize = false)"
+rust rust-ideal --wake event --params "$OUT/ideal-encoders.toml"
+python_run py-f64-ideal 1 --controller lqg --arith float64 -- --external --wake event --params "$OUT/ideal-encoders.toml"
+python_run py-f32-ideal 1 --controller lqg --arith float32 -- --external --wake event --params "$OUT/ideal-encoders.toml"
+echo "--- the template (its own law, --external)"
+python_run py-template 1 --controller template -- --external --wake event
+
+echo "--- the handshake refuses what it must"
+if python_run refused-no-external 1 --controller lqg -- --wake event --connect-timeout-s 2; then
+    echo "error: the plant accepted an external controller without --external" >&2
+    exit 1
+fi
+grep -q "an external controller" "$OUT/refused-no-external.plant.log" ||
+    { echo "error: the refusal does not say why:" >&2; cat "$OUT/refused-no-external.plant.log" >&2; exit 1; }
+echo "[refused-no-external] refused: $(grep -o 'an external controller[^;]*' "$OUT/refused-no-external.plant.log" | head -1)"
+# A controller bound to another session: never answers this run.
+other=$(token)
+"$PY" -m fip_hil --service fippy/other --iox-prefix "$PREFIX" --session "$other" \
+    --design "$OUT/design.json" --idle-exit-s 5 >"$OUT/other.py.log" 2>&1 &
+pids+=("$!")
+sleep 0.5
+if "$HS" hil "${COMMON[@]}" --attach --external --session "$(token)" --service fippy/other \
+    --connect-timeout-s 2 --out "$OUT/other" >"$OUT/other.plant.log" 2>&1; then
+    echo "error: a controller of another session answered the run" >&2
+    exit 1
+fi
+grep -q "it was started for session" "$OUT/other.plant.log" ||
+    { echo "error: the refusal does not name the session:" >&2; cat "$OUT/other.plant.log" >&2; exit 1; }
+echo "[other-session] refused: $(grep -o 'it was started for session [^;]*' "$OUT/other.plant.log" | head -1)"
+
+echo "--- comparison"
+"$PY" - "$OUT" <<'EOF'
+import json, sys
+out = sys.argv[1]
+def s(name):
+    return json.load(open(f"{out}/{name}/summary.json"))
+keys = [("rms_x_err_m", "rms x err (m)"), ("rms_theta_err_rad", "rms theta err (rad)"),
+        ("rms_y3_m_s2", "rms y3 (m/s^2)"), ("max_abs_u1_v", "max |u1| (V)"), ("max_abs_u2_n", "max |u2| (N)")]
+failed = []
+def compare(ref, name, limit_pct):
+    a, b = s(ref), s(name)
+    pid = int(open(f"{out}/{name}.pid").read())
+    print(f"{name} vs {ref}: answered by {b.get('controller_origin')} {b.get('controller_node')} "
+          f"pid {b.get('controller_pid')} ({b.get('controller_spec')})")
+    if b.get("controller_pid") != pid or b.get("controller_origin") != "external":
+        failed.append(f"{name}: summary.json does not name the Python controller (pid {pid})")
+    for r in (a, b):
+        if r.get("diverged") or not r.get("completed"):
+            failed.append(f"{name}: a run diverged or did not complete")
+    print(f"  {'':22s} {'Rust node':>12s} {'Python':>12s} {'diff':>9s}")
+    for k, label in keys:
+        x, y = a[k], b[k]
+        d = 100.0 * (y - x) / x if x else 0.0
+        print(f"  {label:22s} {x:12.6g} {y:12.6g} {d:+8.4f}%")
+        if limit_pct is not None and k.startswith("rms") and abs(d) > limit_pct:
+            failed.append(f"{name}: {k} {y} differs {d:+.3f} % from {x}")
+compare("rust-nominal", "py-f64-nominal", None)
+print("  (not asserted: one angle encoder count is 1.53 mrad; a 1e-6 V difference flips a count "
+      "sooner or later and the runs become two realisations of the quantisation dither)")
+compare("rust-nominal", "py-exact-nominal", 0.0)
+compare("rust-ideal", "py-f64-ideal", 1.0)
+compare("rust-ideal", "py-f32-ideal", 1.0)
+t = s("py-template")
+print(f"py-template: own law {t.get('controller_own_law')}, diverged {t.get('diverged')}, "
+      f"rms x {t['rms_x_err_m']:.4g} m (against x_ref = 0), max |u1| {t['max_abs_u1_v']:.3g} V")
+if t.get("controller_own_law") is not True or t.get("diverged"):
+    failed.append("py-template: not run as its own law, or diverged")
+if failed:
+    print("\n".join("error: " + f for f in failed), file=sys.stderr)
+    sys.exit(1)
+EOF
+cmp "$OUT/rust-nominal/run.csv" "$OUT/py-exact-nominal/run.csv"
+echo "py-exact-nominal: run.csv identical to the Rust node's ($(wc -l <"$OUT/rust-nominal/run.csv") lines)"
+for name in py-f64-nominal py-f64-ideal py-f32-ideal; do
+    ref=rust-nominal
+    case $name in *ideal) ref=rust-ideal ;; esac
+    "$PY" - "$OUT/$ref/run.csv" "$OUT/$name/run.csv" "$name" <<'EOF'
+import csv, sys
+a = list(csv.DictReader(open(sys.argv[1]))); b = list(csv.DictReader(open(sys.argv[2])))
+def mx(col):
+    return max(abs(float(x[col]) - float(y[col])) for x, y in zip(a, b))
+first = next((i for i, (x, y) in enumerate(zip(a, b)) if x["u1_v"] != y["u1_v"]), None)
+print(f"{sys.argv[3]}: max |du1| {mx('u1_v'):.3g} V, max |dx| {mx('x_m'):.3g} m, "
+      f"max |dtheta| {mx('theta_rad'):.3g} rad, u1 first differs at period {first}")
+EOF
+done
+echo "run_check: passed"
