@@ -196,6 +196,26 @@ unsafe impl Frame for CommandFrame {
     }
 }
 
+/// The iceoryx2 type name of every frame and record type, as its `ZeroCopySend` declares it
+/// (what a foreign side must declare: docs/protocol.md, checked by `tests/protocol_layout.rs`).
+pub fn iceoryx2_type_names() -> [(&'static str, &'static str); 8] {
+    fn name<T: ZeroCopySend>() -> &'static str {
+        // SAFETY: only reads the name.
+        unsafe { <T as ZeroCopySend>::type_name() }
+    }
+    use fip_shared::{FaultCounters, Telemetry};
+    [
+        ("SampleFrame", name::<SampleFrame>()),
+        ("CommandFrame", name::<CommandFrame>()),
+        ("FrameHeader", name::<FrameHeader>()),
+        ("WireSpec", name::<WireSpec>()),
+        ("SensorSample", name::<SensorSample>()),
+        ("ActuatorCommand", name::<ActuatorCommand>()),
+        ("Telemetry", name::<Telemetry>()),
+        ("FaultCounters", name::<FaultCounters>()),
+    ]
+}
+
 /// FNV-1a over 32-bit little-endian words (frames are multiples of 4 bytes). Each step is a
 /// bijection of the state, so any change confined to one word always changes the sum.
 pub fn checksum(bytes: &[u8]) -> u32 {
