@@ -7,6 +7,7 @@
 #   - Python LQG in the firmware's f32 order (--arith exact): run.csv identical to the Rust run's;
 #   - the handshake: an external controller is refused unless the plant says --external, a
 #     controller of another session is refused; summary.json names who answered (pid, node).
+#   - the ctypes frames against docs/protocol.md's tables (python -m fip_hil.selftest).
 # Exits non-zero on any failed check.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -80,6 +81,8 @@ python_run() { # NAME PYFIRST(1|0) [python args...] -- [hil args...]
     sed "s/^/[$name] /" "$OUT/$name.py.log" | tail -1
     return $rc
 }
+
+"$PY" -m fip_hil.selftest "$ROOT/docs/protocol.md"
 
 echo "--- nominal rigid plant (quantised encoders)"
 rust rust-nominal --wake event
@@ -156,12 +159,14 @@ if failed:
     print("\n".join("error: " + f for f in failed), file=sys.stderr)
     sys.exit(1)
 EOF
-cmp "$OUT/rust-nominal/run.csv" "$OUT/py-exact-nominal/run.csv"
-echo "py-exact-nominal: run.csv identical to the Rust node's ($(wc -l <"$OUT/rust-nominal/run.csv") lines)"
+# Period by period. With ideal encoders the loop contracts differences, so the float64 and
+# float32 commands stay within rounding of the firmware's f32: asserted below 0.1 mV (measured
+# 2.6e-5 and 3.7e-5 V; a Kalman gain L 1 % off gives 6.4e-4 V, and only 0.47 % in rms x error,
+# which the 1 % rms check alone would pass).
 for name in py-f64-nominal py-f64-ideal py-f32-ideal; do
-    ref=rust-nominal
-    case $name in *ideal) ref=rust-ideal ;; esac
-    "$PY" - "$OUT/$ref/run.csv" "$OUT/$name/run.csv" "$name" <<'EOF'
+    ref=rust-nominal limit=none
+    case $name in *ideal) ref=rust-ideal limit=1e-4 ;; esac
+    "$PY" - "$OUT/$ref/run.csv" "$OUT/$name/run.csv" "$name" "$limit" <<'EOF'
 import csv, sys
 a = list(csv.DictReader(open(sys.argv[1]))); b = list(csv.DictReader(open(sys.argv[2])))
 def mx(col):
@@ -169,6 +174,10 @@ def mx(col):
 first = next((i for i, (x, y) in enumerate(zip(a, b)) if x["u1_v"] != y["u1_v"]), None)
 print(f"{sys.argv[3]}: max |du1| {mx('u1_v'):.3g} V, max |dx| {mx('x_m'):.3g} m, "
       f"max |dtheta| {mx('theta_rad'):.3g} rad, u1 first differs at period {first}")
+if len(a) != len(b) or (sys.argv[4] != "none" and mx("u1_v") > float(sys.argv[4])):
+    sys.exit(f"error: {sys.argv[3]}: the commands differ by more than {sys.argv[4]} V")
 EOF
 done
+cmp "$OUT/rust-nominal/run.csv" "$OUT/py-exact-nominal/run.csv"
+echo "py-exact-nominal: run.csv identical to the Rust node's ($(wc -l <"$OUT/rust-nominal/run.csv") lines)"
 echo "run_check: passed"
