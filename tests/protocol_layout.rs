@@ -310,10 +310,12 @@ fn flags_and_reasons_are_the_documented_codes() {
     }
     assert!(DOC.contains(&format!("`{FRAME_MAGIC:#010x}`")));
     assert_eq!(&FRAME_MAGIC.to_le_bytes(), b"FIP2");
-    assert!(DOC.contains(&format!(
-        "0 firmware (`fip_firmware`: the Rust node, the PIL bridge), 1 external"
-    )));
     assert_eq!((frame::ORIGIN_FIRMWARE, frame::ORIGIN_EXTERNAL), (0, 1));
+    assert!(DOC.contains(&format!(
+        "{} firmware (`fip_firmware`: the Rust node, the PIL bridge), {} external",
+        frame::ORIGIN_FIRMWARE,
+        frame::ORIGIN_EXTERNAL
+    )));
 }
 
 /// The bytes of the worked example (the code block after `<!-- checksum-example -->`) and the
