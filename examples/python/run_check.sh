@@ -5,8 +5,9 @@
 #   - Python LQG in float64 (numpy): bounded, rms x / theta / y3 errors within 1 % of the Rust
 #     run's on the plant with ideal encoders; on the nominal plant (quantised encoders) printed;
 #   - Python LQG in the firmware's f32 order (--arith exact): run.csv identical to the Rust run's;
-#   - the handshake: an external controller is refused unless the plant says --external, a
-#     controller of another session is refused; summary.json names who answered (pid, node).
+#   - the handshake: an external controller is refused unless the plant says --external (and the
+#     firmware's node when it does), a controller of another session is refused; summary.json
+#     names who answered (pid, node).
 #   - the ctypes frames against docs/protocol.md's tables (python -m fip_hil.selftest).
 # Exits non-zero on any failed check.
 set -euo pipefail
@@ -117,6 +118,21 @@ fi
 grep -q "it was started for session" "$OUT/other.plant.log" ||
     { echo "error: the refusal does not name the session:" >&2; cat "$OUT/other.plant.log" >&2; exit 1; }
 echo "[other-session] refused: $(grep -o 'it was started for session [^;]*' "$OUT/other.plant.log" | head -1)"
+
+# The firmware's node, asked for an external controller: it refuses, and the plant says why.
+"$HS" controller --service fippy/fw --iox-prefix "$PREFIX" --mode lqg --idle-exit-s 5 \
+    >"$OUT/fw.node.log" 2>&1 &
+pids+=("$!")
+sleep 0.5
+if "$HS" hil "${COMMON[@]}" --attach --external --service fippy/fw --connect-timeout-s 2 \
+    --out "$OUT/fw" >"$OUT/fw.plant.log" 2>&1; then
+    echo "error: the firmware's node answered a run that asked for an external controller" >&2
+    exit 1
+fi
+grep -q "origin firmware (this run needs external)" "$OUT/fw.plant.log" ||
+    { echo "error: the refusal does not name the origin:" >&2; cat "$OUT/fw.plant.log" >&2; exit 1; }
+echo "[firmware-node] refused: origin firmware (this run needs external)"
+kill "${pids[-1]}" 2>/dev/null || true
 
 echo "--- comparison"
 "$PY" - "$OUT" <<'EOF'

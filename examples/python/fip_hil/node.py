@@ -151,7 +151,6 @@ class Rig:
     def close(self):
         for port in (self.listener, self.notifier, self.publisher, self.subscriber):
             port.delete()
-        self.node.delete() if hasattr(self.node, "delete") else None
 
 
 def _answer_frame(h: FrameHeader, pid: int, flags: int) -> CommandFrame:
