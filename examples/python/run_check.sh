@@ -34,7 +34,14 @@ printf '[sensors]\nquantize = false\n' >"$OUT/ideal-encoders.toml"
 PREFIX="fippy$$_"
 export PYTHONPATH=$ROOT/examples/python
 pids=()
-cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
+# At the end every process of this check is gone: what is left under its private iceoryx2 prefix
+# (the domain's small management segment, which the Rust side's DomainGuard removes when it is
+# the last node out, the Python binding does not) goes too.
+cleanup() {
+    for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+    wait 2>/dev/null || true
+    rm -f /dev/shm/"$PREFIX"* /tmp/iceoryx2/"$PREFIX"*
+}
 trap cleanup EXIT
 token() { "$PY" -c 'import secrets; print("%016x" % (secrets.randbits(64) | 1))'; }
 COMMON=(--controller lqg --plant rigid --duration 10 --seed 1 --iox-prefix "$PREFIX")

@@ -21,7 +21,9 @@ def main(argv=None):
     p.add_argument("--iox-prefix", default="iox2_")
     p.add_argument("--session", help="serve only the run with this token (16 hex digits)")
     p.add_argument("--design", help="a `host-sim design --json` output (default: run host-sim)")
-    p.add_argument("--host-sim", default=os.environ.get("HOST_SIM", "host-sim"))
+    p.add_argument("--host-sim", default=os.environ.get("HOST_SIM"),
+                   help="the host-sim to ask for the design (default: PATH, else this repo's build)")
+    p.add_argument("--params", help="lqg: design for this plant file (as `hil --design-for params`)")
     p.add_argument("--u1-max-v", type=float, default=1000.0)
     p.add_argument("--u2-max-n", type=float, default=1000.0)
     p.add_argument("--mode", default="lqg", choices=sorted(wire.MODES), help="template: mode it answers")
@@ -32,7 +34,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     session = int(a.session, 16) if a.session else None
     if a.controller == "lqg":
-        c = coefficients.load(a.design, a.host_sim)
+        c = coefficients.load(a.design, a.host_sim, a.params)
         ctl = Lqg(c, a.u1_max_v, a.u2_max_n, arith=a.arith)
         spec = node.Spec("lqg", a.u1_max_v, a.u2_max_n, coefficients.handshake_hash(c),
                          wire.ORIGIN_EXTERNAL, session)

@@ -3,6 +3,8 @@ and the coefficient hash of the HIL handshake, computed from them (docs/protocol
 
 import hashlib
 import json
+import os
+import shutil
 import struct
 import subprocess
 
@@ -20,13 +22,28 @@ HASH_ORDER = [
 ]
 
 
-def load(path=None, host_sim="host-sim", params=None):
+def find_host_sim():
+    """`host-sim` on PATH, else this repository's release or debug build, else `cargo run`."""
+    found = shutil.which("host-sim")
+    if found:
+        return [found]
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..")
+    for profile in ("release", "debug"):
+        exe = os.path.join(root, "target", profile, "host-sim")
+        if os.access(exe, os.X_OK):
+            return [os.path.normpath(exe)]
+    return ["cargo", "run", "-q", "--manifest-path", os.path.join(root, "Cargo.toml"),
+            "-p", "fip-host-sim", "--"]
+
+
+def load(path=None, host_sim=None, params=None):
     """`firmware_coefficients` of a `host-sim design --json` output file, or of running it."""
     if path:
         with open(path) as f:
             design = json.load(f)
     else:
-        cmd = [host_sim, "design", "--json"] + (["--params", params] if params else [])
+        exe = [host_sim] if host_sim else find_host_sim()
+        cmd = exe + ["design", "--json"] + (["--params", params] if params else [])
         design = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
     return design["firmware_coefficients"]
 
