@@ -123,10 +123,25 @@ fn an_attached_node_of_another_mode_limit_or_session_is_refused() {
         "{}",
         stderr(&o)
     );
-    // The right one: served, with the node's LQG behaviour.
+    // A run asking for an external controller (docs/protocol.md): the firmware's node refuses.
+    let o = attach("lqg", &["--session", token, "--external"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("origin firmware (this run needs external)"),
+        "{}",
+        stderr(&o)
+    );
+    // The right one: served, with the node's LQG behaviour; summary.json names the node.
     let o = attach("lqg", &["--session", token]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&out);
+    assert_eq!(s["controller_origin"], "firmware", "{s}");
+    assert_eq!(s["controller_node"], "fip-controller", "{s}");
+    assert_eq!(
+        s["controller_pid"].as_u64(),
+        node.0.as_ref().map(|c| u64::from(c.id())),
+        "{s}"
+    );
     assert_eq!(s["max_abs_u2_n"], 0.0);
     assert!(s["link_samples"].as_u64().unwrap() > 500, "{s}");
     assert_eq!(s["link_samples"], s["link_answered"]);
