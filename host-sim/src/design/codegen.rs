@@ -257,6 +257,29 @@ mod tests {
     use crate::design::DesignConfig;
     use crate::Params;
 
+    /// `design --json`'s `firmware_coefficients`: every value read back as f64 and rounded to
+    /// f32 is the coefficient's own bits, and `sha256` is the summary's fingerprint.
+    #[test]
+    fn the_json_coefficients_are_the_f32_values_and_their_hash() {
+        let c = fip_firmware::coefficients::COEFFICIENTS;
+        let text = serde_json::to_string(&coefficients_json(&c)).unwrap();
+        let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(j["sha256"], crate::sim::link::coefficients_sha256_hex(&c));
+        assert_eq!(j["period_us"], c.period_us);
+        let k: Vec<f32> = j["lqg"]["k"][0]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(k, c.lqg.k.as_slice());
+        // Rows: element (2, 1) of the 4x2 Kalman gain.
+        let l21 = j["lqg"]["l"][2][1].as_f64().unwrap() as f32;
+        assert_eq!(l21.to_bits(), c.lqg.l[(2, 1)].to_bits());
+        let gm = j["adaptation"]["gamma_m"].as_f64().unwrap() as f32;
+        assert_eq!(gm.to_bits(), c.adaptation.gamma_m.to_bits());
+    }
+
     /// The generated file prints each f32 exactly (`{:?}` round-trips), so the value built at
     /// run time from the same design equals the compiled-in constant to the bit.
     #[test]
