@@ -129,6 +129,9 @@ pub struct State {
     pub u_prev: [f32; 2],
     /// The last command answering a good sample (held on a refused one).
     pub last: ActuatorCommand,
+    /// The cart set-point of the last accepted sample (m): what the reference model and the
+    /// LQG regulate to over a period without a sample.
+    pub setpoint_m: f32,
 }
 
 impl Default for State {
@@ -144,6 +147,7 @@ impl Default for State {
             y_hist: DelayLine::new([0.0; 3]),
             u_prev: [0.0; 2],
             last: ActuatorCommand::default(),
+            setpoint_m: 0.0,
         }
     }
 }
@@ -333,32 +337,40 @@ impl Controller {
         // The LQG's own share of the held command: u_c1 = u1 + u_ad1.
         let u_c1 = held.u1_v + held.telemetry.u_ad1;
         st.lqg.coast(&c.observer.ad, &c.observer.bd, u_c1);
-        let rf = st.reference.step(&c.reference);
+        let rf = st.reference.step(&c.reference, st.setpoint_m);
         let du = input_difference(self.config.observer, rf.u1, u_c1, [held.u1_v, held.u2_n]);
         let e = st.observer.e;
         st.observer.advance(&c.observer, &e, du);
     }
 
-    fn start(&mut self, y: [f32; 3]) {
+    /// `y` is the measurement, `y_net` the network's view of it (y1 about the set-point).
+    fn start(&mut self, y: [f32; 3], y_net: [f32; 3]) {
         let st = &mut self.state;
         st.lqg = LqgState::from_measurement(y[0], y[1]);
         st.reference = ReferenceState::from_measurement(y[0], y[1]);
         st.accel = AccelState::default();
         st.observer = ObserverState::default();
-        st.y_hist.fill(y);
+        st.y_hist.fill(y_net);
         st.u_prev = [0.0; 2];
         st.started = true;
     }
 
     fn step_good(&mut self, sample: &SensorSample) -> ActuatorCommand {
         let y = [sample.y1_m, sample.y2_rad, sample.y3_m_s2];
+        // The cart set-point: the LQG and the reference model regulate to x_r = [r, 0, 0, 0]
+        // (the rigid model is translation-invariant in x), so the errors between plant and
+        // reference model, and the training signal from them, are the paper's. The network
+        // sees y1 about r too: the whole controller is then translation-invariant.
+        let r = sample.cart_setpoint_m;
+        let y_net = [y[0] - r, y[1], y[2]];
         if !self.state.started {
-            self.start(y);
+            self.start(y, y_net);
         }
         let c = &self.coeffs;
         let st = &mut self.state;
-        let lqg = st.lqg.step(&c.lqg, [y[0], y[1]]);
-        let rf = st.reference.step(&c.reference);
+        st.setpoint_m = r;
+        let lqg = st.lqg.step(&c.lqg, [y[0], y[1]], r);
+        let rf = st.reference.step(&c.reference, r);
         let u_c2 = st.accel.step(&c.accel, rf.y3 - y[2]);
         let u_c2 = if self.mode == ControllerMode::Lqg {
             0.0
@@ -373,7 +385,7 @@ impl Controller {
             e_kk.x, e_kk.y, e_kk.z, e_kk.w, ex.x, ex.y, ex.z, ex.w, st.accel.f,
         ]);
         let r: [f32; 2] = training_signal(&c.observer, &e_hat).into();
-        st.y_hist.push(y);
+        st.y_hist.push(y_net);
 
         // u_ad(k) comes from the weights (integrators) of period k; they are updated below,
         // once it is known whether an output limit binds.

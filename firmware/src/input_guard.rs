@@ -11,7 +11,8 @@
 //!
 //! Checks, in order: the sequence number and time against the last accepted sample (repeat: seq
 //! or t not increasing), the time against the grid (jump: off by more than the tolerance), then
-//! the values (non-finite, out of range). An off-grid sample becomes a candidate grid: if the
+//! the values (non-finite, out of range; the cart set-point `cart_setpoint_m` with them: finite and
+//! within the y1 range). An off-grid sample becomes a candidate grid: if the
 //! next sample lies on the candidate's grid and not on the old one, the timeline itself moved
 //! (counted once, as that one jump) and the guard follows it. A sequence number glitched into the
 //! future makes the following samples look like repeats; after `hold_limit` of them the guard
@@ -194,13 +195,16 @@ impl InputGuard {
             }
         }
         self.last_seen = Some(here);
-        let y = [s.y1_m, s.y2_rad, s.y3_m_s2];
+        let y = [s.y1_m, s.y2_rad, s.y3_m_s2, s.cart_setpoint_m];
         if !y.iter().all(|v| v.is_finite()) {
             return Err(Fault::NonFinite);
         }
+        // The set-point is bounded by the y1 range: a cart position the guard would refuse to
+        // measure is no position the controller can be asked to hold.
         if !(s.y1_m.abs() <= cfg.y1_max_m
             && s.y2_rad.abs() <= cfg.y2_max_rad
-            && s.y3_m_s2.abs() <= cfg.y3_max_m_s2)
+            && s.y3_m_s2.abs() <= cfg.y3_max_m_s2
+            && s.cart_setpoint_m.abs() <= cfg.y1_max_m)
         {
             return Err(Fault::OutOfRange);
         }
@@ -261,6 +265,35 @@ mod tests {
             (2, 1, 0, 2)
         );
         assert_eq!(c.total(), 5);
+    }
+
+    /// The cart set-point is a value like the measurements: non-finite or beyond the y1 range
+    /// is refused (counted by cause), within it (either sign, up to the bound) accepted.
+    #[test]
+    fn the_set_point_is_checked_with_the_measurements() {
+        let cfg = GuardConfig::default();
+        let mut g = InputGuard::default();
+        let with_r = |seq: u32, r: f32| SensorSample {
+            cart_setpoint_m: r,
+            ..on_grid(seq)
+        };
+        assert_eq!(g.check(&cfg, D, &with_r(0, 0.2)), MISSED_0);
+        assert_eq!(g.check(&cfg, D, &with_r(1, -cfg.y1_max_m)), MISSED_0);
+        assert_eq!(
+            g.check(&cfg, D, &with_r(2, f32::NAN)),
+            Err(Fault::NonFinite)
+        );
+        assert_eq!(
+            g.check(&cfg, D, &with_r(3, f32::NEG_INFINITY)),
+            Err(Fault::NonFinite)
+        );
+        assert_eq!(
+            g.check(&cfg, D, &with_r(4, cfg.y1_max_m * 1.001)),
+            Err(Fault::OutOfRange)
+        );
+        assert_eq!(g.check(&cfg, D, &with_r(5, 0.0)), Ok(Accepted { missed: 3 }));
+        let c = g.counters;
+        assert_eq!((c.non_finite, c.out_of_range), (2, 1));
     }
 
     /// One late sample is one refusal: the next one, on the grid, is accepted (checked against

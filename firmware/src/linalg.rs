@@ -27,6 +27,28 @@ pub type Vector<const N: usize> = SVector<f32, N>;
 /// A 1 x N row of f32 (a gain row: `(row * x)[0]` is the sum in index order, by `gemv`).
 pub type Row<const N: usize> = SMatrix<f32, 1, N>;
 
+/// `x - x_r` with x_r = [r, 0, 0, 0]: a rigid state [x, theta, xdot, thetadot] about the cart
+/// set-point r. The rigid cart-pendulum is translation-invariant in x (x enters no force), so
+/// regulating x to r is regulating `x - x_r` to zero with the same gains. Exact at r = 0
+/// (x - 0 is x, also for -0).
+#[inline]
+pub fn about_setpoint(x: Vector<4>, r: f32) -> Vector<4> {
+    let mut e = x;
+    e.x -= r;
+    e
+}
+
+/// `e + x_r`, back to absolute coordinates; nothing is added at r = 0, so a regulation run
+/// (r = 0) keeps every bit it had before set-points existed (-0 + 0 would be +0).
+#[inline]
+pub fn from_setpoint(e: Vector<4>, r: f32) -> Vector<4> {
+    let mut x = e;
+    if r != 0.0 {
+        x.x += r;
+    }
+    x
+}
+
 /// A matrix from its rows, in a `const` context (the generated coefficients): `rows[i][j]` is
 /// entry (i, j); nalgebra stores columns, so this transposes into the column-major storage.
 pub const fn mat<const R: usize, const C: usize>(rows: [[f32; C]; R]) -> Mat<R, C> {

@@ -1,6 +1,11 @@
 //! The rigid-model LQG for u1 (Section VI): a discrete Kalman filter on y1 = x, y2 = theta in the
 //! current-estimate form and the LQR u_c1 = -K x_hat(k|k).
 //!
+//! A cart set-point r (x_r = [r, 0, 0, 0]): u_c1 = -K (x_hat(k|k) - x_r) and
+//! x_hat(k+1|k) = Acl (x_hat(k|k) - x_r) + x_r, i.e. Ad x_hat + Bd1 u_c1, since Ad x_r = x_r
+//! (x enters no force of the rigid model). The filter stays on absolute coordinates; at r = 0
+//! every operation is the regulator's, to the bit.
+//!
 //! The filter's time update uses the LQG's own output u_c1 (not the applied u1): the LQG is the
 //! linear controller of eq. (5), a fixed LTI map from y to u_c1, as the paper's error dynamics
 //! assume. With Acl = Ad - Bd1 K the update is x_hat(k+1|k) = Acl x_hat(k|k).
@@ -11,7 +16,7 @@
 //! received while u_ad1 = 0 (the LQG's own share of it otherwise). While no limit binds the
 //! deficit is zero and the LQG is the LTI map above.
 
-use crate::linalg::{Mat, Row, Vector};
+use crate::linalg::{about_setpoint, from_setpoint, Mat, Row, Vector};
 
 /// Designed coefficients (generated).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -49,13 +54,15 @@ impl LqgState {
         }
     }
 
-    /// One period: measurement update with y = [y1, y2], u_c1, and the time update.
-    pub fn step(&mut self, c: &LqgCoeffs, y: [f32; 2]) -> LqgOut {
+    /// One period: measurement update with y = [y1, y2], u_c1 regulating to the cart
+    /// set-point `r` (m; 0 for regulation), and the time update.
+    pub fn step(&mut self, c: &LqgCoeffs, y: [f32; 2], r: f32) -> LqgOut {
         let z = self.z;
         let nu = Vector::from([y[0] - z.x, y[1] - z.y]);
         let xh = z + c.l * nu;
-        let u = -(c.k * xh).x;
-        self.z = c.acl * xh;
+        let e = about_setpoint(xh, r);
+        let u = -(c.k * e).x;
+        self.z = from_setpoint(c.acl * e, r);
         LqgOut { u_c1: u, z }
     }
 
@@ -89,7 +96,7 @@ mod tests {
             let mut s = LqgState::from_measurement(x[0], x[1]);
             let mut worst = 0.0f32;
             for k in 0..500 {
-                let out = s.step(&c.lqg, [x[0], x[1]]);
+                let out = s.step(&c.lqg, [x[0], x[1]], 0.0);
                 let u1 = out.u_c1.clamp(-10.0, 10.0);
                 if aw {
                     s.add_input_deficit(&c.observer.bd, u1 - out.u_c1);
@@ -118,7 +125,7 @@ mod tests {
         let mut s = LqgState::from_measurement(x[0], x[1]);
         let mut peak = 0.0f32;
         for _ in 0..5000 {
-            let out = s.step(&c.lqg, [x[0], x[1]]);
+            let out = s.step(&c.lqg, [x[0], x[1]], 0.0);
             peak = peak.max(out.u_c1.abs());
             x = c.observer.ad * x + c.observer.bd * Vector::from([out.u_c1, 0.0]);
         }
@@ -128,11 +135,45 @@ mod tests {
         assert!(peak > 10.0 && peak < 100.0, "peak u1 = {peak} V");
     }
 
+    /// A set-point r: the LQG on the rigid linear model takes the cart to r (pendulum up,
+    /// at rest), and its filter follows the plant on absolute coordinates.
+    #[test]
+    fn lqg_takes_the_rigid_linear_model_to_the_set_point() {
+        let c = &COEFFICIENTS;
+        let r = 0.15f32;
+        let mut x = Vector::from([0.0f32, 0.0, 0.0, 0.0]);
+        let mut s = LqgState::from_measurement(x[0], x[1]);
+        for _ in 0..5000 {
+            let out = s.step(&c.lqg, [x[0], x[1]], r);
+            x = c.observer.ad * x + c.observer.bd * Vector::from([out.u_c1, 0.0]);
+        }
+        assert!((x[0] - r).abs() < 1e-4, "x after 10 s: {x:?}");
+        assert!(x[1].abs() < 1e-5 && x[2].abs() < 1e-4 && x[3].abs() < 1e-4, "{x:?}");
+        assert!((s.z[0] - r).abs() < 1e-4, "the estimate is absolute: {:?}", s.z);
+    }
+
+    /// The same plant and controller shifted by r along the track give the same input (the
+    /// regulator is translation-invariant), to f32 rounding.
+    #[test]
+    fn a_shifted_start_and_set_point_give_the_same_input() {
+        let c = &COEFFICIENTS;
+        let (mut a, mut b) = (
+            LqgState::from_measurement(0.01, 0.1),
+            LqgState::from_measurement(0.21, 0.1),
+        );
+        for k in 0..200 {
+            let y = [0.01 + 1e-4 * k as f32, 0.1 - 4e-4 * k as f32];
+            let ua = a.step(&c.lqg, y, 0.0).u_c1;
+            let ub = b.step(&c.lqg, [y[0] + 0.2, y[1]], 0.2).u_c1;
+            assert!((ua - ub).abs() <= 1e-4 * ua.abs().max(1.0), "{k}: {ua} vs {ub}");
+        }
+    }
+
     #[test]
     fn first_step_uses_the_measurement() {
         let c = &COEFFICIENTS;
         let mut s = LqgState::from_measurement(0.01, 0.1);
-        let out = s.step(&c.lqg, [0.01, 0.1]);
+        let out = s.step(&c.lqg, [0.01, 0.1], 0.0);
         let expect = -(c.lqg.k[0] * 0.01 + c.lqg.k[1] * 0.1);
         assert_eq!(out.u_c1, expect);
     }

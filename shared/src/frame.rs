@@ -470,8 +470,11 @@ impl Reader<'_> {
     }
 }
 
-/// Sample: seq, t_us, y1..y3 (the record's reserved words do not travel).
-const SAMPLE_LEN: usize = 4 + 8 + 3 * 4;
+/// Sample: seq, t_us, y1..y3 and the cart set-point (the record's reserved word does not
+/// travel). The set-point goes in every frame, not only on a change: 4 bytes a period (20 us at
+/// 2 Mbaud), and a lost frame cannot lose a set-point step or make the target's reference
+/// depend on which frames arrived.
+const SAMPLE_LEN: usize = 4 + 8 + 4 * 4;
 const CONFIG_LEN: usize = 4 * 4 + 10 * 4;
 const CONFIG_ACK_LEN: usize = 4 * 4;
 const COMMAND_LEN: usize = 13 * 4;
@@ -546,6 +549,7 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
             w.f32(s.y1_m);
             w.f32(s.y2_rad);
             w.f32(s.y3_m_s2);
+            w.f32(s.cart_setpoint_m);
         }
         Message::Command(c) => {
             w.u8(kind::COMMAND);
@@ -635,7 +639,7 @@ fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
             y1_m: r.f32(),
             y2_rad: r.f32(),
             y3_m_s2: r.f32(),
-            reserved2: 0.0,
+            cart_setpoint_m: r.f32(),
         }),
         kind::COMMAND => Message::Command(CommandFrame {
             seq: r.u32(),
@@ -796,7 +800,7 @@ mod tests {
             y1_m: -0.125,
             y2_rad: f32::from_bits(0x3DCC_CCCD),
             y3_m_s2: f32::MIN_POSITIVE,
-            reserved2: 0.0,
+            cart_setpoint_m: 0.25,
         }
     }
 
@@ -1022,7 +1026,7 @@ mod tests {
         let sample = wire_len(&msgs[3]);
         let command = wire_len(&msgs[4]);
         let status = wire_len(&msgs[6]);
-        assert_eq!((sample, command, status), (31, 59, 71));
+        assert_eq!((sample, command, status), (35, 59, 71));
         let worst = (sample + command + status) as f64;
         assert!(worst * 10.0 / 2.0e6 <= 0.001, "{worst} B");
         // ...while 115,200 baud would not carry even the steady-state pair.

@@ -17,8 +17,10 @@ pub struct SensorSample {
     pub y2_rad: f32,
     /// y3: tip acceleration along the tip normal b2 (m/s^2).
     pub y3_m_s2: f32,
-    /// Reserved, zero.
-    pub reserved2: f32,
+    /// The cart set-point r (m) in force at t_k: the controller regulates the cart to x = r
+    /// (0 for a regulation run). Refused by the input guard when non-finite or beyond the
+    /// guard's y1 range. (Was `reserved2`, same offset: the HIL frame layout is unchanged.)
+    pub cart_setpoint_m: f32,
 }
 
 /// Bits of [`ActuatorCommand::status`].

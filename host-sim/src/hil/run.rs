@@ -45,7 +45,7 @@ pub fn synthetic_sample(k: u32) -> SensorSample {
         y1_m: (0.2 * (1.3 * t).sin() + noise) as f32,
         y2_rad: (0.17 * (-0.8 * t).exp() * (9.0 * t).cos() + noise) as f32,
         y3_m_s2: (3.0 * (40.0 * t).sin() + 100.0 * noise) as f32,
-        reserved2: 0.0,
+        cart_setpoint_m: 0.0,
     }
 }
 
