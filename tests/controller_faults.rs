@@ -319,6 +319,7 @@ fn ten_volt_limit_does_not_wind_up_the_coordinated_loop() {
             theta0_rad: 10f64.to_radians(),
             duration_s: 10.0,
             stop_on_divergence: true,
+            events: Default::default(),
         };
         let mut cfg = scn.controller_config();
         cfg.lqg_sees_applied_u1 = lqg_aw;

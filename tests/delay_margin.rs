@@ -41,6 +41,7 @@ fn run(mode: ControllerMode, periods: usize) -> closed_loop::RunResult {
         theta0_rad: 10f64.to_radians(),
         duration_s: 10.0,
         stop_on_divergence: true,
+        events: Default::default(),
     };
     let mut link = Late {
         inner: scn.in_process_link(),

@@ -124,6 +124,7 @@ fn lockstep_paper_coordinated_run_is_bit_identical_to_in_process() {
         theta0_rad: 10f64.to_radians(),
         duration_s: 10.0,
         stop_on_divergence: true,
+        events: Default::default(),
     };
     let (service, prefix) = unique_rig("paperrun");
     let over_hil = {

@@ -18,6 +18,7 @@ fn scenario(mode: ControllerMode, plant: PlantKind, params: &Params, theta0_deg:
         theta0_rad: theta0_deg.to_radians(),
         duration_s: 10.0,
         stop_on_divergence: true,
+        events: Default::default(),
     }
 }
 

@@ -187,6 +187,8 @@ fn random_input(rng: &mut ChaCha8Rng) -> Input {
     Input {
         u1_v: rng.gen_range(-10.0..10.0),
         u2_n: rng.gen_range(-2.0..2.0),
+        // A tip disturbance force as well: the power balance covers it.
+        tip_n: rng.gen_range(-2.0..2.0),
     }
 }
 
@@ -261,7 +263,9 @@ fn power_balance_with_inputs() {
             let (tp, tm) = (tip(&m, &pp), tip(&m, &pm));
             let v_tip = [(tp[0] - tm[0]) / (2.0 * eps), (tp[1] - tm[1]) / (2.0 * eps)];
             let n2 = b2(&m, &pos);
-            let f2 = [-m.ka * u.u2_n * n2[0], -m.ka * u.u2_n * n2[1]];
+            // The thruster's -ka u2 b2 and the disturbance's +tip_n b2.
+            let f_tip = u.tip_n - m.ka * u.u2_n;
+            let f2 = [f_tip * n2[0], f_tip * n2[1]];
             let mut damping = 0.0;
             for i in 0..m.n {
                 for j in 0..m.n {
@@ -270,7 +274,7 @@ fn power_balance_with_inputs() {
             }
             let power = f1 * vel[0] + f2[0] * v_tip[0] + f2[1] * v_tip[1] - damping;
             let scale = f1.abs() * vel[0].abs()
-                + m.ka * u.u2_n.abs() * (v_tip[0].hypot(v_tip[1]))
+                + f_tip.abs() * (v_tip[0].hypot(v_tip[1]))
                 + damping
                 + 1.0;
             assert!(
@@ -411,6 +415,7 @@ fn energy_change_equals_the_work_of_the_inputs_and_losses_over_a_run() {
             let u = Input {
                 u1_v: rng.gen_range(-5.0..5.0),
                 u2_n: rng.gen_range(-1.0..1.0),
+                ..Default::default()
             };
             let traj = trajectory(&m, &p, &v, u, h, 100);
             // Simpson's rule over the period's 100 steps.

@@ -142,6 +142,7 @@ fn the_reference_plant_is_plain_rk4_to_the_bit() {
         let u = Input {
             u1_v: 3.0 * (k as f64 * 0.013).sin(),
             u2_n: 0.05 * s.y3_m_s2 as f64,
+            ..Default::default()
         };
         plant.apply(u.u1_v, u.u2_n);
         std::hint::black_box(plant.observe());

@@ -66,9 +66,9 @@ fn check_against_finite_differences(kind: PlantKind, p: &Params) {
     for j in 0..2 {
         let du = |s: f64| {
             if j == 0 {
-                Input { u1_v: s, u2_n: 0.0 }
+                Input { u1_v: s, ..Default::default() }
             } else {
-                Input { u1_v: 0.0, u2_n: s }
+                Input { u2_n: s, ..Default::default() }
             }
         };
         let ((fp, yp), (fm, ym)) = (nonlinear(&m, &x0, du(eps)), nonlinear(&m, &x0, du(-eps)));
@@ -202,6 +202,7 @@ fn block_mass_solve_equals_a_full_cholesky() {
         let u = Input {
             u1_v: rng.gen_range(-5.0..5.0),
             u2_n: rng.gen_range(-1.0..1.0),
+            ..Default::default()
         };
         let mut acc = [0.0; MAX_DOF];
         m.accelerations(&pos, &vel, u, &mut acc);

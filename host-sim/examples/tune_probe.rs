@@ -60,6 +60,7 @@ fn main() -> Result<()> {
                 theta0_rad: th.to_radians(),
                 duration_s: 10.0,
                 stop_on_divergence: true,
+                events: Default::default(),
             };
             let mut cfg = scn.controller_config();
             if std::env::var("AW").as_deref() == Ok("freeze") {

@@ -94,6 +94,7 @@ pub fn lockstep_realtime_factor(duration_s: f64, runs: u32) -> anyhow::Result<(f
         theta0_rad: 10f64.to_radians(),
         duration_s,
         stop_on_divergence: true,
+        events: Default::default(),
     };
     let mut factors = Vec::with_capacity(runs as usize);
     for r in 0..runs.max(1) {

@@ -352,6 +352,7 @@ pub fn accuracy_scenarios(params: &Params) -> Vec<(String, Scenario)> {
                     theta0_rad: deg.to_radians(),
                     duration_s: 10.0,
                     stop_on_divergence: true,
+                    events: Default::default(),
                 },
             ));
         }

@@ -91,9 +91,83 @@ pub struct ScenarioArgs {
     /// Seed of the sensor noise generator (overrides sensors.seed).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// A tip impulse `T_S:IMPULSE_NS`: J N s on the tip, normal to the beam (+ toward +x when
+    /// upright), at time T (on the sample grid, the first sample at or after T); delivered as a
+    /// force pulse J / d over that 2 ms period, on the plant side (every link sees the same).
+    #[arg(long, value_name = "T_S:IMPULSE_NS", value_parser = parse_disturbance, allow_hyphen_values = true)]
+    pub disturbance: Option<Disturbance>,
+    /// A cart set-point step `T_S:X_M`: the cart is to go to X m at time T (0 before). The
+    /// plant side writes the set-point into every sample (`cart_setpoint_m`); |X| is limited
+    /// to half the track (`limits.track_half_m` / 2: the step response travels beyond X).
+    #[arg(long, value_name = "T_S:X_M", value_parser = parse_setpoint, allow_hyphen_values = true)]
+    pub setpoint: Option<SetpointStep>,
     /// Output directory for run.csv and summary.json.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
+}
+
+/// A tip impulse of `impulse_ns` (N s) at `t_s` (`--disturbance T_S:IMPULSE_NS`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Disturbance {
+    /// Time (s).
+    pub t_s: f64,
+    /// Impulse (N s), along the tip normal b2 (+x when upright).
+    pub impulse_ns: f64,
+}
+
+/// A cart set-point step to `x_m` (m) at `t_s` (`--setpoint T_S:X_M`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SetpointStep {
+    /// Time (s).
+    pub t_s: f64,
+    /// The set-point from then on (m).
+    pub x_m: f64,
+}
+
+fn parse_pair(option: &str, what: &str, s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| format!("--{option} {s}: give T_S:{what} (e.g. 2.0:0.1)"))?;
+    let num = |v: &str, name: &str| -> Result<f64, String> {
+        let x: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| format!("--{option} {s}: {name} '{v}' is not a number"))?;
+        if !x.is_finite() {
+            return Err(format!("--{option} {s}: {name} must be finite"));
+        }
+        Ok(x)
+    };
+    Ok((num(a, "T_S")?, num(b, what)?))
+}
+
+/// Parses `--disturbance T_S:IMPULSE_NS`.
+pub fn parse_disturbance(s: &str) -> Result<Disturbance, String> {
+    let (t_s, impulse_ns) = parse_pair("disturbance", "IMPULSE_NS", s)?;
+    Ok(Disturbance { t_s, impulse_ns })
+}
+
+/// Parses `--setpoint T_S:X_M`.
+pub fn parse_setpoint(s: &str) -> Result<SetpointStep, String> {
+    let (t_s, x_m) = parse_pair("setpoint", "X_M", s)?;
+    Ok(SetpointStep { t_s, x_m })
+}
+
+/// The largest |impulse| `--disturbance` takes (N s): 0.5 N s is 5 m/s of tip speed on the
+/// 0.1 kg tip mass, far past anything the loop recovers from (0.02 N s already swings the
+/// pendulum by about 4 degrees); beyond it a value is more likely a unit slip.
+pub const MAX_IMPULSE_NS: f64 = 0.5;
+
+/// The set-point limit: half the track's half-length. The cart's step response goes beyond
+/// the set-point (it swings the pendulum first, opposite to the step), and the divergence
+/// rule ends the run at the track end.
+pub fn setpoint_limit_m(track_half_m: f64) -> f64 {
+    0.5 * track_half_m
+}
+
+/// The first period k with t_k = k d at or after `t_s` (to 1 ns).
+pub fn first_period_at(t_s: f64) -> u32 {
+    ((t_s - 1e-9) / fip_shared::SAMPLE_PERIOD_S).ceil().max(0.0) as u32
 }
 
 impl Default for ScenarioArgs {
@@ -107,6 +181,8 @@ impl Default for ScenarioArgs {
             theta0_deg: 10.0,
             duration: 10.0,
             seed: None,
+            disturbance: None,
+            setpoint: None,
             out: PathBuf::from("out/run"),
         }
     }
@@ -142,9 +218,69 @@ impl ScenarioArgs {
                 "--design-for params needs --params FILE (without it the plant is the nominal one)"
             );
         }
+        check_scenario_events(self.disturbance, self.setpoint, self.duration)?;
         check_out_dir(&self.out)?;
         Ok(())
     }
+}
+
+/// Refuses a `--disturbance` or `--setpoint` no run of `duration_s` can use, naming the option:
+/// a time outside the run (the impulse needs its whole period before the end), an impulse past
+/// [`MAX_IMPULSE_NS`]. The set-point's bound depends on the track ([`setpoint_limit_m`],
+/// [`check_setpoint_travel`]).
+pub fn check_scenario_events(
+    disturbance: Option<Disturbance>,
+    setpoint: Option<SetpointStep>,
+    duration_s: f64,
+) -> anyhow::Result<()> {
+    let d = fip_shared::SAMPLE_PERIOD_S;
+    if let Some(q) = disturbance {
+        let last = duration_s - d;
+        if !(q.t_s.is_finite() && q.t_s >= 0.0 && q.t_s <= last + 1e-9) {
+            anyhow::bail!(
+                "--disturbance {}:{}: the time must lie in the run, 0 to {last:.3} s (the                  impulse is a {:.0} ms pulse that must end by --duration {duration_s})",
+                q.t_s,
+                q.impulse_ns,
+                d * 1e3
+            );
+        }
+        if !(q.impulse_ns.is_finite() && q.impulse_ns.abs() <= MAX_IMPULSE_NS) {
+            anyhow::bail!(
+                "--disturbance {}:{}: the impulse must be finite and within +-{MAX_IMPULSE_NS} N s",
+                q.t_s,
+                q.impulse_ns
+            );
+        }
+    }
+    if let Some(r) = setpoint {
+        if !(r.t_s.is_finite() && r.t_s >= 0.0 && r.t_s < duration_s) {
+            anyhow::bail!(
+                "--setpoint {}:{}: the time must lie in the run, [0, {duration_s}) s",
+                r.t_s,
+                r.x_m
+            );
+        }
+        if !r.x_m.is_finite() {
+            anyhow::bail!("--setpoint {}:{}: the set-point must be finite", r.t_s, r.x_m);
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a `--setpoint` beyond the travel limit of a track of half-length `track_half_m`
+/// ([`setpoint_limit_m`]).
+pub fn check_setpoint_travel(setpoint: Option<SetpointStep>, track_half_m: f64) -> anyhow::Result<()> {
+    if let Some(r) = setpoint {
+        let max = setpoint_limit_m(track_half_m);
+        if !(r.x_m.abs() <= max) {
+            anyhow::bail!(
+                "--setpoint {}:{}: |X| must be at most {max:.4} m, half the track's half-length                  (limits.track_half_m = {track_half_m} m): the cart travels beyond the set-point                  on its way there",
+                r.t_s,
+                r.x_m
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Creates `dir` (and its parents) and proves it writable by creating and removing a probe

@@ -80,6 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 theta0_rad: v.theta0_deg.to_radians(),
                 duration_s: args.duration,
                 stop_on_divergence: true,
+                events: Default::default(),
             };
             let case = Case {
                 name: format!("{}/{}", v.name, mode.name()),

@@ -57,6 +57,12 @@ pub struct Args {
     /// Run shard K of N only (`K/N`); `sweep-merge` joins the shards.
     #[arg(long)]
     pub shard: Option<String>,
+    /// A tip impulse `T_S:IMPULSE_NS` in every run (as `run --disturbance`).
+    #[arg(long, value_name = "T_S:IMPULSE_NS", value_parser = crate::cli::common::parse_disturbance, allow_hyphen_values = true)]
+    pub disturbance: Option<crate::cli::common::Disturbance>,
+    /// A cart set-point step `T_S:X_M` in every run (as `run --setpoint`).
+    #[arg(long, value_name = "T_S:X_M", value_parser = crate::cli::common::parse_setpoint, allow_hyphen_values = true)]
+    pub setpoint: Option<crate::cli::common::SetpointStep>,
     /// Output directory (sweep.csv, summary.json, heatmaps).
     #[arg(long, default_value = "out/sweep")]
     pub out: PathBuf,
@@ -93,6 +99,7 @@ fn spec_of(a: &Args) -> Result<Spec> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    crate::cli::common::check_scenario_events(a.disturbance, a.setpoint, a.duration)?;
     let spec = Spec {
         base: Params::load_or_nominal(a.params.as_deref())?,
         axes,
@@ -100,6 +107,10 @@ fn spec_of(a: &Args) -> Result<Spec> {
         theta0_deg: a.theta0_deg,
         modes,
         duration_s: a.duration,
+        events: crate::sim::closed_loop::Events {
+            disturbance: a.disturbance,
+            setpoint: a.setpoint,
+        },
     };
     spec.check()?;
     Ok(spec)
@@ -199,6 +210,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         "theta0_deg": spec.theta0_deg,
         "controllers": spec.modes.iter().map(|m| m.name()).collect::<Vec<_>>(),
         "duration_s": spec.duration_s,
+        "disturbance": spec.events.disturbance,
+        "setpoint": spec.events.setpoint,
         "points": spec.len(),
         "shard": shard.map(|(k, n)| format!("{k}/{n}")),
         "runs": rows.len(),

@@ -106,13 +106,13 @@ impl System for Counted<'_> {
 /// from the same evaluation.
 #[derive(Clone, Copy, Debug)]
 struct Derivative {
-    u_bits: (u64, u64),
+    u_bits: (u64, u64, u64),
     dx: StateVec,
     y3: f64,
 }
 
-fn input_bits(u: &Input) -> (u64, u64) {
-    (u.u1_v.to_bits(), u.u2_n.to_bits())
+fn input_bits(u: &Input) -> (u64, u64, u64) {
+    (u.u1_v.to_bits(), u.u2_n.to_bits(), u.tip_n.to_bits())
 }
 
 const ONES: StateVec = [1.0; MAX_STATE];
@@ -167,6 +167,8 @@ pub struct Plant {
     seed: u64,
     substeps: usize,
     limits: Limits,
+    /// The tip force of the next [`Plant::advance`] only (N, along +b2), from [`Plant::push_tip`].
+    tip_pulse_n: f64,
 }
 
 impl Plant {
@@ -211,6 +213,7 @@ impl Plant {
             seed,
             substeps,
             limits: params.limits.clone(),
+            tip_pulse_n: 0.0,
         })
     }
 
@@ -228,6 +231,7 @@ impl Plant {
         self.now.set(None);
         self.period_index = 0;
         self.held = Input::default();
+        self.tip_pulse_n = 0.0;
         self.sensors.reseed(self.seed);
     }
 
@@ -266,11 +270,37 @@ impl Plant {
         self.held = Input {
             u1_v: sat(u1_v, self.limits.u1_max_v),
             u2_n: sat(u2_n, self.limits.u2_max_n),
+            tip_n: 0.0,
         };
     }
 
-    /// Integrates one control period d = 2 ms with the held input (allocation-free).
+    /// An impulse of `impulse_ns` (N s) on the tip, normal to the beam (along +b2, +X when
+    /// upright), delivered by the next [`Plant::advance`] as a rectangular force pulse
+    /// `impulse_ns / d` over that whole period [t_k, t_k + d] (d = 2 ms), on top of the held
+    /// input; it adds up if pushed twice before the advance. The pulse acts on the plant only:
+    /// the samples at t_k and t_k + d (taken before and after it) do not see its force. Short
+    /// against the rigid motion (poles of a few rad/s) and the first beam modes (2.3 Hz, 57 Hz:
+    /// the pulse's spectrum is flat to 2 % there; 22 % down at 195 Hz). A finite value only.
+    pub fn push_tip(&mut self, impulse_ns: f64) {
+        if impulse_ns.is_finite() {
+            self.tip_pulse_n += impulse_ns / SAMPLE_PERIOD_S;
+        }
+    }
+
+    /// Integrates one control period d = 2 ms with the held input (allocation-free), and the
+    /// tip pulse of [`Plant::push_tip`] if there is one.
     pub fn advance(&mut self) {
+        if self.tip_pulse_n != 0.0 {
+            self.held.tip_n = self.tip_pulse_n;
+            self.advance_held();
+            self.held.tip_n = 0.0;
+            self.tip_pulse_n = 0.0;
+        } else {
+            self.advance_held();
+        }
+    }
+
+    fn advance_held(&mut self) {
         let h = SAMPLE_PERIOD_S / self.substeps as f64;
         let fx = self.derivative_now();
         let sys = Counted {
@@ -412,5 +442,93 @@ impl Plant {
 
     fn y3_true(&self) -> f64 {
         self.derivative_now().y3
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The nominal parameters without the cart's viscous forces (a2 = Beq = 0), so an impulse
+    /// is the only external impulse over the pulse.
+    fn frictionless() -> Params {
+        let mut p = Params::nominal();
+        p.actuator.a2_ns_m = 0.0;
+        p.cart.friction_ns_m = 0.0;
+        p
+    }
+
+    /// A tip impulse J on the rigid cart-pendulum at rest upright changes its generalised
+    /// momenta by the generalised impulse of a force F b2 at the tip: about the pivot
+    /// p_theta = dT/dthetadot = S0 cos(theta) xdot + I0 thetadot by J L (the textbook change of
+    /// angular momentum, J times the lever arm L; b2 is normal to the beam), along the track
+    /// p_x = dT/dxdot by J cos(theta) = J. Over the 2 ms pulse gravity and the tilt it starts
+    /// act only at second order (theta moves by ~1e-5 rad): 1e-3 relative holds, a pulse that
+    /// missed the factor 1/d, the lever arm or the sign would not.
+    #[test]
+    fn a_tip_impulse_gives_the_rigid_pendulum_j_times_l_of_angular_momentum() {
+        let params = frictionless();
+        let mut plant = Plant::new(&params, PlantKind::Rigid).unwrap();
+        plant.reset(0.0);
+        let j = 0.02;
+        plant.push_tip(j);
+        plant.advance();
+        let (pos, vel) = plant.pos_vel();
+        let m = plant.model();
+        let l = m.length_m;
+        let p_theta = m.s0_kgm * pos[1].cos() * vel[0] + m.i0_kgm2 * vel[1];
+        let p_x = m.momentum_x(pos, vel);
+        assert!((p_theta - j * l).abs() < 1e-3 * j * l, "p_theta {p_theta} vs {}", j * l);
+        assert!((p_x - j).abs() < 1e-3 * j, "p_x {p_x} vs {j}");
+        // The pendulum is kicked toward +x (theta grows), and the pulse is gone after it.
+        assert!(vel[1] > 0.0);
+        assert_eq!(plant.held_input().tip_n, 0.0);
+        let before = *plant.pos_vel().1.first().unwrap();
+        plant.advance();
+        let after = *plant.pos_vel().1.first().unwrap();
+        assert!((after - before).abs() < 0.05 * before.abs(), "{before} -> {after}");
+    }
+
+    /// The same on the flexible beam: the horizontal momentum of cart, beam and tip grows by
+    /// J (b2 is horizontal at rest), whatever the modes do with it.
+    #[test]
+    fn a_tip_impulse_gives_the_flexible_plant_j_of_horizontal_momentum() {
+        let params = frictionless();
+        let mut plant = Plant::new(&params, PlantKind::Flexible).unwrap();
+        plant.reset(0.0);
+        let j = 0.02;
+        plant.push_tip(j);
+        plant.advance();
+        let o = plant.observe();
+        assert!(
+            (o.momentum_x_kg_m_s - j).abs() < 1e-3 * j,
+            "p_x {} vs {j}",
+            o.momentum_x_kg_m_s
+        );
+        // The tip is kicked toward +X (the root angle need not follow at once: the beam bends).
+        let (pos, vel) = plant.pos_vel();
+        assert!(plant.model().tip_velocity(pos, vel)[0] > 0.0 && o.tip_w_m != 0.0);
+    }
+
+    /// Without a pushed impulse the plant is the one it was: same bits as a plant that was
+    /// never able to take one (the pulse path is not entered), and the held input is untouched
+    /// by a pulse (u2 as commanded, the pulse gone after its period).
+    #[test]
+    fn no_impulse_no_change() {
+        let params = Params::nominal();
+        let mut a = Plant::new(&params, PlantKind::Flexible).unwrap();
+        let mut b = a.clone();
+        a.reset(0.1);
+        b.reset(0.1);
+        b.push_tip(0.0);
+        b.push_tip(f64::NAN);
+        for k in 0..50 {
+            a.apply(1.0, 0.1);
+            b.apply(1.0, 0.1);
+            assert_eq!(a.sample(k), b.sample(k));
+            a.advance();
+            b.advance();
+        }
+        assert_eq!(a.pos_vel(), b.pos_vel());
     }
 }

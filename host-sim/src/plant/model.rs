@@ -45,13 +45,17 @@ use anyhow::{bail, Result};
 /// Largest number of degrees of freedom (x, theta and up to 8 modes).
 pub const MAX_DOF: usize = 2 + MAX_MODES;
 
-/// The held actuator inputs.
+/// The held actuator inputs, and an external force at the tip.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Input {
     /// Cart motor voltage u1 (V).
     pub u1_v: f64,
     /// Tip thruster command u2 (N per ka).
     pub u2_n: f64,
+    /// A disturbance force on the tip along +b2 (N), normal to the beam at the tip (+X when
+    /// upright): a scenario's impulse ([`crate::plant::Plant::push_tip`]); 0 otherwise. It
+    /// enters where the thruster's force -ka u2 b2 does, as F b2.
+    pub tip_n: f64,
 }
 
 /// Immutable coefficients of the equations of motion (SI units).
@@ -295,7 +299,9 @@ impl Model {
         let t = self.terms_n::<N>(pos, vel);
         let (xd, thd) = (vel[0], vel[1]);
         let g = self.g_m_s2;
-        let f2 = self.ka * u.u2_n;
+        // The force on the tip is -f2 b2: the thruster's ka u2 and a disturbance's F along +b2
+        // (exact for F = 0: x - 0 is x).
+        let f2 = self.ka * u.u2_n - u.tip_n;
         let f1 = self.a1_n_per_v * u.u1_v - self.cart_damping_ns_m * xd;
 
         // Right-hand sides: generalised forces minus velocity and stiffness terms.
@@ -474,12 +480,12 @@ impl Model {
     }
 
     /// Power of the external and dissipative forces (W): F1 xd + F2 . v_tip - qd^T C qd, with
-    /// F1 = a1 u1 - (a2 + Beq) xd and F2 = -ka u2 b2. Equals dE/dt along the motion.
+    /// F1 = a1 u1 - (a2 + Beq) xd and F2 = (tip_n - ka u2) b2. Equals dE/dt along the motion.
     pub fn power_w(&self, pos: &[f64], vel: &[f64], u: Input) -> f64 {
         let f1 = self.a1_n_per_v * u.u1_v - self.cart_damping_ns_m * vel[0];
         let v = self.tip_velocity(pos, vel);
         let b2 = self.tip_normal(pos);
-        let f2 = -self.ka * u.u2_n;
+        let f2 = u.tip_n - self.ka * u.u2_n;
         let mut dissipated = 0.0;
         for i in 0..self.n {
             for j in 0..self.n {

@@ -32,6 +32,9 @@ pub struct Row {
     pub energy_j: f64,
     /// Controller-side columns, closed loop only.
     pub ctrl: Option<ControllerColumns>,
+    /// The cart set-point in the sample (m), a last column `cart_setpoint_m` when the run has a
+    /// `--setpoint` (None: the column is absent, the file as before set-points existed).
+    pub setpoint_m: Option<f64>,
 }
 
 /// The controller's reference model and adaptive signals for one row.
@@ -76,6 +79,7 @@ impl Row {
             u2_n,
             energy_j: o.energy_j,
             ctrl,
+            setpoint_m: None,
         }
     }
 }
@@ -88,10 +92,12 @@ const CTRL_HEADER: &str = ",x_ref_m,theta_ref_rad,y3_ref_m_s2,u_ad1,u_ad2,norm_m
 /// Floats are written with Rust's shortest round-trip form, so the file holds the exact bits.
 pub fn write<W: Write>(mut out: W, rows: &[Row]) -> std::io::Result<()> {
     let with_ctrl = rows.first().is_some_and(|r| r.ctrl.is_some());
+    let with_setpoint = rows.first().is_some_and(|r| r.setpoint_m.is_some());
     writeln!(
         out,
-        "{PLANT_HEADER}{}",
-        if with_ctrl { CTRL_HEADER } else { "" }
+        "{PLANT_HEADER}{}{}",
+        if with_ctrl { CTRL_HEADER } else { "" },
+        if with_setpoint { ",cart_setpoint_m" } else { "" }
     )?;
     for r in rows {
         write!(
@@ -117,6 +123,9 @@ pub fn write<W: Write>(mut out: W, rows: &[Row]) -> std::io::Result<()> {
                 ",{},{},{},{},{},{},{}",
                 c.x_ref_m, c.theta_ref_rad, c.y3_ref_m_s2, c.u_ad1, c.u_ad2, c.norm_m, c.norm_n
             )?;
+        }
+        if with_setpoint {
+            write!(out, ",{}", r.setpoint_m.unwrap_or(0.0))?;
         }
         writeln!(out)?;
     }

@@ -251,6 +251,7 @@ fn dec_and_coord(params: &Params, coeffs: Coefficients) -> anyhow::Result<(RunRe
             theta0_rad: 10f64.to_radians(),
             duration_s: 10.0,
             stop_on_divergence: true,
+            events: Default::default(),
         };
         closed_loop::run(&scn, &mut scn.in_process_link_with(coeffs))
     };

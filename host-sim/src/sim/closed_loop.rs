@@ -4,7 +4,9 @@
 use super::interrupt;
 use super::link::{ControllerLink, ControllerSpec, InProcess, LinkError, CHECK_FAILED_KEY};
 use super::metrics::{DivergenceRule, Metrics, PeriodValues, Report};
-use crate::cli::common::{DesignFor, PlantArg, ScenarioArgs};
+use crate::cli::common::{
+    first_period_at, DesignFor, Disturbance, PlantArg, ScenarioArgs, SetpointStep,
+};
 use crate::params::Params;
 use crate::plant::{Plant, PlantKind};
 use crate::report::csv::{ControllerColumns, Row};
@@ -29,6 +31,48 @@ pub struct Scenario {
     pub duration_s: f64,
     /// Stop at the first divergence (true), or run the full duration.
     pub stop_on_divergence: bool,
+    /// A tip impulse and a cart set-point step, if any (`--disturbance`, `--setpoint`).
+    pub events: Events,
+}
+
+/// What happens in a run besides the initial tilt: a tip impulse and a cart set-point step,
+/// both on the sample grid (the first period at or after their time). Plant side: the impulse
+/// is pushed into the plant ([`Plant::push_tip`]), the set-point written into every sample
+/// (`cart_setpoint_m`), so every link (in-process, HIL, PIL) runs the same scenario.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Events {
+    /// `--disturbance T_S:IMPULSE_NS`.
+    pub disturbance: Option<Disturbance>,
+    /// `--setpoint T_S:X_M`.
+    pub setpoint: Option<SetpointStep>,
+}
+
+impl Events {
+    /// None.
+    pub const NONE: Events = Events {
+        disturbance: None,
+        setpoint: None,
+    };
+
+    /// Whether there is any.
+    pub fn any(&self) -> bool {
+        self.disturbance.is_some() || self.setpoint.is_some()
+    }
+
+    /// The cart set-point of sample k (m): 0 before the step.
+    pub fn setpoint_at(&self, k: u32) -> f64 {
+        match self.setpoint {
+            Some(r) if k >= first_period_at(r.t_s) => r.x_m,
+            _ => 0.0,
+        }
+    }
+
+    /// The impulse (N s) delivered over period k (from t_k to t_k + d), if any.
+    pub fn impulse_at(&self, k: u32) -> Option<f64> {
+        self.disturbance
+            .filter(|q| k == first_period_at(q.t_s))
+            .map(|q| q.impulse_ns)
+    }
 }
 
 impl Scenario {
@@ -55,6 +99,7 @@ impl Scenario {
         if let Some(seed) = args.seed {
             params.sensors.seed = seed;
         }
+        crate::cli::common::check_setpoint_travel(args.setpoint, params.limits.track_half_m)?;
         let kind: PlantKind = args.plant.into();
         // The plant is built once here so that what it refuses (e.g. a sub-step count past the
         // limit) is refused before a link is started.
@@ -85,6 +130,10 @@ impl Scenario {
             theta0_rad: args.theta0_deg.to_radians(),
             duration_s: args.duration,
             stop_on_divergence: true,
+            events: Events {
+                disturbance: args.disturbance,
+                setpoint: args.setpoint,
+            },
         }
     }
 
@@ -252,6 +301,8 @@ pub struct RunResult {
     pub interrupted: Option<i32>,
     /// Simulated time of the last period run (s).
     pub t_reached_s: f64,
+    /// The response to the scenario's events (null without any).
+    pub events: Option<EventsReport>,
 }
 
 /// Runs `scn` with the controller behind `link`.
@@ -287,12 +338,16 @@ pub fn run_observed(
     let mut link_error = None;
     let mut interrupted = None;
     let mut t_reached_s = 0.0;
+    // (t, x, theta) of every period, for the events' response figures (only with events).
+    let mut trace: Vec<[f64; 3]> = Vec::new();
     for k in 0..=periods {
         if let Some(sig) = interrupt::requested() {
             interrupted = Some(sig);
             break;
         }
-        let sample = plant.sample(k);
+        let mut sample = plant.sample(k);
+        let setpoint_m = scn.events.setpoint_at(k);
+        sample.cart_setpoint_m = setpoint_m as f32;
         let cmd = match link.exchange(&sample) {
             Ok(cmd) => cmd,
             Err(e) => {
@@ -325,7 +380,13 @@ pub fn run_observed(
             norm_m: tel.norm_m as f64,
             norm_n: tel.norm_n as f64,
         };
-        let row = Row::of_period(&o, &sample, (applied.u1_v, applied.u2_n), Some(ctrl));
+        let mut row = Row::of_period(&o, &sample, (applied.u1_v, applied.u2_n), Some(ctrl));
+        if scn.events.setpoint.is_some() {
+            row.setpoint_m = Some(setpoint_m);
+        }
+        if scn.events.any() {
+            trace.push([o.t_s, o.x_m, o.theta_rad]);
+        }
         if k % keep_every == 0 {
             rows.push(row);
         }
@@ -344,9 +405,16 @@ pub fn run_observed(
             break;
         }
         if k < periods {
+            if let Some(j) = scn.events.impulse_at(k) {
+                plant.push_tip(j);
+            }
             plant.advance();
         }
     }
+    let events = scn
+        .events
+        .any()
+        .then(|| EventsReport::of(&scn.events, &trace));
     Ok(RunResult {
         rows,
         report: metrics.report(),
@@ -354,7 +422,152 @@ pub fn run_observed(
         link_error,
         interrupted,
         t_reached_s,
+        events,
     })
+}
+
+/// The response to a run's events, as summary.json's `events` holds it (times in s from the
+/// start of the run, unless named `_after_`: from the event).
+#[derive(Clone, Debug, Serialize)]
+pub struct EventsReport {
+    /// The tip impulse and its response, or null.
+    pub disturbance: Option<DisturbanceReport>,
+    /// The set-point step and its response, or null.
+    pub setpoint: Option<SetpointReport>,
+}
+
+/// A tip impulse and the response to it.
+#[derive(Clone, Debug, Serialize)]
+pub struct DisturbanceReport {
+    /// As given.
+    #[serde(flatten)]
+    pub spec: Disturbance,
+    /// Start of the pulse: the first sample time at or after `t_s` (s).
+    pub t_applied_s: f64,
+    /// The pulse's width (s): one period.
+    pub pulse_width_s: f64,
+    /// Peak |theta| from the impulse on (rad).
+    pub peak_abs_theta_rad: f64,
+    /// Peak |x - x(t_applied)| from the impulse on (m).
+    pub peak_abs_x_dev_m: f64,
+    /// Time from the impulse until |theta| stays within 10 % of that peak (s), or null when
+    /// the run ends outside it.
+    pub theta_decay_after_s: Option<f64>,
+    /// |theta| at the end of the run (rad).
+    pub final_abs_theta_rad: f64,
+}
+
+/// A cart set-point step and the response to it.
+#[derive(Clone, Debug, Serialize)]
+pub struct SetpointReport {
+    /// As given.
+    #[serde(flatten)]
+    pub spec: SetpointStep,
+    /// The first sample time at or after `t_s`: from there the samples carry X (s).
+    pub t_applied_s: f64,
+    /// rms of x - r(t) over the run (m), r(t) the set-point in force (0 before the step):
+    /// the cart error of a tracking run.
+    pub rms_x_setpoint_err_m: f64,
+    /// max |x - r(t)| over the run (m).
+    pub max_abs_x_setpoint_err_m: f64,
+    /// Overshoot past X after the step, in % of the step X - x(t_applied) (0 if none).
+    pub overshoot_pct: f64,
+    /// The largest move opposite to the step after it (m; the cart first swings the
+    /// pendulum over), 0 if none.
+    pub undershoot_m: f64,
+    /// Time from the step until |x - X| stays within [`SETTLING_BAND`] (5 %) of the step (s),
+    /// or null when the run ends outside it.
+    pub settling_after_s: Option<f64>,
+    /// x - X at the end of the run (m).
+    pub final_x_err_m: f64,
+    /// Peak |theta| from the step on (rad).
+    pub peak_abs_theta_rad: f64,
+}
+
+impl EventsReport {
+    /// From the (t, x, theta) of every period run.
+    pub fn of(events: &Events, trace: &[[f64; 3]]) -> Self {
+        let d = SAMPLE_PERIOD_S;
+        let at = |t_s: f64| first_period_at(t_s) as usize;
+        let disturbance = events.disturbance.map(|q| {
+            let k0 = at(q.t_s);
+            let after = trace.get(k0..).unwrap_or(&[]);
+            let x0 = after.first().map_or(0.0, |p| p[1]);
+            let peak = after.iter().fold(0.0f64, |m, p| m.max(p[2].abs()));
+            let dev = after.iter().fold(0.0f64, |m, p| m.max((p[1] - x0).abs()));
+            let decay = settled_after(after, |p| p[2].abs() <= 0.1 * peak);
+            DisturbanceReport {
+                spec: q,
+                t_applied_s: k0 as f64 * d,
+                pulse_width_s: d,
+                peak_abs_theta_rad: peak,
+                peak_abs_x_dev_m: dev,
+                theta_decay_after_s: decay,
+                final_abs_theta_rad: trace.last().map_or(f64::NAN, |p| p[2].abs()),
+            }
+        });
+        let setpoint = events.setpoint.map(|r| {
+            let k0 = at(r.t_s);
+            let n = trace.len().max(1) as f64;
+            let err = |k: usize, p: &[f64; 3]| p[1] - events.setpoint_at(k as u32);
+            let rms = (trace
+                .iter()
+                .enumerate()
+                .map(|(k, p)| err(k, p).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt();
+            let max = trace
+                .iter()
+                .enumerate()
+                .fold(0.0f64, |m, (k, p)| m.max(err(k, p).abs()));
+            let after = trace.get(k0..).unwrap_or(&[]);
+            let x0 = after.first().map_or(0.0, |p| p[1]);
+            let step = r.x_m - x0;
+            let dir = if step < 0.0 { -1.0 } else { 1.0 };
+            let past = after
+                .iter()
+                .fold(0.0f64, |m, p| m.max(dir * (p[1] - r.x_m)));
+            let back = after.iter().fold(0.0f64, |m, p| m.max(-dir * (p[1] - x0)));
+            let band = SETTLING_BAND * step.abs();
+            SetpointReport {
+                spec: r,
+                t_applied_s: k0 as f64 * d,
+                rms_x_setpoint_err_m: rms,
+                max_abs_x_setpoint_err_m: max,
+                overshoot_pct: if step != 0.0 {
+                    100.0 * past / step.abs()
+                } else {
+                    0.0
+                },
+                undershoot_m: back,
+                settling_after_s: settled_after(after, |p| (p[1] - r.x_m).abs() <= band),
+                final_x_err_m: trace.last().map_or(f64::NAN, |p| p[1] - r.x_m),
+                peak_abs_theta_rad: after.iter().fold(0.0f64, |m, p| m.max(p[2].abs())),
+            }
+        });
+        Self {
+            disturbance,
+            setpoint,
+        }
+    }
+}
+
+/// The settling band of a set-point step, as a fraction of the step: 5 %. Not 2 %: the
+/// encoders' quantisation (1.5 mrad of theta a count) keeps a settled loop in a slow limit
+/// cycle of the cart of +-1 to +-5 mm (4 s period; measured after a 0.1 m step, larger with the
+/// adaptation), which a 2 mm band would call unsettled forever.
+pub const SETTLING_BAND: f64 = 0.05;
+
+/// Time from the first entry of `after` until `inside` holds for every entry to the end, or
+/// None if the last entry is outside.
+fn settled_after(after: &[[f64; 3]], inside: impl Fn(&[f64; 3]) -> bool) -> Option<f64> {
+    let t0 = after.first()?[0];
+    match after.iter().rposition(|p| !inside(p)) {
+        None => Some(0.0),
+        Some(i) if i + 1 < after.len() => Some(after[i + 1][0] - t0),
+        Some(_) => None,
+    }
 }
 
 /// `summary.json` of one run.
@@ -438,6 +651,12 @@ impl RunResult {
                     .map_or(serde_json::Value::Null, |s| interrupt::name(s).into()),
             );
             m.insert("t_reached_s".into(), self.t_reached_s.into());
+            if let Some(ev) = &self.events {
+                m.insert(
+                    "events".into(),
+                    serde_json::to_value(ev).expect("plain data serialises"),
+                );
+            }
             m.insert("verdict".into(), self.verdict().into());
             if cut_short && !self.report.diverged {
                 // Nothing is known about the part not run.

@@ -34,6 +34,7 @@ fn case(
             theta0_rad: theta0_deg.to_radians(),
             duration_s,
             stop_on_divergence: true,
+            events: Default::default(),
         },
         linear: matches!(mode, ControllerMode::Lqg | ControllerMode::Decentralized),
     }

@@ -11,7 +11,7 @@ pub mod heatmap;
 
 use crate::params::Params;
 use crate::plant::PlantKind;
-use crate::sim::closed_loop::{self, Scenario};
+use crate::sim::closed_loop::{self, Events, Scenario};
 use crate::sim::linear_loop;
 use anyhow::{bail, Context, Result};
 use fip_shared::ControllerMode;
@@ -126,6 +126,8 @@ pub struct Spec {
     pub modes: Vec<ControllerMode>,
     /// Length of every run (s).
     pub duration_s: f64,
+    /// The tip impulse and cart set-point step of every run (`--disturbance`, `--setpoint`).
+    pub events: Events,
 }
 
 /// One point: the values of the axes, in the spec's axis order.
@@ -230,6 +232,7 @@ impl Spec {
                 params = with_value(&params, a.key(), Some(v))?;
             }
         }
+        crate::cli::common::check_setpoint_travel(self.events.setpoint, params.limits.track_half_m)?;
         Ok(Scenario {
             mode,
             plant: PlantKind::Flexible,
@@ -237,6 +240,7 @@ impl Spec {
             theta0_rad: theta0_deg.to_radians(),
             duration_s: self.duration_s,
             stop_on_divergence: true,
+            events: self.events,
         })
     }
 
@@ -246,7 +250,16 @@ impl Spec {
         for a in &self.axes {
             write!(h, ",{}", a.key()).unwrap();
         }
-        h.push_str(",controller,diverged,divergence,diverged_at_s,rms_x_err_m,rms_theta_err_rad,rms_y3_m_s2,max_abs_u1_v,max_abs_u2_n,linear_max_real_1_s\n");
+        h.push_str(",controller,diverged,divergence,diverged_at_s,rms_x_err_m,rms_theta_err_rad,rms_y3_m_s2,max_abs_u1_v,max_abs_u2_n,linear_max_real_1_s");
+        // The events' response, only when the sweep has them (the columns of a plain sweep are
+        // as they were).
+        if self.events.setpoint.is_some() {
+            h.push_str(",rms_x_setpoint_err_m,overshoot_pct,settling_after_s");
+        }
+        if self.events.disturbance.is_some() {
+            h.push_str(",disturbance_peak_abs_theta_rad,theta_decay_after_s");
+        }
+        h.push('\n');
         h
     }
 }
@@ -317,6 +330,24 @@ pub fn run_row(spec: &Spec, point: &Point, mode: ControllerMode) -> Result<(Stri
         rep.max_abs_u1_v,
         rep.max_abs_u2_n,
     )?;
+    let opt = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+    if let Some(sp) = r.events.as_ref().and_then(|e| e.setpoint.as_ref()) {
+        write!(
+            row,
+            ",{},{},{}",
+            sp.rms_x_setpoint_err_m,
+            sp.overshoot_pct,
+            opt(sp.settling_after_s)
+        )?;
+    }
+    if let Some(dr) = r.events.as_ref().and_then(|e| e.disturbance.as_ref()) {
+        write!(
+            row,
+            ",{},{}",
+            dr.peak_abs_theta_rad,
+            opt(dr.theta_decay_after_s)
+        )?;
+    }
     Ok((row, rep.diverged))
 }
 
@@ -394,6 +425,7 @@ mod tests {
             theta0_deg: 10.0,
             modes: vec![ControllerMode::Decentralized],
             duration_s: 1.0,
+            events: Events::NONE,
         }
     }
 
