@@ -154,8 +154,9 @@ pub fn parse_setpoint(s: &str) -> Result<SetpointStep, String> {
 }
 
 /// The largest |impulse| `--disturbance` takes (N s): 0.5 N s is 5 m/s of tip speed on the
-/// 0.1 kg tip mass, far past anything the loop recovers from (0.02 N s already swings the
-/// pendulum by about 4 degrees); beyond it a value is more likely a unit slip.
+/// 0.1 kg tip mass, far past anything the loop recovers from (0.01 N s already swings the
+/// nominal loop by about 1 degree and runs the cart 9 to 22 cm out, `tests/scenarios.rs`);
+/// beyond it a value is more likely a unit slip.
 pub const MAX_IMPULSE_NS: f64 = 0.5;
 
 /// The set-point limit: half the track's half-length. The cart's step response goes beyond
