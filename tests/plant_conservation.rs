@@ -187,8 +187,7 @@ fn random_input(rng: &mut ChaCha8Rng) -> Input {
     Input {
         u1_v: rng.gen_range(-10.0..10.0),
         u2_n: rng.gen_range(-2.0..2.0),
-        // A tip disturbance force as well: the power balance covers it.
-        tip_n: rng.gen_range(-2.0..2.0),
+        ..Default::default()
     }
 }
 
@@ -237,7 +236,11 @@ fn power_balance_with_inputs() {
         let dof = m.dof();
         for _ in 0..200 {
             let (pos, vel) = random_state(&mut rng, dof);
-            let u = random_input(&mut rng);
+            // With a tip disturbance force as well: the power balance covers it.
+            let u = Input {
+                tip_n: rng.gen_range(-2.0..2.0),
+                ..random_input(&mut rng)
+            };
             let mut acc = [0.0; MAX_DOF];
             m.accelerations(&pos, &vel, u, &mut acc);
             // dE/dt along the motion, by central differences with Richardson extrapolation.
@@ -273,10 +276,8 @@ fn power_balance_with_inputs() {
                 }
             }
             let power = f1 * vel[0] + f2[0] * v_tip[0] + f2[1] * v_tip[1] - damping;
-            let scale = f1.abs() * vel[0].abs()
-                + f_tip.abs() * (v_tip[0].hypot(v_tip[1]))
-                + damping
-                + 1.0;
+            let scale =
+                f1.abs() * vel[0].abs() + f_tip.abs() * (v_tip[0].hypot(v_tip[1])) + damping + 1.0;
             assert!(
                 (de_dt - power).abs() < 1e-6 * scale,
                 "n = {}: dE/dt {de_dt} vs power {power}",

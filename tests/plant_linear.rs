@@ -66,9 +66,15 @@ fn check_against_finite_differences(kind: PlantKind, p: &Params) {
     for j in 0..2 {
         let du = |s: f64| {
             if j == 0 {
-                Input { u1_v: s, ..Default::default() }
+                Input {
+                    u1_v: s,
+                    ..Default::default()
+                }
             } else {
-                Input { u2_n: s, ..Default::default() }
+                Input {
+                    u2_n: s,
+                    ..Default::default()
+                }
             }
         };
         let ((fp, yp), (fm, ym)) = (nonlinear(&m, &x0, du(eps)), nonlinear(&m, &x0, du(-eps)));

@@ -29,10 +29,7 @@ fn run(scn: &Scenario) -> RunResult {
     closed_loop::run(scn, &mut scn.in_process_link()).unwrap()
 }
 
-const STEP: SetpointStep = SetpointStep {
-    t_s: 1.0,
-    x_m: 0.2,
-};
+const STEP: SetpointStep = SetpointStep { t_s: 1.0, x_m: 0.2 };
 
 /// A 0.2 m set-point step at 1 s: with every controller that stays stable on the flexible plant
 /// the cart goes to the set-point and stays there with the pendulum up. Measured (this test
@@ -58,11 +55,17 @@ fn a_setpoint_step_settles_at_the_setpoint_with_the_pendulum_up() {
         let r = run(&scn);
         assert!(!r.report.diverged, "{mode:?}: {}", r.one_line());
         let sp = r.events.as_ref().unwrap().setpoint.as_ref().unwrap();
-        let late: Vec<_> = r.rows.iter().filter(|row| row.t_s >= STEP.t_s + 3.0).collect();
+        let late: Vec<_> = r
+            .rows
+            .iter()
+            .filter(|row| row.t_s >= STEP.t_s + 3.0)
+            .collect();
         let worst_x = late
             .iter()
             .fold(0.0f64, |m, row| m.max((row.x_m - STEP.x_m).abs()));
-        let worst_theta = late.iter().fold(0.0f64, |m, row| m.max(row.theta_rad.abs()));
+        let worst_theta = late
+            .iter()
+            .fold(0.0f64, |m, row| m.max(row.theta_rad.abs()));
         println!(
             "{mode:?}: settling {:?} s, overshoot {:.2} %, undershoot {:.1} mm, from 3 s after \
              the step max |x - r| {:.2} mm, max |theta| {:.3} deg; rms x - x_ref {:.4} m",
@@ -158,7 +161,10 @@ fn a_tip_impulse_is_rejected_and_its_response_decays() {
             );
             assert!(dr.peak_abs_theta_rad > 0.3f64.to_radians(), "{mode:?}");
             if mode == ControllerMode::Decentralized {
-                assert!(dr.final_abs_theta_rad < 0.5 * dr.peak_abs_theta_rad, "{mode:?}");
+                assert!(
+                    dr.final_abs_theta_rad < 0.5 * dr.peak_abs_theta_rad,
+                    "{mode:?}"
+                );
             } else {
                 let decay = dr.theta_decay_after_s.expect("decays");
                 assert!(decay < 9.0, "{mode:?}: {decay} s");
@@ -349,7 +355,9 @@ fn a_sweep_runs_every_point_with_the_scenario() {
             s(dir),
         ]);
         let text = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
-        let mut lines = text.lines().map(|l| l.split(',').map(String::from).collect());
+        let mut lines = text
+            .lines()
+            .map(|l| l.split(',').map(String::from).collect());
         let header: Vec<String> = lines.next().unwrap();
         let rows: Vec<Vec<String>> = lines.collect();
         assert_eq!(rows.len(), 4);
@@ -382,7 +390,9 @@ fn a_sweep_runs_every_point_with_the_scenario() {
     assert!(!h.iter().any(|c| c.contains("setpoint")), "{h:?}");
     for r in &rows {
         assert_eq!(r[col(&h, "diverged")], "false", "{r:?}");
-        let peak: f64 = r[col(&h, "disturbance_peak_abs_theta_rad")].parse().unwrap();
+        let peak: f64 = r[col(&h, "disturbance_peak_abs_theta_rad")]
+            .parse()
+            .unwrap();
         assert!(peak > 0.001, "{r:?}");
     }
     assert_eq!(summary(&dist)["disturbance"]["impulse_ns"], 0.005);
@@ -420,5 +430,8 @@ fn pil_gives_the_runs_run_csv_with_a_setpoint_and_an_impulse() {
     let j = summary(&p);
     assert_eq!(j["events"], summary(&r)["events"]);
     let bytes = j["uart_bytes_per_period"].as_u64().unwrap();
-    assert!(bytes >= 35 + 59, "the Sample frame carries the set-point: {bytes} B");
+    assert!(
+        bytes >= 35 + 59,
+        "the Sample frame carries the set-point: {bytes} B"
+    );
 }

@@ -262,7 +262,11 @@ pub fn check_scenario_events(
             );
         }
         if !r.x_m.is_finite() {
-            anyhow::bail!("--setpoint {}:{}: the set-point must be finite", r.t_s, r.x_m);
+            anyhow::bail!(
+                "--setpoint {}:{}: the set-point must be finite",
+                r.t_s,
+                r.x_m
+            );
         }
     }
     Ok(())
@@ -270,7 +274,10 @@ pub fn check_scenario_events(
 
 /// Refuses a `--setpoint` beyond the travel limit of a track of half-length `track_half_m`
 /// ([`setpoint_limit_m`]).
-pub fn check_setpoint_travel(setpoint: Option<SetpointStep>, track_half_m: f64) -> anyhow::Result<()> {
+pub fn check_setpoint_travel(
+    setpoint: Option<SetpointStep>,
+    track_half_m: f64,
+) -> anyhow::Result<()> {
     if let Some(r) = setpoint {
         let max = setpoint_limit_m(track_half_m);
         if !(r.x_m.abs() <= max) {

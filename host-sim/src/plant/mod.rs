@@ -279,8 +279,9 @@ impl Plant {
     /// `impulse_ns / d` over that whole period [t_k, t_k + d] (d = 2 ms), on top of the held
     /// input; it adds up if pushed twice before the advance. The pulse acts on the plant only:
     /// the samples at t_k and t_k + d (taken before and after it) do not see its force. Short
-    /// against the rigid motion (poles of a few rad/s) and the first beam modes (2.3 Hz, 57 Hz:
-    /// the pulse's spectrum is flat to 2 % there; 22 % down at 195 Hz). A finite value only.
+    /// against the rigid motion (poles of a few rad/s) and the first beam modes: against an
+    /// ideal impulse its spectrum (sinc(pi f d)) is 2.1 % down at the 57 Hz mode, 23 % at 195 Hz.
+    /// A finite value only (anything else is ignored).
     pub fn push_tip(&mut self, impulse_ns: f64) {
         if impulse_ns.is_finite() {
             self.tip_pulse_n += impulse_ns / SAMPLE_PERIOD_S;
@@ -478,7 +479,11 @@ mod tests {
         let l = m.length_m;
         let p_theta = m.s0_kgm * pos[1].cos() * vel[0] + m.i0_kgm2 * vel[1];
         let p_x = m.momentum_x(pos, vel);
-        assert!((p_theta - j * l).abs() < 1e-3 * j * l, "p_theta {p_theta} vs {}", j * l);
+        assert!(
+            (p_theta - j * l).abs() < 1e-3 * j * l,
+            "p_theta {p_theta} vs {}",
+            j * l
+        );
         assert!((p_x - j).abs() < 1e-3 * j, "p_x {p_x} vs {j}");
         // The pendulum is kicked toward +x (theta grows), and the pulse is gone after it.
         assert!(vel[1] > 0.0);
@@ -486,7 +491,10 @@ mod tests {
         let before = *plant.pos_vel().1.first().unwrap();
         plant.advance();
         let after = *plant.pos_vel().1.first().unwrap();
-        assert!((after - before).abs() < 0.05 * before.abs(), "{before} -> {after}");
+        assert!(
+            (after - before).abs() < 0.05 * before.abs(),
+            "{before} -> {after}"
+        );
     }
 
     /// The same on the flexible beam: the horizontal momentum of cart, beam and tip grows by

@@ -97,7 +97,11 @@ pub fn write<W: Write>(mut out: W, rows: &[Row]) -> std::io::Result<()> {
         out,
         "{PLANT_HEADER}{}{}",
         if with_ctrl { CTRL_HEADER } else { "" },
-        if with_setpoint { ",cart_setpoint_m" } else { "" }
+        if with_setpoint {
+            ",cart_setpoint_m"
+        } else {
+            ""
+        }
     )?;
     for r in rows {
         write!(

@@ -232,7 +232,10 @@ impl Spec {
                 params = with_value(&params, a.key(), Some(v))?;
             }
         }
-        crate::cli::common::check_setpoint_travel(self.events.setpoint, params.limits.track_half_m)?;
+        crate::cli::common::check_setpoint_travel(
+            self.events.setpoint,
+            params.limits.track_half_m,
+        )?;
         Ok(Scenario {
             mode,
             plant: PlantKind::Flexible,
