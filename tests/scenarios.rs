@@ -118,6 +118,54 @@ fn a_zero_setpoint_is_bit_identical_to_regulation() {
     }
 }
 
+/// The controller is translation-invariant: samples shifted by c along the track with the
+/// set-point c give the commands of the unshifted samples with set-point 0 (to the f32
+/// rounding of y1 + c), in every mode; with the shift but without the set-point they do not
+/// (the cart is then c off its set-point and the LQG pushes it back: u1 differs by volts).
+/// Measured over 2000 periods (c = 0.15 m): |du1| <= 8.8e-5 V, |du2| <= 7.4e-6 N in every mode;
+/// 7.3 V apart without the set-point.
+#[test]
+fn the_controller_is_translation_invariant_in_the_cart_position() {
+    use fip_firmware::Controller;
+    let c = 0.15f32;
+    for mode in ControllerMode::ALL {
+        let (mut a, mut b, mut off) = (
+            Controller::new(mode),
+            Controller::new(mode),
+            Controller::new(mode),
+        );
+        let mut worst = (0.0f32, 0.0f32);
+        let mut apart = 0.0f32;
+        for k in 0..2000 {
+            let s = fip_tests::sine_sample(k);
+            let shifted = fip_shared::SensorSample {
+                y1_m: s.y1_m + c,
+                ..s
+            };
+            let ua = a.step(&s);
+            let ub = b.step(&fip_shared::SensorSample {
+                cart_setpoint_m: c,
+                ..shifted
+            });
+            let uo = off.step(&shifted);
+            assert_eq!(ua.status, ub.status, "{mode:?} k {k}");
+            worst.0 = worst.0.max((ua.u1_v - ub.u1_v).abs());
+            worst.1 = worst.1.max((ua.u2_n - ub.u2_n).abs());
+            apart = apart.max((ua.u1_v - uo.u1_v).abs());
+            assert!(
+                (ub.telemetry.x_ref_m - c - ua.telemetry.x_ref_m).abs() < 1e-5,
+                "{mode:?} k {k}: the reference model is shifted with the set-point"
+            );
+        }
+        println!(
+            "{mode:?}: max |du1| {:.2e} V, |du2| {:.2e} N; without the set-point {apart:.2} V",
+            worst.0, worst.1
+        );
+        assert!(worst.0 < 1e-3 && worst.1 < 1e-4, "{mode:?}: {worst:?}");
+        assert!(apart > 1.0, "{mode:?}: {apart}");
+    }
+}
+
 /// A 0.01 N s tip impulse at 1 s on the upright loop (a push toward +x at the tip). Measured
 /// (printed): coordinated and integral alike swing the pendulum to 0.94 deg, move the cart
 /// 93 mm to catch it, and are back within 10 % of the peak angle 6.3 s after the impulse;

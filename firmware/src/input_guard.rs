@@ -291,7 +291,10 @@ mod tests {
             g.check(&cfg, D, &with_r(4, cfg.y1_max_m * 1.001)),
             Err(Fault::OutOfRange)
         );
-        assert_eq!(g.check(&cfg, D, &with_r(5, 0.0)), Ok(Accepted { missed: 3 }));
+        assert_eq!(
+            g.check(&cfg, D, &with_r(5, 0.0)),
+            Ok(Accepted { missed: 3 })
+        );
         let c = g.counters;
         assert_eq!((c.non_finite, c.out_of_range), (2, 1));
     }

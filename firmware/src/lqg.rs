@@ -148,8 +148,15 @@ mod tests {
             x = c.observer.ad * x + c.observer.bd * Vector::from([out.u_c1, 0.0]);
         }
         assert!((x[0] - r).abs() < 1e-4, "x after 10 s: {x:?}");
-        assert!(x[1].abs() < 1e-5 && x[2].abs() < 1e-4 && x[3].abs() < 1e-4, "{x:?}");
-        assert!((s.z[0] - r).abs() < 1e-4, "the estimate is absolute: {:?}", s.z);
+        assert!(
+            x[1].abs() < 1e-5 && x[2].abs() < 1e-4 && x[3].abs() < 1e-4,
+            "{x:?}"
+        );
+        assert!(
+            (s.z[0] - r).abs() < 1e-4,
+            "the estimate is absolute: {:?}",
+            s.z
+        );
     }
 
     /// The same plant and controller shifted by r along the track give the same input (the
@@ -165,7 +172,10 @@ mod tests {
             let y = [0.01 + 1e-4 * k as f32, 0.1 - 4e-4 * k as f32];
             let ua = a.step(&c.lqg, y, 0.0).u_c1;
             let ub = b.step(&c.lqg, [y[0] + 0.2, y[1]], 0.2).u_c1;
-            assert!((ua - ub).abs() <= 1e-4 * ua.abs().max(1.0), "{k}: {ua} vs {ub}");
+            assert!(
+                (ua - ub).abs() <= 1e-4 * ua.abs().max(1.0),
+                "{k}: {ua} vs {ub}"
+            );
         }
     }
 

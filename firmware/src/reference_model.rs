@@ -100,6 +100,9 @@ mod tests {
             assert!((out.u1 - l.u_c1).abs() < 1e-3);
             x = c.observer.ad * x + c.observer.bd * Vector::from([l.u_c1, 0.0]);
         }
-        assert!((last[0] - r).abs() < 1e-4, "x_m after 10 s: {last:?} (r = {r})");
+        assert!(
+            (last[0] - r).abs() < 1e-4,
+            "x_m after 10 s: {last:?} (r = {r})"
+        );
     }
 }

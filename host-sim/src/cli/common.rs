@@ -280,7 +280,7 @@ pub fn check_setpoint_travel(
 ) -> anyhow::Result<()> {
     if let Some(r) = setpoint {
         let max = setpoint_limit_m(track_half_m);
-        if !(r.x_m.abs() <= max) {
+        if r.x_m.is_nan() || r.x_m.abs() > max {
             anyhow::bail!(
                 "--setpoint {}:{}: |X| must be at most {max:.4} m, half the track's half-length                  (limits.track_half_m = {track_half_m} m): the cart travels beyond the set-point                  on its way there",
                 r.t_s,
