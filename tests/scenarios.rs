@@ -92,6 +92,40 @@ fn a_setpoint_step_settles_at_the_setpoint_with_the_pendulum_up() {
     }
 }
 
+/// With both events each response is measured up to the other: a step followed by an impulse
+/// reports the step as the step-only run does (identical until the impulse), and the impulse
+/// its own peak.
+#[test]
+fn each_events_response_ends_at_the_other_event() {
+    let kick = Disturbance {
+        t_s: 10.0,
+        impulse_ns: 0.01,
+    };
+    let alone = run(&scenario(
+        ControllerMode::Coordinated,
+        Events {
+            setpoint: Some(STEP),
+            ..Events::NONE
+        },
+    ));
+    let both = run(&scenario(
+        ControllerMode::Coordinated,
+        Events {
+            setpoint: Some(STEP),
+            disturbance: Some(kick),
+        },
+    ));
+    let (a, b) = (
+        alone.events.unwrap().setpoint.unwrap(),
+        both.events.as_ref().unwrap().setpoint.clone().unwrap(),
+    );
+    assert_eq!(a.overshoot_pct, b.overshoot_pct);
+    assert_eq!(a.settling_after_s, b.settling_after_s);
+    assert!(b.overshoot_pct < 10.0, "{}", b.overshoot_pct);
+    let d = both.events.unwrap().disturbance.unwrap();
+    assert!(d.peak_abs_x_dev_m > 0.05, "{}", d.peak_abs_x_dev_m);
+}
+
 /// A set-point of 0 is regulation: every row is the one of the run without a set-point (the
 /// controller's shift to x_r is exact at r = 0), only the extra column differs.
 #[test]

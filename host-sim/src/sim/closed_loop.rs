@@ -427,7 +427,9 @@ pub fn run_observed(
 }
 
 /// The response to a run's events, as summary.json's `events` holds it (times in s from the
-/// start of the run, unless named `_after_`: from the event).
+/// start of the run, unless named `_after_`: from the event). Each response is measured from
+/// its event to the other event when that comes later, else to the end of the run ("final":
+/// at the end of that window).
 #[derive(Clone, Debug, Serialize)]
 pub struct EventsReport {
     /// The tip impulse and its response, or null.
@@ -451,9 +453,9 @@ pub struct DisturbanceReport {
     /// Peak |x - x(t_applied)| from the impulse on (m).
     pub peak_abs_x_dev_m: f64,
     /// Time from the impulse until |theta| stays within 10 % of that peak (s), or null when
-    /// the run ends outside it.
+    /// its window ends outside it.
     pub theta_decay_after_s: Option<f64>,
-    /// |theta| at the end of the run (rad).
+    /// |theta| at the end of its window (rad).
     pub final_abs_theta_rad: f64,
 }
 
@@ -476,9 +478,9 @@ pub struct SetpointReport {
     /// pendulum over), 0 if none.
     pub undershoot_m: f64,
     /// Time from the step until |x - X| stays within [`SETTLING_BAND`] (5 %) of the step (s),
-    /// or null when the run ends outside it.
+    /// or null when its window ends outside it.
     pub settling_after_s: Option<f64>,
-    /// x - X at the end of the run (m).
+    /// x - X at the end of its window (m).
     pub final_x_err_m: f64,
     /// Peak |theta| from the step on (rad).
     pub peak_abs_theta_rad: f64,
@@ -489,9 +491,22 @@ impl EventsReport {
     pub fn of(events: &Events, trace: &[[f64; 3]]) -> Self {
         let d = SAMPLE_PERIOD_S;
         let at = |t_s: f64| first_period_at(t_s) as usize;
+        // Each event's response is measured from it to the other event, when that comes later,
+        // else to the end of the run: a later impulse is not the step's overshoot.
+        let (k_dist, k_step) = (
+            events.disturbance.map(|q| at(q.t_s)),
+            events.setpoint.map(|r| at(r.t_s)),
+        );
+        let window = |k0: usize, other: Option<usize>| -> &[[f64; 3]] {
+            let end = other
+                .filter(|&k| k > k0)
+                .unwrap_or(usize::MAX)
+                .min(trace.len());
+            trace.get(k0..end).unwrap_or(&[])
+        };
         let disturbance = events.disturbance.map(|q| {
             let k0 = at(q.t_s);
-            let after = trace.get(k0..).unwrap_or(&[]);
+            let after = window(k0, k_step);
             let x0 = after.first().map_or(0.0, |p| p[1]);
             let peak = after.iter().fold(0.0f64, |m, p| m.max(p[2].abs()));
             let dev = after.iter().fold(0.0f64, |m, p| m.max((p[1] - x0).abs()));
@@ -503,7 +518,7 @@ impl EventsReport {
                 peak_abs_theta_rad: peak,
                 peak_abs_x_dev_m: dev,
                 theta_decay_after_s: decay,
-                final_abs_theta_rad: trace.last().map_or(f64::NAN, |p| p[2].abs()),
+                final_abs_theta_rad: after.last().map_or(f64::NAN, |p| p[2].abs()),
             }
         });
         let setpoint = events.setpoint.map(|r| {
@@ -521,7 +536,7 @@ impl EventsReport {
                 .iter()
                 .enumerate()
                 .fold(0.0f64, |m, (k, p)| m.max(err(k, p).abs()));
-            let after = trace.get(k0..).unwrap_or(&[]);
+            let after = window(k0, k_dist);
             let x0 = after.first().map_or(0.0, |p| p[1]);
             let step = r.x_m - x0;
             let dir = if step < 0.0 { -1.0 } else { 1.0 };
@@ -542,7 +557,7 @@ impl EventsReport {
                 },
                 undershoot_m: back,
                 settling_after_s: settled_after(after, |p| (p[1] - r.x_m).abs() <= band),
-                final_x_err_m: trace.last().map_or(f64::NAN, |p| p[1] - r.x_m),
+                final_x_err_m: after.last().map_or(f64::NAN, |p| p[1] - r.x_m),
                 peak_abs_theta_rad: after.iter().fold(0.0f64, |m, p| m.max(p[2].abs())),
             }
         });
@@ -558,6 +573,40 @@ impl EventsReport {
 /// cycle of the cart of +-1 to +-5 mm (4 s period; measured after a 0.1 m step, larger with the
 /// adaptation), which a 2 mm band would call unsettled forever.
 pub const SETTLING_BAND: f64 = 0.05;
+
+impl EventsReport {
+    /// Lines for the terminal, one per event.
+    pub fn lines(&self) -> Vec<String> {
+        let secs =
+            |t: Option<f64>| t.map_or("- (not by the end)".to_string(), |t| format!("{t:.2} s"));
+        let mut out = Vec::new();
+        if let Some(r) = &self.setpoint {
+            out.push(format!(
+                "set-point {} m at {:.3} s: overshoot {:.1} %, undershoot {:.1} mm, settled \
+                 (5 %) after {}, rms x - r {:.4} m, final x - r {:+.2} mm",
+                r.spec.x_m,
+                r.t_applied_s,
+                r.overshoot_pct,
+                r.undershoot_m * 1e3,
+                secs(r.settling_after_s),
+                r.rms_x_setpoint_err_m,
+                r.final_x_err_m * 1e3
+            ));
+        }
+        if let Some(q) = &self.disturbance {
+            out.push(format!(
+                "tip impulse {} N s at {:.3} s: peak |theta| {:.2} deg, cart excursion {:.1} mm, \
+                 |theta| within 10 % of its peak after {}",
+                q.spec.impulse_ns,
+                q.t_applied_s,
+                q.peak_abs_theta_rad.to_degrees(),
+                q.peak_abs_x_dev_m * 1e3,
+                secs(q.theta_decay_after_s)
+            ));
+        }
+        out
+    }
+}
 
 /// Time from the first entry of `after` until `inside` holds for every entry to the end, or
 /// None if the last entry is outside.
@@ -775,6 +824,9 @@ pub fn run_with_link(
         scn.plant,
         result.one_line()
     );
+    for line in result.events.iter().flat_map(EventsReport::lines) {
+        println!("{line}");
+    }
     if let Some(line) = deadline_line(&extra) {
         println!("{line}");
     }
