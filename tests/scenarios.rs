@@ -480,13 +480,14 @@ fn a_sweep_runs_every_point_with_the_scenario() {
     assert_eq!(summary(&dist)["disturbance"]["impulse_ns"], 0.005);
 }
 
-/// PIL (lockstep, the MPS2-AN386 image under QEMU) runs a scenario as `run` does, to the byte:
-/// the set-point crosses the UART in every Sample frame.
+/// PIL (lockstep, under QEMU, on both boards: the MPS2-AN386 image and the STM32F405 RTIC
+/// image) runs a scenario as `run` does, to the byte: the set-point crosses the UART in every
+/// Sample frame.
 #[test]
 fn pil_gives_the_runs_run_csv_with_a_setpoint_and_an_impulse() {
-    let elf = fip_tests::pil::firmware_elf();
+    use fip_host_sim::firmware_image::locate_for;
+    use fip_host_sim::pil::qemu::Machine;
     let d = out_dir("scenarios_pil");
-    let (r, p) = (d.join("run"), d.join("pil"));
     let common = [
         "--controller",
         "coordinated",
@@ -499,21 +500,33 @@ fn pil_gives_the_runs_run_csv_with_a_setpoint_and_an_impulse() {
         "--disturbance",
         "1.2:-0.01",
     ];
+    let r = d.join("run");
     let mut a = vec!["run"];
     a.extend(common);
     a.extend(["--out", s(&r)]);
     ok(&a);
-    let mut a = vec!["pil"];
-    a.extend(common);
-    a.extend(["--firmware", s(&elf), "--out", s(&p)]);
-    let out = ok(&a);
-    println!("{out}");
-    assert!(csv(&r) == csv(&p), "PIL run.csv differs from run's");
-    let j = summary(&p);
-    assert_eq!(j["events"], summary(&r)["events"]);
-    let bytes = j["uart_bytes_per_period"].as_u64().unwrap();
-    assert!(
-        bytes >= 35 + 59,
-        "the Sample frame carries the set-point: {bytes} B"
-    );
+    for (board, machine) in [
+        ("mps2-an386", Machine::Mps2An386),
+        ("stm32f405", Machine::Stm32f405),
+    ] {
+        let elf = locate_for(machine, None).unwrap();
+        let p = d.join(board);
+        let mut a = vec!["pil", "--board", board];
+        a.extend(common);
+        a.extend(["--firmware", s(&elf), "--out", s(&p)]);
+        let out = ok(&a);
+        println!("{out}");
+        assert!(
+            csv(&r) == csv(&p),
+            "{board}: PIL run.csv differs from run's"
+        );
+        let j = summary(&p);
+        assert_eq!(j["events"], summary(&r)["events"], "{board}");
+        let bytes = j["uart_bytes_per_period"].as_u64().unwrap();
+        assert!(
+            bytes >= 35 + 59,
+            "{board}: the Sample frame carries the set-point: {bytes} B"
+        );
+        assert!(j["uart_time_per_period_s"].as_f64().is_some(), "{board}");
+    }
 }
