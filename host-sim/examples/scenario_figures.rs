@@ -4,7 +4,7 @@
 //! --duration 20 --setpoint 1:0.2` and `... --disturbance 1:0.01`: HIL and PIL give the same
 //! run.csv, `tests/scenarios.rs`).
 //!
-//! `cargo run --release -p fip-host-sim --example scenario_figures -- [OUT_DIR]` writes
+//! `cargo run -p fip-host-sim --example scenario_figures -- [OUT_DIR]` writes
 //! `setpoint.png` and `disturbance.png` (default `out/scenarios`) and prints the figures.
 
 use anyhow::Result;
