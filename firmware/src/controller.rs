@@ -5,6 +5,10 @@
 //! Per period k: the sample k (y3 sensed with the input of period k-1 still held) goes in, the
 //! command for [t_k, t_k + d] comes out. The designed coefficients (immutable, generated) are
 //! kept apart from the mutable [`State`]; the runtime [`Config`] holds limits and switches.
+//!
+//! The sample's cart set-point r (`cart_setpoint_m`, 0 for regulation) shifts the LQG and the
+//! reference model to x_r = [r, 0, 0, 0] and the network's y1 to y1 - r: the controller is
+//! translation-invariant in x, and at r = 0 bit-identical to the regulator.
 
 use crate::accel_loop::{AccelCoeffs, AccelState};
 use crate::adaptation::{self, AdaptationCoeffs};
