@@ -109,7 +109,7 @@ fn rust_layouts() -> BTreeMap<&'static str, (usize, usize, Vec<Field>)> {
                 y1_m,
                 y2_rad,
                 y3_m_s2,
-                reserved2
+                cart_setpoint_m
             }),
         ),
     );

@@ -12,7 +12,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 // SAFETY: repr(C), no pointers, references or handles; every field is plain data.
 unsafe impl ZeroCopySend for SensorSample {
     unsafe fn type_name() -> &'static str {
-        "fip::SensorSample/v1"
+        "fip::SensorSample/v2"
     }
 }
 
@@ -48,7 +48,7 @@ mod tests {
 
     #[test]
     fn type_names_are_explicit() {
-        assert_eq!(name_of::<SensorSample>(), "fip::SensorSample/v1");
+        assert_eq!(name_of::<SensorSample>(), "fip::SensorSample/v2");
         assert_eq!(name_of::<ActuatorCommand>(), "fip::ActuatorCommand/v1");
     }
 }

@@ -81,13 +81,28 @@ class Lqg:
         self.um_prev = self.dtype(0)
         self.last = ActuatorCommand()
         self.last_seq = None
+        self.last_r = 0.0
         self.faults = wire.FaultCounters()
 
-    def _reference(self):
+    def _about(self, x, r):
+        """x - x_r, x_r = [r, 0, 0, 0]: the regulator works about the cart set-point r."""
+        e = x.copy()
+        e[0] = e[0] - r
+        return e
+
+    def _back(self, e, r):
+        """e + x_r; nothing added at r = 0 (keeps the regulation run's bits, as the firmware)."""
+        if r != 0:
+            e = e.copy()
+            e[0] = e[0] + r
+        return e
+
+    def _reference(self, r):
         x = self.xm
-        um = -self.dot(self.r_k, x)
-        y3 = self.dot(self.c3, x, self.d3 * self.um_prev)
-        self.xm = self.mv(self.r_acl, x)
+        e = self._about(x, r)
+        um = -self.dot(self.r_k, e)
+        y3 = self.dot(self.c3, e, self.d3 * self.um_prev)
+        self.xm = self._back(self.mv(self.r_acl, e), r)
         self.um_prev = um
         return x, y3
 
@@ -104,10 +119,12 @@ class Lqg:
 
     def step(self, sample) -> ActuatorCommand:
         y = (sample.y1_m, sample.y2_rad, sample.y3_m_s2)
-        if not all(math.isfinite(v) for v in y):
+        # The set-point is checked with the measurements (finite, within the y1 range).
+        checked = y + (sample.cart_setpoint_m,)
+        if not all(math.isfinite(v) for v in checked):
             self.faults.non_finite += 1
             return self._hold(sample)
-        if any(abs(v) > m for v, m in zip(y, Y_MAX)):
+        if any(abs(v) > m for v, m in zip(checked, Y_MAX + (Y_MAX[0],))):
             self.faults.out_of_range += 1
             return self._hold(sample)
         if self.last_seq is not None:
@@ -117,7 +134,7 @@ class Lqg:
             elif self.started:
                 for _ in range(max(gap, 0)):
                     self.z = self.mv(self.ad, self.z) + self.bd1 * self.dtype(self.last.u1_v)
-                    self._reference()
+                    self._reference(self.dtype(self.last_r))
         self.last_seq = sample.seq
         dt = self.dtype
         y1, y2 = dt(np.float32(y[0])), dt(np.float32(y[1]))
@@ -128,9 +145,12 @@ class Lqg:
             self.started = True
         z = self.z
         xh = z + self.mv(self.l, np.array([y1 - z[0], y2 - z[1]], dt))
-        u_c1 = -self.dot(self.k, xh)
-        self.z = self.mv(self.acl, xh)
-        xm, y3m = self._reference()
+        r = dt(np.float32(sample.cart_setpoint_m))
+        e = self._about(xh, r)
+        u_c1 = -self.dot(self.k, e)
+        self.z = self._back(self.mv(self.acl, e), r)
+        xm, y3m = self._reference(r)
+        self.last_r = r
         u1 = min(max(u_c1, -self.u1_max), self.u1_max)
         status = wire.STATUS_SATURATED if u1 != u_c1 else 0
         self.z = self.z + self.bd1 * (u1 - u_c1)

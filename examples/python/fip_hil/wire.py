@@ -84,7 +84,7 @@ class WireSpec(_Named):
 
 
 class SensorSample(_Named):
-    TYPE_NAME = "fip::SensorSample/v1"
+    TYPE_NAME = "fip::SensorSample/v2"
     _fields_ = [
         ("seq", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
@@ -92,7 +92,7 @@ class SensorSample(_Named):
         ("y1_m", ctypes.c_float),
         ("y2_rad", ctypes.c_float),
         ("y3_m_s2", ctypes.c_float),
-        ("reserved2", ctypes.c_float),
+        ("cart_setpoint_m", ctypes.c_float),
     ]
 
 
@@ -136,7 +136,7 @@ class ActuatorCommand(_Named):
 class SampleFrame(_Named):
     """Plant -> controller, service NAME/sample."""
 
-    TYPE_NAME = "fip::hil::SampleFrame/v2"
+    TYPE_NAME = "fip::hil::SampleFrame/v3"
     _fields_ = [("header", FrameHeader), ("spec", WireSpec), ("sample", SensorSample)]
 
 

@@ -109,7 +109,7 @@ pub const ORIGIN_EXTERNAL: u32 = 1;
 /// A sensor sample on the wire.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("fip::hil::SampleFrame/v2")]
+#[type_name("fip::hil::SampleFrame/v3")]
 pub struct SampleFrame {
     /// Framing.
     pub header: FrameHeader,
