@@ -96,6 +96,9 @@ echo "--- nominal rigid plant (quantised encoders)"
 rust rust-nominal --wake event
 python_run py-f64-nominal 1 --controller lqg --arith float64 -- --external --wake event
 python_run py-exact-nominal 0 --controller lqg --arith exact -- --external
+echo "--- a cart set-point step (0.1 m at 1 s): the set-point travels in the sample"
+rust rust-setpoint --wake event --setpoint 1:0.1
+python_run py-exact-setpoint 0 --controller lqg --arith exact -- --external --setpoint 1:0.1
 echo "--- rigid plant with ideal encoders (sensors.quantize = false)"
 rust rust-ideal --wake event --params "$OUT/ideal-encoders.toml"
 python_run py-f64-ideal 1 --controller lqg --arith float64 -- --external --wake event --params "$OUT/ideal-encoders.toml"
@@ -203,4 +206,6 @@ EOF
 done
 cmp "$OUT/rust-nominal/run.csv" "$OUT/py-exact-nominal/run.csv"
 echo "py-exact-nominal: run.csv identical to the Rust node's ($(wc -l <"$OUT/rust-nominal/run.csv") lines)"
+cmp "$OUT/rust-setpoint/run.csv" "$OUT/py-exact-setpoint/run.csv"
+echo "py-exact-setpoint: run.csv identical to the Rust node's with the set-point step"
 echo "run_check: passed"
