@@ -14,5 +14,6 @@ pub mod provenance;
 pub mod report;
 pub mod sim;
 pub mod sweep;
+pub mod telemetry;
 
 pub use params::Params;

@@ -94,6 +94,9 @@ pub struct ScenarioArgs {
     /// Output directory for run.csv and summary.json.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
+    /// The live telemetry stream (`--telemetry SERVICE`, `--telemetry-every N`).
+    #[command(flatten)]
+    pub telemetry: crate::telemetry::TelemetryArgs,
 }
 
 impl Default for ScenarioArgs {
@@ -108,6 +111,7 @@ impl Default for ScenarioArgs {
             duration: 10.0,
             seed: None,
             out: PathBuf::from("out/run"),
+            telemetry: Default::default(),
         }
     }
 }
@@ -130,6 +134,9 @@ impl ScenarioArgs {
                  deg counts as fallen): give a tilt strictly within +-{limit_deg:.0}",
                 self.theta0_deg
             );
+        }
+        if self.telemetry.telemetry_every == 0 {
+            anyhow::bail!("--telemetry-every 0: give N >= 1 (1 publishes every period)");
         }
         if self.csv_every == 0 {
             anyhow::bail!("--csv-every 0: give N >= 1 (1 writes every period)");

@@ -116,7 +116,13 @@ fn secs(name: &str, s: f64) -> anyhow::Result<Duration> {
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     interrupt::install()?;
-    let sa = &args.scenario_args;
+    // The live telemetry: on NAME/telemetry unless told otherwise, in this run's domain.
+    let mut scenario_args = args.scenario_args.clone();
+    scenario_args.telemetry.default_service =
+        Some(format!("{}/{}", args.service, crate::telemetry::HIL_LEAF));
+    scenario_args.telemetry.iox_prefix = Some(args.iox_prefix.clone());
+    scenario_args.telemetry.realtime = args.mode == HilMode::Realtime;
+    let sa = &scenario_args;
     sa.validate()?;
     let mode: ControllerMode = args.controller.into();
     let realtime = args.mode == HilMode::Realtime;

@@ -14,6 +14,7 @@ pub mod plant_info;
 pub mod rerun;
 pub mod run;
 pub mod sweep;
+pub mod watch;
 
 /// Flexible inverted pendulum rig: plant simulator, controller design, loop runners.
 #[derive(Parser, Debug)]
@@ -55,6 +56,9 @@ pub enum Command {
     Rerun(rerun::Args),
     /// Joins the shards of a sweep (`sweep --shard K/N`) into one sweep.csv and its maps.
     SweepMerge(sweep::MergeArgs),
+    /// Shows a run's live telemetry (`hil` publishes on NAME/telemetry; `run`, `pil` with
+    /// --telemetry SERVICE).
+    Watch(watch::Args),
 }
 
 /// Parses the command line, runs the command, and turns an error into a message and exit code 1.
@@ -83,5 +87,6 @@ pub fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Sweep(a) => sweep::run(a),
         Command::SweepMerge(a) => sweep::run_merge(a),
         Command::Rerun(a) => rerun::run(a),
+        Command::Watch(a) => watch::run(a),
     }
 }

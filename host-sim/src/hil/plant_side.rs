@@ -963,6 +963,22 @@ impl ControllerLink for HilLink {
         self.summary()
     }
 
+    fn live_counters(&self) -> crate::telemetry::LiveCounters {
+        let s = &self.stats;
+        crate::telemetry::LiveCounters {
+            exchanged: s.exchanged,
+            misses: s.controller_misses,
+            overruns: s.plant_overruns,
+            misses_on_overrun: s.misses_on_overrun,
+            absent_periods: s.absent_periods,
+            late_commands: s.late_commands,
+            foreign_frames: s.foreign_frames,
+            reconnects: s.reconnects,
+            refused: s.hellos_refused,
+            ..Default::default()
+        }
+    }
+
     fn name(&self) -> String {
         "hil".into()
     }

@@ -8,6 +8,7 @@ use crate::cli::common::{DesignFor, PlantArg, ScenarioArgs};
 use crate::params::Params;
 use crate::plant::{Plant, PlantKind};
 use crate::report::csv::{ControllerColumns, Row};
+use crate::telemetry::{PeriodView, TelemetryPublisher};
 use anyhow::Context;
 use fip_shared::{ControllerMode, FaultCounters, SAMPLE_PERIOD_S};
 use serde::Serialize;
@@ -267,14 +268,16 @@ pub fn run(scn: &Scenario, link: &mut dyn ControllerLink) -> anyhow::Result<RunR
 }
 
 /// [`run`], keeping the row of every `keep_every`-th period only (k = 0, N, 2N, ...; the
-/// metrics still see every period) and calling `on_period(k)` after each period (progress).
+/// metrics still see every period) and showing each period to `on_period` (progress, the live
+/// telemetry).
 pub fn run_observed(
     scn: &Scenario,
     link: &mut dyn ControllerLink,
     keep_every: u32,
-    on_period: &mut dyn FnMut(u32),
+    on_period: &mut dyn FnMut(&PeriodView<'_>),
 ) -> anyhow::Result<RunResult> {
     let keep_every = keep_every.max(1);
+    let link_name = crate::telemetry::link_bytes(&link.name());
     let mut plant = Plant::new(&scn.params, scn.plant)?;
     plant.reset(scn.theta0_rad);
     let periods = scn.periods();
@@ -329,7 +332,16 @@ pub fn run_observed(
         if k % keep_every == 0 {
             rows.push(row);
         }
-        on_period(k);
+        on_period(&PeriodView {
+            k,
+            periods,
+            row: &row,
+            plant: &plant,
+            cmd: &cmd,
+            link: &*link,
+            link_name,
+            mode: scn.mode,
+        });
         let diverged = metrics.add(&PeriodValues {
             t_s: o.t_s,
             x_m: o.x_m,
@@ -536,10 +548,14 @@ pub fn run_with_link(
         }
         anyhow::bail!("{e}");
     }
+    let mut telemetry = open_telemetry(&args.telemetry);
     let bar = progress_bar(u64::from(scn.periods()) + 1);
-    let result = run_observed(&scn, link, setup.csv_every, &mut |k| {
-        if k % 50 == 0 {
-            bar.set_position(u64::from(k));
+    let result = run_observed(&scn, link, setup.csv_every, &mut |v| {
+        if let Some(t) = telemetry.as_mut() {
+            t.period(v);
+        }
+        if v.k % 50 == 0 {
+            bar.set_position(u64::from(v.k));
         }
     });
     bar.finish_and_clear();
@@ -547,6 +563,19 @@ pub fn run_with_link(
     let name = link.name();
     let mut extra = link.finish();
     extra.extend(extra_summary());
+    if let Some(t) = telemetry.as_mut() {
+        use crate::telemetry::{FLAG_ABORTED, FLAG_DIVERGED, FLAG_INTERRUPTED};
+        let flags = [
+            (result.report.diverged, FLAG_DIVERGED),
+            (result.aborted(), FLAG_ABORTED),
+            (result.interrupted.is_some(), FLAG_INTERRUPTED),
+        ]
+        .iter()
+        .filter(|(on, _)| *on)
+        .fold(0, |acc, (_, f)| acc | f);
+        t.finish(link.live_counters(), flags);
+        extra.insert("telemetry".into(), t.summary());
+    }
     // The reproducibility keys are this runner's: they win over a link's of the same name.
     extra.extend(setup.summary_keys(&scn, &name));
     result.write(&args.out, &scn, &extra)?;
@@ -577,6 +606,29 @@ pub fn run_with_link(
         return Ok(ExitCode::from(EXIT_CHECK_FAILED));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The telemetry publisher `args` asks for; a stream that cannot be opened is reported and the
+/// run goes on without it (a live view must not stop a run).
+fn open_telemetry(args: &crate::telemetry::TelemetryArgs) -> Option<TelemetryPublisher> {
+    let name = args.service()?;
+    let prefix = args
+        .iox_prefix
+        .as_deref()
+        .unwrap_or(crate::hil::DEFAULT_IOX_PREFIX);
+    match TelemetryPublisher::open(name, prefix, args.telemetry_every, args.realtime) {
+        Ok(t) => {
+            println!(
+                "telemetry on {name:?} every {} periods (`host-sim watch {name}`)",
+                args.telemetry_every
+            );
+            Some(t)
+        }
+        Err(e) => {
+            eprintln!("host-sim: no live telemetry: {e:#}");
+            None
+        }
+    }
 }
 
 /// A progress bar over the run's periods on stderr when it is a terminal (hidden otherwise).

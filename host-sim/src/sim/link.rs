@@ -199,6 +199,12 @@ pub trait ControllerLink {
     /// The command answering `sample` (same `seq`).
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError>;
 
+    /// The link's counters for the live telemetry stream ([`crate::telemetry`]: misses,
+    /// overruns, ...), read when a record is published; zero for a link that counts nothing.
+    fn live_counters(&self) -> crate::telemetry::LiveCounters {
+        crate::telemetry::LiveCounters::default()
+    }
+
     /// Ends the run on this link (stops the far side where it was started for this run) and
     /// returns the keys it adds to summary.json. Called once, also after a failure.
     fn finish(&mut self) -> Map<String, Value> {

@@ -1,0 +1,537 @@
+//! The live view of a run: the plant side publishes a decimated stream of [`LiveRecord`]s
+//! (state, outputs, inputs, the network's u_ad and weight norms, the link's counters) on a
+//! read-only iceoryx2 publish-subscribe service; `host-sim watch` ([`view`]) and
+//! `examples/python/watch_plot.py` subscribe to it.
+//!
+//! The publisher never waits for a subscriber: the service has no history, overflows safely
+//! (a full subscriber queue loses its oldest record) and the publisher discards rather than
+//! retries; a record it cannot loan is dropped and counted. Each subscriber sees the jumps in
+//! [`LiveRecord::seq`] as the records it lost. The last record of a run has [`FLAG_END`].
+//!
+//! Service QoS ([`open_service`], the same for both ends): 1 publisher, up to
+//! [`MAX_SUBSCRIBERS`] subscribers, queues of up to [`MAX_BUFFER`] records.
+
+pub mod record;
+pub mod view;
+
+pub use record::*;
+
+use crate::hil::services::{self, DomainGuard, Ipc};
+use crate::plant::Plant;
+use crate::report::csv::Row;
+use crate::sim::link::ControllerLink;
+use fip_shared::{ActuatorCommand, ControllerMode, SAMPLE_PERIOD_S};
+use iceoryx2::node::NodeView;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as Stream;
+use std::time::{Duration, Instant};
+
+/// Subscribers one stream serves at once (`watch`, a plot, a test, ...).
+pub const MAX_SUBSCRIBERS: usize = 8;
+/// Largest queue a subscriber may ask for (records): 20 s at 50 Hz.
+pub const MAX_BUFFER: usize = 1024;
+/// Queue of `watch` and of the Python example (records): 1.3 s at 50 Hz.
+pub const WATCH_BUFFER: usize = 64;
+/// Records per second the default decimation gives (500 Hz / 10).
+pub const DEFAULT_RATE_HZ: f64 = 50.0;
+/// The default decimation: a record every this many periods (50 Hz at d = 2 ms).
+pub const DEFAULT_EVERY: u32 = (1.0 / (DEFAULT_RATE_HZ * SAMPLE_PERIOD_S) + 0.5) as u32;
+/// The leaf `hil` publishes on by default: `NAME/telemetry` for rig `NAME`.
+pub const HIL_LEAF: &str = "telemetry";
+
+/// The options of `run`, `hil` and `pil` (flattened into their scenario options).
+#[derive(clap::Args, Clone, Debug)]
+pub struct TelemetryArgs {
+    /// Publish a live telemetry stream on this iceoryx2 service (`host-sim watch SERVICE`);
+    /// `hil` publishes on NAME/telemetry unless told otherwise.
+    #[arg(long, value_name = "SERVICE")]
+    pub telemetry: Option<String>,
+    /// Publish no telemetry (`hil` publishes by default).
+    #[arg(long, conflicts_with = "telemetry")]
+    pub no_telemetry: bool,
+    /// A telemetry record every N periods (default 10: 50 Hz).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_EVERY)]
+    pub telemetry_every: u32,
+    /// The iceoryx2 file prefix of the stream (set by `hil` from its `--iox-prefix`).
+    #[arg(skip)]
+    pub iox_prefix: Option<String>,
+    /// The service when none is given (set by `hil`: NAME/telemetry).
+    #[arg(skip)]
+    pub default_service: Option<String>,
+    /// Whether the loop runs in real time (set by `hil` and `pil`; [`FLAG_REALTIME`]).
+    #[arg(skip)]
+    pub realtime: bool,
+}
+
+impl Default for TelemetryArgs {
+    /// No stream, the default decimation.
+    fn default() -> Self {
+        Self {
+            telemetry: None,
+            no_telemetry: false,
+            telemetry_every: DEFAULT_EVERY,
+            iox_prefix: None,
+            default_service: None,
+            realtime: false,
+        }
+    }
+}
+
+impl TelemetryArgs {
+    /// The service to publish on, if any.
+    pub fn service(&self) -> Option<&str> {
+        if self.no_telemetry {
+            return None;
+        }
+        self.telemetry
+            .as_deref()
+            .or(self.default_service.as_deref())
+    }
+}
+
+fn service_name(name: &str) -> anyhow::Result<ServiceName> {
+    ServiceName::new(name).map_err(|e| anyhow::anyhow!("telemetry service name {name:?}: {e:?}"))
+}
+
+/// Opens (or creates) the telemetry service `name` with its QoS: the one place it is built, for
+/// the publisher and for subscribers that must exist before the run starts (the tests).
+pub fn open_service(node: &Node<Ipc>, name: &str) -> anyhow::Result<Stream<Ipc, LiveRecord, ()>> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<LiveRecord>()
+        .max_publishers(1)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_SUBSCRIBERS + 4)
+        .history_size(0)
+        .subscriber_max_buffer_size(MAX_BUFFER)
+        .subscriber_max_borrowed_samples(2)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("cannot open the telemetry service {name:?}: {e:?}"))
+}
+
+/// What the publisher measured of itself (summary.json `telemetry`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PublishCost {
+    /// Periods seen.
+    pub periods: u64,
+    /// Records published (the end record included).
+    pub published: u64,
+    /// Records that could not be loaned or sent (dropped, never waited for).
+    pub dropped: u64,
+    /// Time spent in [`TelemetryPublisher::period`] over all periods (ns).
+    pub total_ns: u64,
+    /// The longest single call (ns).
+    pub max_ns: u64,
+    /// The longest call that published (ns).
+    pub max_publish_ns: u64,
+    /// Time spent in the calls that published (ns).
+    pub publish_ns: u64,
+}
+
+/// The plant side's publisher of one run's stream.
+pub struct TelemetryPublisher {
+    // Field order = drop order: port, service, node, then the domain.
+    publisher: Publisher<Ipc, LiveRecord, ()>,
+    service: Stream<Ipc, LiveRecord, ()>,
+    _node: Node<Ipc>,
+    _domain: DomainGuard,
+    name: String,
+    every: u32,
+    realtime: bool,
+    seq: u64,
+    last: LiveRecord,
+    cost: PublishCost,
+}
+
+impl TelemetryPublisher {
+    /// A publisher on service `name` (iceoryx2 file prefix `iox_prefix`), a record every
+    /// `every` periods.
+    pub fn open(name: &str, iox_prefix: &str, every: u32, realtime: bool) -> anyhow::Result<Self> {
+        if every == 0 {
+            anyhow::bail!("--telemetry-every 0: give a positive number of periods");
+        }
+        services::quiet_iceoryx2_log();
+        let config = services::iox_config(iox_prefix)?;
+        let domain = DomainGuard::new(&config);
+        let node = services::create_node(&config, "fip-telemetry")?;
+        let service = open_service(&node, name)?;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot publish telemetry on {name:?} ({e:?}): another run publishes there"
+                )
+            })?;
+        Ok(Self {
+            publisher,
+            service,
+            _node: node,
+            _domain: domain,
+            name: name.to_string(),
+            every,
+            realtime,
+            seq: 0,
+            last: LiveRecord::default(),
+            cost: PublishCost::default(),
+        })
+    }
+
+    /// The service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Subscribers right now.
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
+    /// What the publishing cost so far.
+    pub fn cost(&self) -> PublishCost {
+        self.cost
+    }
+
+    /// Called once per period by the closed-loop runner: publishes period `view.k` if it is a
+    /// multiple of the decimation. Never waits.
+    pub fn period(&mut self, view: &PeriodView<'_>) {
+        let t0 = Instant::now();
+        let published = view.k.is_multiple_of(self.every);
+        if published {
+            let r = self.record_of(view);
+            self.send(r);
+        }
+        let ns = t0.elapsed().as_nanos() as u64;
+        self.cost.periods += 1;
+        self.cost.total_ns += ns;
+        self.cost.max_ns = self.cost.max_ns.max(ns);
+        if published {
+            self.cost.publish_ns += ns;
+            self.cost.max_publish_ns = self.cost.max_publish_ns.max(ns);
+        }
+    }
+
+    fn record_of(&self, v: &PeriodView<'_>) -> LiveRecord {
+        let row = v.row;
+        let c = row.ctrl.unwrap_or_default();
+        let (pos, _) = v.plant.pos_vel();
+        let mut q = [0.0; MODAL];
+        for (d, s) in q.iter_mut().zip(pos.iter().skip(2)) {
+            *d = *s;
+        }
+        LiveRecord {
+            magic: TELEMETRY_MAGIC,
+            version: TELEMETRY_VERSION,
+            seq: self.seq,
+            k: u64::from(v.k),
+            periods: u64::from(v.periods),
+            flags: if self.realtime { FLAG_REALTIME } else { 0 },
+            every: self.every,
+            t_s: row.t_s,
+            x_m: row.x_m,
+            theta_rad: row.theta_rad,
+            xdot_m_s: row.xdot_m_s,
+            thetadot_rad_s: row.thetadot_rad_s,
+            tip_w_m: row.tip_w_m,
+            q,
+            y1_m: row.y1_m,
+            y2_rad: row.y2_rad,
+            y3_m_s2: row.y3_m_s2,
+            u1_v: row.u1_v,
+            u2_n: row.u2_n,
+            energy_j: row.energy_j,
+            x_ref_m: c.x_ref_m,
+            theta_ref_rad: c.theta_ref_rad,
+            y3_ref_m_s2: c.y3_ref_m_s2,
+            u_ad1: c.u_ad1,
+            u_ad2: c.u_ad2,
+            norm_m: c.norm_m,
+            norm_n: c.norm_n,
+            counters: v.link.live_counters(),
+            faults: v.cmd.telemetry.faults.total(),
+            status: v.cmd.status,
+            n_modes: pos.len().saturating_sub(2) as u32,
+            mode: v.mode as u32,
+            link: v.link_name,
+        }
+    }
+
+    fn send(&mut self, r: LiveRecord) {
+        self.last = r;
+        self.seq += 1;
+        // Loaned, written in place and sent; nothing here waits: a full queue loses its oldest
+        // record (safe overflow), a failed loan drops this one.
+        let sent = match self.publisher.loan_uninit() {
+            Ok(s) => s.write_payload(r).send().is_ok(),
+            Err(_) => false,
+        };
+        if sent {
+            self.cost.published += 1;
+        } else {
+            self.cost.dropped += 1;
+        }
+    }
+
+    /// Publishes the end record: the last period's values with the final `counters` and how
+    /// the run ended (`FLAG_*`).
+    pub fn finish(&mut self, counters: LiveCounters, end_flags: u32) {
+        let mut r = self.last;
+        r.magic = TELEMETRY_MAGIC;
+        r.version = TELEMETRY_VERSION;
+        r.seq = self.seq;
+        r.flags = (r.flags & FLAG_REALTIME) | FLAG_END | end_flags;
+        r.every = self.every;
+        r.counters = counters;
+        self.send(r);
+    }
+
+    /// The keys summary.json records (`telemetry`: service, decimation, records, cost).
+    pub fn summary(&self) -> serde_json::Value {
+        let c = &self.cost;
+        let per = |ns: u64, n: u64| ns as f64 / n.max(1) as f64;
+        serde_json::json!({
+            "service": self.name,
+            "every": self.every,
+            "published": c.published,
+            "dropped": c.dropped,
+            "cost_ns_per_period_mean": per(c.total_ns, c.periods),
+            "cost_ns_per_published_record_mean": per(c.publish_ns, c.published.saturating_sub(1)),
+            "cost_ns_max": c.max_ns,
+            "cost_ns_max_published": c.max_publish_ns,
+        })
+    }
+}
+
+/// What the closed-loop runner shows its observers after each period.
+pub struct PeriodView<'a> {
+    /// Period k.
+    pub k: u32,
+    /// Periods of the run.
+    pub periods: u32,
+    /// The period's row (as run.csv has it).
+    pub row: &'a Row,
+    /// The plant (its state at t_k, the input applied).
+    pub plant: &'a Plant,
+    /// The command of period k.
+    pub cmd: &'a ActuatorCommand,
+    /// The link (for its counters).
+    pub link: &'a dyn ControllerLink,
+    /// Its name, as the record carries it ([`link_bytes`]).
+    pub link_name: [u8; 16],
+    /// Controller mode.
+    pub mode: ControllerMode,
+}
+
+/// Why a subscriber could not attach.
+#[derive(Debug)]
+pub enum AttachError {
+    /// No such service within the wait.
+    NotFound(String),
+    /// Anything else.
+    Other(anyhow::Error),
+}
+
+impl core::fmt::Display for AttachError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            AttachError::NotFound(s) => write!(f, "{s}"),
+            AttachError::Other(e) => write!(f, "{e:#}"),
+        }
+    }
+}
+
+/// What [`TelemetrySubscriber::poll`] found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)] // returned by value, never stored in bulk
+pub enum Poll {
+    /// A record (with the records lost just before it).
+    Record(LiveRecord, u64),
+    /// Nothing new.
+    Empty,
+    /// The publisher is gone without an end record (the run was killed).
+    PublisherGone,
+}
+
+/// A subscriber of a telemetry stream, counting the records it lost.
+pub struct TelemetrySubscriber {
+    subscriber: Subscriber<Ipc, LiveRecord, ()>,
+    service: Stream<Ipc, LiveRecord, ()>,
+    node: Node<Ipc>,
+    _domain: DomainGuard,
+    next_seq: Option<u64>,
+    /// Records received.
+    pub received: u64,
+    /// Records lost (jumps in seq; before the first received one they are not known).
+    pub lost: u64,
+    /// Records with a wrong magic or version (skipped).
+    pub invalid: u64,
+    seen_publisher: bool,
+    last_liveness: Instant,
+}
+
+impl TelemetrySubscriber {
+    /// Attaches to the existing service `name`, waiting up to `wait` for it to appear; a queue
+    /// of `buffer` records (at most [`MAX_BUFFER`]).
+    pub fn attach(
+        name: &str,
+        iox_prefix: &str,
+        buffer: usize,
+        wait: Duration,
+    ) -> Result<Self, AttachError> {
+        use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
+        services::quiet_iceoryx2_log();
+        let other = AttachError::Other;
+        let config = services::iox_config(iox_prefix).map_err(other)?;
+        let domain = DomainGuard::new(&config);
+        let node = services::create_node(&config, "fip-watch").map_err(other)?;
+        let sname = service_name(name).map_err(other)?;
+        let until = Instant::now() + wait;
+        let service = loop {
+            match node
+                .service_builder(&sname)
+                .publish_subscribe::<LiveRecord>()
+                .open()
+            {
+                Ok(s) => break s,
+                Err(E::DoesNotExist) if Instant::now() < until => {
+                    if crate::sim::interrupt::requested().is_some() {
+                        return Err(AttachError::NotFound(format!(
+                            "interrupted while waiting for the telemetry service {name:?}"
+                        )));
+                    }
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(E::DoesNotExist) => {
+                    return Err(AttachError::NotFound(format!(
+                        "no telemetry service {name:?} (iceoryx2 prefix {iox_prefix:?}) within \
+                         {:.1} s: is a run going? `host-sim hil` publishes on NAME/telemetry \
+                         (default fip/hil/telemetry), `run` and `pil` with --telemetry SERVICE",
+                        wait.as_secs_f64()
+                    )))
+                }
+                Err(E::IncompatibleTypes) => {
+                    return Err(other(anyhow::anyhow!(
+                        "service {name:?} exists but does not carry {TELEMETRY_TYPE_NAME} \
+                         records (another version or another service)"
+                    )))
+                }
+                Err(e) => {
+                    return Err(other(anyhow::anyhow!(
+                        "cannot open the telemetry service {name:?}: {e:?}"
+                    )))
+                }
+            }
+        };
+        Self::on(service, node, domain, buffer).map_err(other)
+    }
+
+    /// Creates the service `name` if needed and subscribes at once (so that no record of a run
+    /// started afterwards is missed): for tests and recorders.
+    pub fn create(name: &str, iox_prefix: &str, buffer: usize) -> anyhow::Result<Self> {
+        services::quiet_iceoryx2_log();
+        let config = services::iox_config(iox_prefix)?;
+        let domain = DomainGuard::new(&config);
+        let node = services::create_node(&config, "fip-watch")?;
+        let service = open_service(&node, name)?;
+        Self::on(service, node, domain, buffer)
+    }
+
+    fn on(
+        service: Stream<Ipc, LiveRecord, ()>,
+        node: Node<Ipc>,
+        domain: DomainGuard,
+        buffer: usize,
+    ) -> anyhow::Result<Self> {
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, MAX_BUFFER))
+            .create()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to the telemetry: {e:?}"))?;
+        Ok(Self {
+            subscriber,
+            service,
+            node,
+            _domain: domain,
+            next_seq: None,
+            received: 0,
+            lost: 0,
+            invalid: 0,
+            seen_publisher: false,
+            last_liveness: Instant::now(),
+        })
+    }
+
+    /// The queue length this subscriber got.
+    pub fn buffer_size(&self) -> usize {
+        self.subscriber.buffer_size()
+    }
+
+    /// Whether the stream's publisher is there and its process alive.
+    pub fn publisher_alive(&self) -> bool {
+        if self.service.dynamic_config().number_of_publishers() == 0 {
+            return false;
+        }
+        let own = *self.node.id();
+        let mut dead = false;
+        let _ = self.service.nodes(|state| {
+            if let NodeState::Dead(view) = state {
+                if *view.id() != own {
+                    dead = true;
+                }
+            }
+            CallbackProgression::Continue
+        });
+        !dead
+    }
+
+    /// The next record, or what happened instead.
+    pub fn poll(&mut self) -> anyhow::Result<Poll> {
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    let r = *sample.payload();
+                    drop(sample);
+                    if !r.is_valid() {
+                        self.invalid += 1;
+                        continue;
+                    }
+                    self.seen_publisher = true;
+                    let lost = match self.next_seq {
+                        Some(n) if r.seq > n => r.seq - n,
+                        _ => 0,
+                    };
+                    self.lost += lost;
+                    self.received += 1;
+                    self.next_seq = Some(r.seq + 1);
+                    return Ok(Poll::Record(r, lost));
+                }
+                Ok(None) => break,
+                Err(e) => anyhow::bail!("telemetry receive: {e:?}"),
+            }
+        }
+        if self.last_liveness.elapsed() > Duration::from_millis(100) {
+            self.last_liveness = Instant::now();
+            let alive = self.publisher_alive();
+            if alive {
+                self.seen_publisher = true;
+            } else if self.seen_publisher {
+                // A last look: records sent just before the publisher left.
+                if let Ok(Some(sample)) = self.subscriber.receive() {
+                    let r = *sample.payload();
+                    drop(sample);
+                    let lost = self.next_seq.map_or(0, |n| r.seq.saturating_sub(n));
+                    self.lost += lost;
+                    self.received += 1;
+                    self.next_seq = Some(r.seq + 1);
+                    return Ok(Poll::Record(r, lost));
+                }
+                return Ok(Poll::PublisherGone);
+            }
+        }
+        Ok(Poll::Empty)
+    }
+}
