@@ -234,12 +234,12 @@ def draw(fig, axes, data, stream, service):
     a.plot(t, data["norm_n"], label="||N||")
     a.set_ylabel("weight norms")
     a.set_xlabel("t (s)")
-    a.legend(loc="upper left", fontsize=8)
+    a.legend(loc="upper center", fontsize=8)
     a2 = a.twinx()
     a2.plot(t, data["misses"], ":", color="tab:gray", label="controller misses")
     a2.plot(t, data["overruns"], ":", color="tab:brown", label="plant overruns")
     a2.set_ylabel("count")
-    a2.legend(loc="lower right", fontsize=8)
+    a2.legend(loc="upper right", fontsize=8)
     last = stream.end or stream.last
     head = f"{service}"
     if last is not None:

@@ -33,9 +33,9 @@ pub struct Args {
     /// Queue length (records) of this subscriber; a slower reader loses the oldest.
     #[arg(long, default_value_t = WATCH_BUFFER)]
     pub buffer: usize,
-    /// Records the sparklines show (default: as many as fit the terminal's width).
-    #[arg(long)]
-    pub history: Option<usize>,
+    /// Seconds of history the sparklines show (averaged into the cells that fit the width).
+    #[arg(long, default_value_t = 5.0)]
+    pub history_s: f64,
     /// Dashboard redraws per second.
     #[arg(long, default_value_t = 20.0)]
     pub refresh_hz: f64,
@@ -119,6 +119,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             args.wait_s
         );
     }
+    if !(args.history_s.is_finite() && args.history_s > 0.0 && args.history_s <= 3600.0) {
+        anyhow::bail!("--history-s {} must be in (0, 3600]", args.history_s);
+    }
     if !(args.refresh_hz.is_finite() && args.refresh_hz > 0.0) {
         anyhow::bail!("--refresh-hz {} must be positive", args.refresh_hz);
     }
@@ -141,8 +144,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         terminal_width().unwrap_or(args.width)
     }
     .clamp(60, 200);
-    let history = args.history.unwrap_or(width.saturating_sub(37)).max(1);
-    let mut st = WatchState::new(&args.service, history);
+    // Records of the history at the default rate (the decimation of the stream is only known
+    // with its first record; a faster stream shows a shorter span).
+    let history = (args.history_s * crate::telemetry::DEFAULT_RATE_HZ).ceil() as usize;
+    let mut st = WatchState::new(&args.service, history.max(1));
     let term = if plain || !std::io::stdin().is_terminal() {
         None
     } else {

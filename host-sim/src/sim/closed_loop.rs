@@ -549,6 +549,9 @@ pub fn run_with_link(
         anyhow::bail!("{e}");
     }
     let mut telemetry = open_telemetry(&args.telemetry);
+    if let Some(t) = telemetry.as_mut() {
+        t.reserve(scn.periods() + 1);
+    }
     let bar = progress_bar(u64::from(scn.periods()) + 1);
     let result = run_observed(&scn, link, setup.csv_every, &mut |v| {
         if let Some(t) = telemetry.as_mut() {

@@ -17,6 +17,7 @@ pub mod view;
 pub use record::*;
 
 use crate::hil::services::{self, DomainGuard, Ipc};
+use crate::hil::stats::Recorder;
 use crate::plant::Plant;
 use crate::report::csv::Row;
 use crate::sim::link::ControllerLink;
@@ -128,6 +129,8 @@ pub struct PublishCost {
     pub max_publish_ns: u64,
     /// Time spent in the calls that published (ns).
     pub publish_ns: u64,
+    /// Calls that published (one per decimated period).
+    pub publishing_calls: u64,
 }
 
 /// The plant side's publisher of one run's stream.
@@ -143,6 +146,8 @@ pub struct TelemetryPublisher {
     seq: u64,
     last: LiveRecord,
     cost: PublishCost,
+    /// The cost of each publishing call (ns), for its percentiles.
+    record_ns: Recorder,
 }
 
 impl TelemetryPublisher {
@@ -178,7 +183,13 @@ impl TelemetryPublisher {
             seq: 0,
             last: LiveRecord::default(),
             cost: PublishCost::default(),
+            record_ns: Recorder::default(),
         })
+    }
+
+    /// Room for the cost of `periods` periods' records (allocated now, not in the loop).
+    pub fn reserve(&mut self, periods: u32) {
+        self.record_ns = Recorder::with_capacity(periods as usize / self.every as usize + 2);
     }
 
     /// The service name.
@@ -211,7 +222,9 @@ impl TelemetryPublisher {
         self.cost.max_ns = self.cost.max_ns.max(ns);
         if published {
             self.cost.publish_ns += ns;
+            self.cost.publishing_calls += 1;
             self.cost.max_publish_ns = self.cost.max_publish_ns.max(ns);
+            self.record_ns.push(ns as f64);
         }
     }
 
@@ -299,9 +312,11 @@ impl TelemetryPublisher {
             "published": c.published,
             "dropped": c.dropped,
             "cost_ns_per_period_mean": per(c.total_ns, c.periods),
-            "cost_ns_per_published_record_mean": per(c.publish_ns, c.published.saturating_sub(1)),
+            "cost_ns_per_published_record_mean": per(c.publish_ns, c.publishing_calls),
             "cost_ns_max": c.max_ns,
             "cost_ns_max_published": c.max_publish_ns,
+            "cost_us_per_published_record": self.record_ns.summary_us(),
+            "subscribers_at_end": self.subscribers(),
         })
     }
 }

@@ -187,6 +187,9 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(r.link_name(), "pil:stm32f405");
-        assert_eq!(&link_bytes("a-much-longer-name-than-16"), b"a-much-longer-na");
+        assert_eq!(
+            &link_bytes("a-much-longer-name-than-16"),
+            b"a-much-longer-na"
+        );
     }
 }

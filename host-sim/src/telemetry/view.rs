@@ -63,9 +63,17 @@ impl WatchState {
     }
 }
 
-/// `values` as a sparkline of `width` cells (the last `width` values), scaled to their range.
+/// `values` as a sparkline of `width` cells scaled to their range: one value per cell, or, when
+/// there are more values than cells, the mean of consecutive groups of them (oldest first).
 pub fn sparkline(values: &[f64], width: usize) -> String {
-    let v = &values[values.len().saturating_sub(width)..];
+    let width = width.max(1);
+    let group = values.len().div_ceil(width).max(1);
+    let cells: Vec<f64> = values
+        .rchunks(group)
+        .rev()
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+        .collect();
+    let v = &cells[cells.len().saturating_sub(width)..];
     let (lo, hi) = range(v);
     let mut s = String::with_capacity(width * 3);
     for _ in v.len()..width {
@@ -80,6 +88,20 @@ pub fn sparkline(values: &[f64], width: usize) -> String {
         s.push(BARS[i]);
     }
     s
+}
+
+/// `x` with 3 significant digits, signed, in at most 9 characters.
+pub fn sig3(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x:+.3}");
+    }
+    let e = x.abs().log10().floor() as i32;
+    if (-3..4).contains(&e) {
+        let decimals = (2 - e).max(0) as usize;
+        format!("{x:+.decimals$}")
+    } else {
+        format!("{x:+.2e}")
+    }
 }
 
 fn range(v: &[f64]) -> (f64, f64) {
@@ -138,7 +160,7 @@ pub fn render(st: &WatchState, width: usize) -> String {
         out,
         "last {span_s:.1} s; each line scaled to its own [min, max]"
     );
-    let label = 36;
+    let label = 42;
     let cells = width.saturating_sub(label + 1);
     let series: [Series; 7] = [
         ("theta", "rad", |r| r.theta_rad),
@@ -155,7 +177,12 @@ pub fn render(st: &WatchState, width: usize) -> String {
         values.extend(st.history.iter().map(f));
         let (lo, hi) = range(&values);
         let now = f(last);
-        let head = format!("{name:<6}{now:>+10.4} {unit:<4} [{lo:+.3}, {hi:+.3}]");
+        let head = format!(
+            "{name:<6}{:>9} {unit:<4} [{}, {}]",
+            sig3(now),
+            sig3(lo),
+            sig3(hi)
+        );
         let _ = writeln!(
             out,
             "{head:<label$} {}",
@@ -276,7 +303,12 @@ mod tests {
     fn sparklines_scale_to_their_range_and_pad_on_the_left() {
         assert_eq!(sparkline(&[0.0, 1.0, 0.5], 5), "  ▁█▅");
         assert_eq!(sparkline(&[2.0, 2.0], 2), "▄▄");
+        // More values than cells: means of pairs (0.5, 2.5).
         assert_eq!(sparkline(&[0.0, 1.0, 2.0, 3.0], 2), "▁█");
+        assert_eq!(sparkline(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0], 3), "▁▅█");
+        assert_eq!(sig3(0.000123456), "+1.23e-4");
+        assert_eq!(sig3(-0.0123456), "-0.0123");
+        assert_eq!(sig3(32.66), "+32.7");
     }
 
     #[test]
@@ -305,7 +337,7 @@ mod tests {
         assert!(text.contains("hil | coordinated"), "{text}");
         assert!(text.contains("20 records, 1 lost"), "{text}");
         assert!(
-            text.contains("theta    +0.0190 rad  [+0.010, +0.019]"),
+            text.contains("theta   +0.0190 rad  [+0.0100, +0.0190]"),
             "{text}"
         );
         let mut end = *st.last().unwrap();
