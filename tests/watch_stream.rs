@@ -291,7 +291,14 @@ fn watch_names_a_missing_service_and_a_subscriber_sees_the_publisher_vanish() {
         let publisher = TelemetryPublisher::open(&stream, &prefix, 10, false).unwrap();
         let mut sub =
             TelemetrySubscriber::attach(&stream, &prefix, 8, Duration::from_secs(1)).unwrap();
-        assert_eq!(publisher.subscribers(), 1);
+        let until = Instant::now() + Duration::from_secs(2);
+        while publisher.subscribers() != 1 {
+            assert!(
+                Instant::now() < until,
+                "the publisher never saw its subscriber"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
         // Alive: nothing to read, not gone.
         let until = Instant::now() + Duration::from_millis(300);
         while Instant::now() < until {

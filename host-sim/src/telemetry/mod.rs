@@ -3,9 +3,10 @@
 //! read-only iceoryx2 publish-subscribe service; `host-sim watch` ([`view`]) and
 //! `examples/python/watch_plot.py` subscribe to it.
 //!
-//! The publisher never waits for a subscriber: the service has no history, overflows safely
-//! (a full subscriber queue loses its oldest record) and the publisher discards rather than
-//! retries; a record it cannot loan is dropped and counted. Each subscriber sees the jumps in
+//! The loop never waits for the stream: it copies each record into a bounded hand-over queue
+//! (dropped and counted when full) and a thread of normal priority publishes it; the service
+//! has no history, overflows safely (a full subscriber queue loses its oldest record) and the
+//! publisher discards rather than retries. Each subscriber sees the jumps in
 //! [`LiveRecord::seq`] as the records it lost. The last record of a run has [`FLAG_END`].
 //!
 //! Service QoS ([`open_service`], the same for both ends): 1 publisher, up to
@@ -23,10 +24,11 @@ use crate::report::csv::Row;
 use crate::sim::link::ControllerLink;
 use fip_shared::{ActuatorCommand, ControllerMode, SAMPLE_PERIOD_S};
 use iceoryx2::node::NodeView;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as Stream;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Subscribers one stream serves at once (`watch`, a plot, a test, ...).
@@ -112,71 +114,91 @@ pub fn open_service(node: &Node<Ipc>, name: &str) -> anyhow::Result<Stream<Ipc, 
         .map_err(|e| anyhow::anyhow!("cannot open the telemetry service {name:?}: {e:?}"))
 }
 
-/// What the publisher measured of itself (summary.json `telemetry`).
+/// Records the loop may hand over before the publishing thread takes them (20 s at 50 Hz); a
+/// record that finds the queue full is dropped and counted, never waited for.
+pub const HANDOVER_QUEUE: usize = 1024;
+/// How often the publishing thread looks for records.
+const THREAD_POLL: Duration = Duration::from_millis(2);
+
+/// What the loop side of the publisher measured (summary.json `telemetry`).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PublishCost {
     /// Periods seen.
     pub periods: u64,
-    /// Records published (the end record included).
-    pub published: u64,
-    /// Records that could not be loaned or sent (dropped, never waited for).
-    pub dropped: u64,
     /// Time spent in [`TelemetryPublisher::period`] over all periods (ns).
     pub total_ns: u64,
     /// The longest single call (ns).
     pub max_ns: u64,
-    /// The longest call that published (ns).
-    pub max_publish_ns: u64,
-    /// Time spent in the calls that published (ns).
+    /// Time spent in the calls that handed a record over (ns).
     pub publish_ns: u64,
-    /// Calls that published (one per decimated period).
+    /// Calls that handed a record over (one per decimated period).
     pub publishing_calls: u64,
+    /// Records that found the hand-over queue full (dropped).
+    pub queue_full: u64,
+}
+
+/// What the publishing thread did.
+#[derive(Clone, Debug, Default)]
+struct ThreadReport {
+    published: u64,
+    failed: u64,
+    send_ns: Recorder,
 }
 
 /// The plant side's publisher of one run's stream.
+///
+/// The loop only copies the record into a bounded queue (`try_send`, no lock, no system call:
+/// the thread polls, so nobody waits on a wake-up); a thread of normal priority, on any CPU,
+/// owns the iceoryx2 node and publisher and sends the records. iceoryx2's own work (mapping
+/// the segment of a subscriber that just joined, returning overwritten samples) is thus never
+/// done in the loop.
 pub struct TelemetryPublisher {
-    // Field order = drop order: port, service, node, then the domain.
-    publisher: Publisher<Ipc, LiveRecord, ()>,
-    service: Stream<Ipc, LiveRecord, ()>,
-    _node: Node<Ipc>,
-    _domain: DomainGuard,
+    tx: Option<std::sync::mpsc::SyncSender<LiveRecord>>,
+    thread: Option<std::thread::JoinHandle<ThreadReport>>,
+    report: Option<ThreadReport>,
+    subscribers: Arc<AtomicUsize>,
     name: String,
     every: u32,
     realtime: bool,
     seq: u64,
     last: LiveRecord,
     cost: PublishCost,
-    /// The cost of each publishing call (ns), for its percentiles.
+    /// The loop's cost of each handing-over call (ns), for its percentiles.
     record_ns: Recorder,
 }
 
 impl TelemetryPublisher {
     /// A publisher on service `name` (iceoryx2 file prefix `iox_prefix`), a record every
-    /// `every` periods.
+    /// `every` periods; fails (before any run) when the service cannot be published on.
     pub fn open(name: &str, iox_prefix: &str, every: u32, realtime: bool) -> anyhow::Result<Self> {
         if every == 0 {
             anyhow::bail!("--telemetry-every 0: give a positive number of periods");
         }
-        services::quiet_iceoryx2_log();
-        let config = services::iox_config(iox_prefix)?;
-        let domain = DomainGuard::new(&config);
-        let node = services::create_node(&config, "fip-telemetry")?;
-        let service = open_service(&node, name)?;
-        let publisher = service
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| {
-                anyhow::anyhow!(
-                    "cannot publish telemetry on {name:?} ({e:?}): another run publishes there"
-                )
-            })?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<LiveRecord>(HANDOVER_QUEUE);
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<anyhow::Result<()>>();
+        let subscribers = Arc::new(AtomicUsize::new(0));
+        let (n, p, s) = (
+            name.to_string(),
+            iox_prefix.to_string(),
+            subscribers.clone(),
+        );
+        let thread = std::thread::Builder::new()
+            .name("fip-telemetry".into())
+            .spawn(move || serve(&n, &p, rx, ready_tx, s))
+            .map_err(|e| anyhow::anyhow!("cannot start the telemetry thread: {e}"))?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                return Err(e);
+            }
+            Err(_) => anyhow::bail!("the telemetry thread ended before it was ready"),
+        }
         Ok(Self {
-            publisher,
-            service,
-            _node: node,
-            _domain: domain,
+            tx: Some(tx),
+            thread: Some(thread),
+            report: None,
+            subscribers,
             name: name.to_string(),
             every,
             realtime,
@@ -197,18 +219,18 @@ impl TelemetryPublisher {
         &self.name
     }
 
-    /// Subscribers right now.
+    /// Subscribers as the publishing thread last saw them (every few ms).
     pub fn subscribers(&self) -> usize {
-        self.service.dynamic_config().number_of_subscribers()
+        self.subscribers.load(Ordering::Relaxed)
     }
 
-    /// What the publishing cost so far.
+    /// What the publishing cost the loop so far.
     pub fn cost(&self) -> PublishCost {
         self.cost
     }
 
-    /// Called once per period by the closed-loop runner: publishes period `view.k` if it is a
-    /// multiple of the decimation. Never waits.
+    /// Called once per period by the closed-loop runner: hands period `view.k` over if it is
+    /// a multiple of the decimation. Never waits.
     pub fn period(&mut self, view: &PeriodView<'_>) {
         let t0 = Instant::now();
         let published = view.k.is_multiple_of(self.every);
@@ -223,7 +245,6 @@ impl TelemetryPublisher {
         if published {
             self.cost.publish_ns += ns;
             self.cost.publishing_calls += 1;
-            self.cost.max_publish_ns = self.cost.max_publish_ns.max(ns);
             self.record_ns.push(ns as f64);
         }
     }
@@ -276,22 +297,19 @@ impl TelemetryPublisher {
     fn send(&mut self, r: LiveRecord) {
         self.last = r;
         self.seq += 1;
-        // Loaned, written in place and sent; nothing here waits: a full queue loses its oldest
-        // record (safe overflow), a failed loan drops this one.
-        let sent = match self.publisher.loan_uninit() {
-            Ok(s) => s.write_payload(r).send().is_ok(),
-            Err(_) => false,
-        };
-        if sent {
-            self.cost.published += 1;
-        } else {
-            self.cost.dropped += 1;
+        if let Some(tx) = &self.tx {
+            if tx.try_send(r).is_err() {
+                self.cost.queue_full += 1;
+            }
         }
     }
 
-    /// Publishes the end record: the last period's values with the final `counters` and how
-    /// the run ended (`FLAG_*`).
+    /// Publishes the end record (the last period's values with the final `counters` and how
+    /// the run ended, `FLAG_*`), then waits for the thread to send what it holds and stop.
     pub fn finish(&mut self, counters: LiveCounters, end_flags: u32) {
+        if self.tx.is_none() {
+            return;
+        }
         let mut r = self.last;
         r.magic = TELEMETRY_MAGIC;
         r.version = TELEMETRY_VERSION;
@@ -299,26 +317,144 @@ impl TelemetryPublisher {
         r.flags = (r.flags & FLAG_REALTIME) | FLAG_END | end_flags;
         r.every = self.every;
         r.counters = counters;
-        self.send(r);
+        self.seq += 1;
+        // After the loop: this one may wait for room.
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(r);
+        }
+        self.join();
+    }
+
+    fn join(&mut self) {
+        self.tx = None;
+        if let Some(t) = self.thread.take() {
+            self.report = t.join().ok();
+        }
     }
 
     /// The keys summary.json records (`telemetry`: service, decimation, records, cost).
     pub fn summary(&self) -> serde_json::Value {
         let c = &self.cost;
         let per = |ns: u64, n: u64| ns as f64 / n.max(1) as f64;
+        let rep = self.report.clone().unwrap_or_default();
         serde_json::json!({
             "service": self.name,
             "every": self.every,
-            "published": c.published,
-            "dropped": c.dropped,
-            "cost_ns_per_period_mean": per(c.total_ns, c.periods),
-            "cost_ns_per_published_record_mean": per(c.publish_ns, c.publishing_calls),
-            "cost_ns_max": c.max_ns,
-            "cost_ns_max_published": c.max_publish_ns,
-            "cost_us_per_published_record": self.record_ns.summary_us(),
+            "records": self.seq,
+            "published": rep.published,
+            "dropped": c.queue_full + rep.failed,
+            "loop_ns_per_period_mean": per(c.total_ns, c.periods),
+            "loop_ns_per_record_mean": per(c.publish_ns, c.publishing_calls),
+            "loop_us_per_record": self.record_ns.summary_us(),
+            "loop_ns_max": c.max_ns,
+            "thread_send_us": rep.send_ns.summary_us(),
             "subscribers_at_end": self.subscribers(),
         })
     }
+}
+
+impl Drop for TelemetryPublisher {
+    fn drop(&mut self) {
+        self.join();
+    }
+}
+
+/// The publishing thread: leaves the loop's FIFO priority and CPU, opens the service, reports
+/// ready (or why not), then sends what the loop hands over until the end record or the loop's
+/// side is gone.
+fn serve(
+    name: &str,
+    prefix: &str,
+    rx: std::sync::mpsc::Receiver<LiveRecord>,
+    ready: std::sync::mpsc::Sender<anyhow::Result<()>>,
+    subscribers: Arc<AtomicUsize>,
+) -> ThreadReport {
+    leave_the_loops_seat();
+    services::quiet_iceoryx2_log();
+    let setup = || -> anyhow::Result<_> {
+        let config = services::iox_config(prefix)?;
+        let domain = DomainGuard::new(&config);
+        let node = services::create_node(&config, "fip-telemetry")?;
+        let service = open_service(&node, name)?;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot publish telemetry on {name:?} ({e:?}): another run publishes there"
+                )
+            })?;
+        Ok((publisher, service, node, domain))
+    };
+    // Drop order: port, service, node, domain.
+    let (publisher, service, _node, _domain) = match setup() {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return ThreadReport::default();
+        }
+    };
+    let _ = ready.send(Ok(()));
+    let mut rep = ThreadReport {
+        send_ns: Recorder::with_capacity(1 << 16),
+        ..Default::default()
+    };
+    use std::sync::mpsc::TryRecvError;
+    'run: loop {
+        loop {
+            match rx.try_recv() {
+                Ok(r) => {
+                    let t0 = Instant::now();
+                    // Loaned, written in place, sent: a full subscriber queue loses its oldest
+                    // record (safe overflow); a failed loan drops this one.
+                    let sent = match publisher.loan_uninit() {
+                        Ok(s) => s.write_payload(r).send().is_ok(),
+                        Err(_) => false,
+                    };
+                    rep.send_ns.push(t0.elapsed().as_nanos() as f64);
+                    if sent {
+                        rep.published += 1;
+                    } else {
+                        rep.failed += 1;
+                    }
+                    if r.is_end() {
+                        break 'run;
+                    }
+                }
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => break 'run,
+            }
+        }
+        subscribers.store(
+            service.dynamic_config().number_of_subscribers(),
+            Ordering::Relaxed,
+        );
+        std::thread::sleep(THREAD_POLL);
+    }
+    subscribers.store(
+        service.dynamic_config().number_of_subscribers(),
+        Ordering::Relaxed,
+    );
+    rep
+}
+
+/// The publishing thread runs at normal priority on any allowed CPU (it inherits the loop's
+/// SCHED_FIFO and its pinned CPU otherwise).
+fn leave_the_loops_seat() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: valid pointer; pid 0 is the calling thread.
+    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    // SAFETY: sysconf has no preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.clamp(1, 1024) as usize;
+    // SAFETY: plain data, zeroed is the empty set; every cpu < CPU_SETSIZE.
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    for cpu in 0..n.min(libc::CPU_SETSIZE as usize) {
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+    }
+    // SAFETY: valid pointer and size; pid 0 is the calling thread.
+    let _ = unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) };
 }
 
 /// What the closed-loop runner shows its observers after each period.
