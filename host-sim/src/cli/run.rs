@@ -44,6 +44,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     "--csv-every applies to closed-loop runs (open loop writes every period)"
                 );
             }
+            if sa.telemetry.service().is_some() {
+                anyhow::bail!("--telemetry applies to closed-loop runs");
+            }
             crate::sim::open_loop::run_cli(sa)
         }
         (_, Some(c)) => crate::sim::closed_loop::run_cli(c.into(), &args.scenario_args),

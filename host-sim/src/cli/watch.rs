@@ -5,7 +5,7 @@
 //! record with `--plain` or when stdout is not a terminal. Ends on `q`, Ctrl-C, the run's end
 //! record, or when the publisher vanishes. Exit codes: 0 the run ended or the user quit, 1 no
 //! such service within `--wait-s` (or another error), 2 the publisher vanished without an end
-//! record.
+//! record, 130 / 143 a signal while waiting for the service.
 
 use crate::sim::interrupt;
 use crate::telemetry::view::{plain_line, render, WatchState};
@@ -135,6 +135,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Ok(s) => s,
         Err(e) => {
             eprintln!("host-sim watch: {e}");
+            if let Some(sig) = interrupt::requested() {
+                return Ok(ExitCode::from(interrupt::exit_code(sig)));
+            }
             return Ok(ExitCode::FAILURE);
         }
     };
