@@ -104,6 +104,9 @@ pub struct ScenarioArgs {
     /// Output directory for run.csv and summary.json.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
+    /// The live telemetry stream (`--telemetry SERVICE`, `--telemetry-every N`).
+    #[command(flatten)]
+    pub telemetry: crate::telemetry::TelemetryArgs,
 }
 
 /// A tip impulse of `impulse_ns` (N s) at `t_s` (`--disturbance T_S:IMPULSE_NS`).
@@ -185,6 +188,7 @@ impl Default for ScenarioArgs {
             disturbance: None,
             setpoint: None,
             out: PathBuf::from("out/run"),
+            telemetry: Default::default(),
         }
     }
 }
@@ -207,6 +211,9 @@ impl ScenarioArgs {
                  deg counts as fallen): give a tilt strictly within +-{limit_deg:.0}",
                 self.theta0_deg
             );
+        }
+        if self.telemetry.telemetry_every == 0 {
+            anyhow::bail!("--telemetry-every 0: give N >= 1 (1 publishes every period)");
         }
         if self.csv_every == 0 {
             anyhow::bail!("--csv-every 0: give N >= 1 (1 writes every period)");
