@@ -23,7 +23,9 @@ if ! "$PY" -c 'import iceoryx2, numpy' 2>/dev/null; then
     python3 -m venv "$VENV"
     "$VENV/bin/pip" install -q iceoryx2==0.10.0 numpy
 fi
-"$PY" -c 'import iceoryx2, numpy, sys; print("python", sys.version.split()[0], "numpy", numpy.__version__)'
+# matplotlib for the live plot (examples/python/watch_plot.py), added to an older venv too.
+"$PY" -c 'import matplotlib' 2>/dev/null || "$VENV/bin/pip" install -q matplotlib
+"$PY" -c 'import iceoryx2, numpy, matplotlib, sys; print("python", sys.version.split()[0], "numpy", numpy.__version__, "matplotlib", matplotlib.__version__)'
 
 cargo build -q -p fip-host-sim --bin host-sim
 HS=$ROOT/target/debug/host-sim
@@ -143,6 +145,34 @@ grep -q "origin firmware (this run needs external)" "$OUT/fw.plant.log" ||
     { echo "error: the refusal does not name the origin:" >&2; cat "$OUT/fw.plant.log" >&2; exit 1; }
 echo "[firmware-node] refused: origin firmware (this run needs external)"
 kill "${pids[-1]}" 2>/dev/null || true
+
+echo "--- the live stream: the Python plot subscribed to a realtime run of the coordinated controller"
+"$PY" examples/python/watch_plot.py fippy/live/telemetry --iox-prefix "$PREFIX" --wait-s 30 \
+    --seconds 60 --save "$OUT/watch_plot.png" 2>"$OUT/watch_plot.log" &
+wp=$!
+pids+=("$wp")
+sleep 1
+# The deadline verdict is tests/hil_realtime.rs's business, not this check's (shared machine).
+"$HS" hil --controller coordinated --mode realtime --duration 4 --seed 1 --max-miss-rate 1 \
+    --service fippy/live --iox-prefix "$PREFIX" --out "$OUT/live" >"$OUT/live.plant.log" 2>&1
+wait "$wp"
+cat "$OUT/watch_plot.log"
+"$PY" - "$OUT/live/summary.json" "$OUT/watch_plot.log" "$OUT/watch_plot.png" <<'EOF'
+import json, os, re, sys
+tel = json.load(open(sys.argv[1]))["telemetry"]
+log = open(sys.argv[2]).read()
+m = re.search(r"(\d+) records received, (\d+) lost; the run ended", log)
+if not m:
+    sys.exit("error: watch_plot did not see the run's end record")
+got, lost = int(m[1]), int(m[2])
+# Subscribed before the run started: it must have every record the plant published.
+print(f"live: plant published {tel['published']} of {tel['records']} records, "
+      f"watch_plot received {got}, lost {lost}")
+if got != tel["records"] or lost or tel["dropped"]:
+    sys.exit(f"error: the subscriber missed records: {tel}")
+if os.path.getsize(sys.argv[3]) < 10000:
+    sys.exit("error: no plot written")
+EOF
 
 echo "--- comparison"
 "$PY" - "$OUT" <<'EOF'

@@ -5,7 +5,9 @@
 //!
 //! The loop never waits for the stream: it copies each record into a bounded hand-over queue
 //! (dropped and counted when full) and a thread of normal priority publishes it; the service
-//! has no history, overflows safely (a full subscriber queue loses its oldest record) and the
+//! keeps the last [`HISTORY`] records for a subscriber that joins late (the service appears
+//! when the run starts, so a viewer waiting for it would otherwise lose the first records),
+//! overflows safely (a full subscriber queue loses its oldest record) and the
 //! publisher discards rather than retries. Each subscriber sees the jumps in
 //! [`LiveRecord::seq`] as the records it lost. The last record of a run has [`FLAG_END`].
 //!
@@ -35,6 +37,8 @@ use std::time::{Duration, Instant};
 pub const MAX_SUBSCRIBERS: usize = 8;
 /// Largest queue a subscriber may ask for (records): 20 s at 50 Hz.
 pub const MAX_BUFFER: usize = 1024;
+/// Records a late-joining subscriber is handed on connection (1.28 s at 50 Hz).
+pub const HISTORY: usize = 64;
 /// Queue of `watch` and of the Python example (records): 1.3 s at 50 Hz.
 pub const WATCH_BUFFER: usize = 64;
 /// Records per second the default decimation gives (500 Hz / 10).
@@ -106,7 +110,7 @@ pub fn open_service(node: &Node<Ipc>, name: &str) -> anyhow::Result<Stream<Ipc, 
         .max_publishers(1)
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(MAX_SUBSCRIBERS + 4)
-        .history_size(0)
+        .history_size(HISTORY)
         .subscriber_max_buffer_size(MAX_BUFFER)
         .subscriber_max_borrowed_samples(2)
         .enable_safe_overflow(true)
