@@ -2,7 +2,9 @@
 //! loops (the paper's design, which neglects the computing delay) are bounded when the command
 //! for sample k is applied over [t_k, t_k + d], and diverge when it comes one period late. A
 //! real-time PIL run whose commands arrive a period late (QEMU's serial path alone takes about
-//! 1 ms a round trip) therefore cannot stay bounded; see the README.
+//! 1 ms a round trip) therefore cannot stay bounded; see the README. A fractional latency tau
+//! (u_{k-1} held over [t_k, t_k + tau)) is tolerated up to a budget, stated as
+//! `pil::COMMAND_LATENCY_BUDGET_S` and measured here.
 
 use fip_host_sim::params::Params;
 use fip_host_sim::plant::PlantKind;
@@ -70,4 +72,89 @@ fn one_period_of_command_delay_destabilises_the_flexible_loop() {
             "{mode:?}"
         );
     }
+}
+
+/// The controller's commands reaching the plant `arrival_s` after their sample (a fractional
+/// command latency tau in (0, d)): the plant holds u_{k-1} over [t_k, t_k + tau) and u_k from
+/// t_k + tau (switching at an integrator sub-step).
+struct Latent {
+    inner: InProcess,
+    arrival_s: f64,
+}
+
+impl ControllerLink for Latent {
+    fn exchange(&mut self, s: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        self.inner.exchange(s)
+    }
+    fn command_arrival_s(&self) -> f64 {
+        self.arrival_s
+    }
+}
+
+fn run_latent(mode: ControllerMode, arrival_s: f64) -> closed_loop::RunResult {
+    let scn = Scenario {
+        mode,
+        plant: PlantKind::Flexible,
+        params: Params::nominal(),
+        theta0_rad: 10f64.to_radians(),
+        duration_s: 10.0,
+        stop_on_divergence: true,
+    };
+    let mut link = Latent {
+        inner: scn.in_process_link(),
+        arrival_s,
+    };
+    closed_loop::run(&scn, &mut link).unwrap()
+}
+
+/// The worse of the cart and angle rms-error ratios to the zero-latency run (infinite when the
+/// run diverged).
+fn error_ratio(r: &closed_loop::RunResult, base: &closed_loop::RunResult) -> f64 {
+    if r.report.diverged {
+        return f64::INFINITY;
+    }
+    let x = r.report.rms_x_err_m / base.report.rms_x_err_m;
+    let th = r.report.rms_theta_err_rad / base.report.rms_theta_err_rad;
+    x.max(th)
+}
+
+#[test]
+fn a_latency_of_zero_sub_steps_is_the_ideal_zoh_bit_for_bit() {
+    let base = run(ControllerMode::Coordinated, 0);
+    let zero = run_latent(ControllerMode::Coordinated, 0.0);
+    assert_eq!(base.rows, zero.rows);
+}
+
+#[test]
+fn the_command_latency_budget_of_the_coordinated_loop() {
+    use fip_host_sim::pil::COMMAND_LATENCY_BUDGET_S;
+    let mode = ControllerMode::Coordinated;
+    let substeps = fip_host_sim::plant::Plant::new(&Params::nominal(), PlantKind::Flexible)
+        .unwrap()
+        .substeps();
+    let h = fip_shared::SAMPLE_PERIOD_S / substeps as f64;
+    let base = run_latent(mode, 0.0);
+    assert!(!base.report.diverged);
+    let mut budget = 0.0;
+    for j in 1..=substeps {
+        let tau = j as f64 * h;
+        let r = run_latent(mode, tau);
+        let ratio = error_ratio(&r, &base);
+        println!(
+            "tau {:.3} ms: rms x err {:.5} m, rms theta err {:.5} rad, worse ratio {ratio:.3} \
+             ({:?})",
+            tau * 1e3,
+            r.report.rms_x_err_m,
+            r.report.rms_theta_err_rad,
+            r.report.divergence
+        );
+        if ratio <= 1.10 && budget == (j - 1) as f64 * h {
+            budget = tau;
+        }
+    }
+    println!("budget: {:.3} ms ({substeps} sub-steps of {:.3} ms)", budget * 1e3, h * 1e3);
+    assert!(
+        (budget - COMMAND_LATENCY_BUDGET_S).abs() < 1e-9,
+        "measured budget {budget} s, stated {COMMAND_LATENCY_BUDGET_S} s"
+    );
 }

@@ -25,6 +25,14 @@ pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long QEMU may take to exit after `Stop`.
 pub const EXIT_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// The command latency the coordinated loop tolerates (`tests/delay_margin.rs`): with the
+/// command for sample k reaching the plant this long after t_k (u_{k-1} held until then), the
+/// 10 s paper run's cart and angle rms errors stay within 10 % of the zero-latency run's; one
+/// sub-step more and they do not (measured on the default 10 sub-steps of 0.2 ms: worse ratio
+/// 1.014 at 1.0 ms, 1.013 at 1.4 ms, 1.39 at 1.6 ms, a limit cycle from 1.8 ms). A real-time
+/// rig must deliver each command within it.
+pub const COMMAND_LATENCY_BUDGET_S: f64 = 0.0014;
+
 /// The link's form of the controller's runtime configuration.
 pub use fip_firmware::settings::settings_of;
 

@@ -256,6 +256,35 @@ impl Plant {
     /// Holds a new input (ZOH) until the next `apply`, saturated at `limits`; a non-finite
     /// command holds 0.
     pub fn apply(&mut self, u1_v: f64, u2_n: f64) {
+        self.held = self.saturated(u1_v, u2_n);
+    }
+
+    /// Integrates one control period d = 2 ms with the held input (allocation-free).
+    pub fn advance(&mut self) {
+        self.integrate(self.substeps);
+        self.period_index += 1;
+    }
+
+    /// Integrates one control period with the held input for its first `at_substep` sub-steps
+    /// and then with (u1, u2) (saturated as [`Plant::apply`] does) for the rest: a command that
+    /// reaches the plant `at_substep` sub-steps after the sample (a command latency, quantised
+    /// to the integrator's step). `at_substep` 0 is `apply` then `advance` (the same bits);
+    /// `at_substep` >= [`Plant::substeps`] holds the old input over the whole period and the new
+    /// one from the next period boundary.
+    pub fn advance_switching(&mut self, at_substep: usize, u1_v: f64, u2_n: f64) {
+        let first = at_substep.min(self.substeps);
+        if first > 0 {
+            self.integrate(first);
+        }
+        self.apply(u1_v, u2_n);
+        if first < self.substeps {
+            self.integrate(self.substeps - first);
+        }
+        self.period_index += 1;
+    }
+
+    /// The input [`Plant::apply`] would hold for (u1, u2): saturated, non-finite to 0.
+    pub fn saturated(&self, u1_v: f64, u2_n: f64) -> Input {
         let sat = |u: f64, max: f64| {
             if u.is_finite() {
                 u.clamp(-max, max)
@@ -263,14 +292,15 @@ impl Plant {
                 0.0
             }
         };
-        self.held = Input {
+        Input {
             u1_v: sat(u1_v, self.limits.u1_max_v),
             u2_n: sat(u2_n, self.limits.u2_max_n),
-        };
+        }
     }
 
-    /// Integrates one control period d = 2 ms with the held input (allocation-free).
-    pub fn advance(&mut self) {
+    /// `n` integrator sub-steps with the held input (the clock of whole periods is the
+    /// caller's).
+    fn integrate(&mut self, n: usize) {
         let h = SAMPLE_PERIOD_S / self.substeps as f64;
         let fx = self.derivative_now();
         let sys = Counted {
@@ -280,13 +310,13 @@ impl Plant {
         match self.method {
             Method::Rk4 => {
                 self.rk
-                    .advance_from(&sys, &mut self.x, &self.held, h, self.substeps, &fx.dx);
+                    .advance_from(&sys, &mut self.x, &self.held, h, n, &fx.dx);
                 self.now.set(None);
             }
             Method::Dp5 => {
                 self.dp.set_first_stage(&fx.dx);
                 let (mut err, mut y3) = (0.0, 0.0);
-                for _ in 0..self.substeps {
+                for _ in 0..n {
                     y3 = self
                         .dp
                         .step(&sys, &mut self.x, &self.held, h, &ONES, &mut err);
@@ -300,7 +330,7 @@ impl Plant {
             Method::Etd2 | Method::Etd4 => {
                 let etd = self.etd.as_mut().expect("made with the method");
                 let mut f = fx.dx;
-                for i in 0..self.substeps {
+                for i in 0..n {
                     if i > 0 {
                         sys.derivative(&self.x, &self.held, &mut f);
                     }
@@ -309,7 +339,6 @@ impl Plant {
                 self.now.set(None);
             }
         }
-        self.period_index += 1;
     }
 
     /// f(x, u) and y3 at the current state and held input: the cached evaluation when there

@@ -313,9 +313,16 @@ pub fn run_observed(
         faults = cmd.telemetry.faults;
         let tel = cmd.telemetry;
         let o = plant.observe();
+        // When the command reaches the plant: at the sample (0, every lockstep link) or, on a
+        // real-time link, at its measured arrival, in sub-steps of the integrator.
+        let switch_at = arrival_substep(link.command_arrival_s(), plant.substeps());
         // What the plant applies over the coming period (after its own saturation).
-        plant.apply(cmd.u1_v as f64, cmd.u2_n as f64);
-        let applied = plant.observe();
+        let applied = if switch_at == 0 {
+            plant.apply(cmd.u1_v as f64, cmd.u2_n as f64);
+            plant.held_input()
+        } else {
+            plant.saturated(cmd.u1_v as f64, cmd.u2_n as f64)
+        };
         let ctrl = ControllerColumns {
             x_ref_m: tel.x_ref_m as f64,
             theta_ref_rad: tel.theta_ref_rad as f64,
@@ -344,7 +351,11 @@ pub fn run_observed(
             break;
         }
         if k < periods {
-            plant.advance();
+            if switch_at == 0 {
+                plant.advance();
+            } else {
+                plant.advance_switching(switch_at, applied.u1_v, applied.u2_n);
+            }
         }
     }
     Ok(RunResult {
@@ -355,6 +366,23 @@ pub fn run_observed(
         interrupted,
         t_reached_s,
     })
+}
+
+/// The sub-step of the period at which a command that reaches the plant `arrival_s` after the
+/// sample takes effect: rounded up (a command cannot act before it arrives; 1e-9 of a sub-step
+/// absorbs the rounding of `arrival_s` itself), 0 for 0 or less, at most `substeps` (the next
+/// period boundary).
+pub fn arrival_substep(arrival_s: f64, substeps: usize) -> usize {
+    if arrival_s.is_nan() || arrival_s <= 0.0 {
+        return 0;
+    }
+    let h = SAMPLE_PERIOD_S / substeps as f64;
+    let n = (arrival_s / h - 1e-9).ceil();
+    if n >= substeps as f64 {
+        substeps
+    } else {
+        n.max(0.0) as usize
+    }
 }
 
 /// `summary.json` of one run.

@@ -199,6 +199,16 @@ pub trait ControllerLink {
     /// The command answering `sample` (same `seq`).
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError>;
 
+    /// When the command the last [`ControllerLink::exchange`] returned reaches the plant, in
+    /// seconds after its sample (the period's start). 0 (the default): at the sample instant,
+    /// the ideal ZOH of `run` and of every lockstep link. A real-time link returns the measured
+    /// arrival; the plant then holds the previous input until then (quantised up to an
+    /// integrator sub-step, [`crate::plant::Plant::advance_switching`]), and a value of one
+    /// period or more holds it over the whole period.
+    fn command_arrival_s(&self) -> f64 {
+        0.0
+    }
+
     /// Ends the run on this link (stops the far side where it was started for this run) and
     /// returns the keys it adds to summary.json. Called once, also after a failure.
     fn finish(&mut self) -> Map<String, Value> {
