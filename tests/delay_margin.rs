@@ -152,7 +152,11 @@ fn the_command_latency_budget_of_the_coordinated_loop() {
             budget = tau;
         }
     }
-    println!("budget: {:.3} ms ({substeps} sub-steps of {:.3} ms)", budget * 1e3, h * 1e3);
+    println!(
+        "budget: {:.3} ms ({substeps} sub-steps of {:.3} ms)",
+        budget * 1e3,
+        h * 1e3
+    );
     assert!(
         (budget - COMMAND_LATENCY_BUDGET_S).abs() < 1e-9,
         "measured budget {budget} s, stated {COMMAND_LATENCY_BUDGET_S} s"

@@ -16,7 +16,13 @@
 //!   (`Controller::missing_sample`: the last good output for `hold_limit` periods, then zero),
 //!   so a silent host leaves the plant with a safe output.
 //!
-//! In both, a sample whose seq equals the last one answered is answered again (status, then the
+//! - **Target-paced**: the tick sets the sampling instant, as on a board that reads its sensors
+//!   at the tick. Each tick sends a `SampleRequest`; the board calls [`Service::on_frames`]
+//!   as soon as a frame arrived, which steps on the new sample at once and answers. A tick that
+//!   finds its previous request unanswered is counted stale and steps on the last sample again
+//!   (the guard holds, then zeroes), as free-running does.
+//!
+//! In all, a sample whose seq equals the last one answered is answered again (status, then the
 //! stored command) without a new step: the host resends when an answer was lost, so a step
 //! never runs twice for one sample. An overrun is a step over the instruction budget, or (told
 //! by the board) a tick that found the previous tick's work still running. The bulky figures
@@ -63,6 +69,8 @@ pub struct Service {
     since_status: u32,
     first_tick_ns: Option<u64>,
     stopped: bool,
+    /// Target-paced: a request went out and its sample has not been stepped yet.
+    requested: bool,
     stats: FirmwareStats,
 }
 
@@ -89,6 +97,7 @@ impl Service {
             since_status: 0,
             first_tick_ns: None,
             stopped: false,
+            requested: false,
             stats: FirmwareStats {
                 stack_painted_bytes,
                 ..FirmwareStats::default()
@@ -185,6 +194,7 @@ impl Service {
                 self.status_faults = FaultCounters::default();
                 self.since_status = 0;
                 self.first_tick_ns = None;
+                self.requested = false;
                 board.send(&Message::ConfigAck {
                     mode,
                     link,
@@ -204,7 +214,8 @@ impl Service {
             | Message::ConfigAck { .. }
             | Message::Command(_)
             | Message::Status(_)
-            | Message::Nack { .. } => self.refuse(board),
+            | Message::Nack { .. }
+            | Message::SampleRequest { .. } => self.refuse(board),
         }
         Event::None
     }
@@ -227,6 +238,30 @@ impl Service {
         if overran {
             self.stats.overruns = self.stats.overruns.wrapping_add(1);
         }
+        if self.link != LinkMode::TargetPaced {
+            return self.run_period(board);
+        }
+        // Target-paced: a sample that came since the last call is stepped now; the previous
+        // request still unanswered is a stale period; then this tick's request.
+        let out = if self.newest.is_some() || self.requested {
+            self.run_period(board)
+        } else {
+            None
+        };
+        self.requested = true;
+        board.send(&Message::SampleRequest {
+            tick: self.stats.ticks,
+        });
+        out
+    }
+
+    /// Target-paced: after frames arrived outside a tick, steps on a new sample at once and
+    /// answers it; returns the output to apply. Does nothing in the other modes (they step at
+    /// the tick) or without a new sample.
+    pub fn on_frames(&mut self, board: &mut dyn Board) -> Option<ActuatorCommand> {
+        if self.link != LinkMode::TargetPaced || self.newest.is_none() {
+            return None;
+        }
         self.run_period(board)
     }
 
@@ -238,13 +273,14 @@ impl Service {
         }
         let sample = match self.newest.take() {
             Some(s) => Some(s),
-            None if self.link == LinkMode::FreeRunning && self.last_input.is_some() => {
+            None if self.link != LinkMode::Lockstep && self.last_input.is_some() => {
                 self.stats.stale = self.stats.stale.wrapping_add(1);
                 None
             }
             None => return None,
         };
         let fresh = sample.is_some();
+        self.requested = false;
         if let Some(s) = sample {
             if let Some(last) = self.last.filter(|c| c.seq == s.seq) {
                 self.stats.repeats = self.stats.repeats.wrapping_add(1);
@@ -441,6 +477,33 @@ mod tests {
         assert!(matches!(b.sent.last(), Some(Message::Command(c)) if c.seq == 2));
         assert_eq!(svc.stats().overruns, 1);
         assert_eq!(svc.stats().tick_span_ns, 100);
+    }
+
+    #[test]
+    fn target_paced_asks_at_each_tick_steps_on_arrival_and_counts_unanswered_ticks_stale() {
+        let (mut svc, mut b) = configured(LinkMode::TargetPaced, 0);
+        let mut host = Controller::new(ControllerMode::Coordinated);
+        assert_eq!(svc.tick(0, false, &mut b), None);
+        assert_eq!(b.sent.pop(), Some(Message::SampleRequest { tick: 1 }));
+        assert_eq!(svc.on_frames(&mut b), None, "nothing arrived yet");
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        let out = svc.on_frames(&mut b).unwrap();
+        assert_eq!(out, host.step(&sample(0)));
+        assert!(matches!(b.sent.pop(), Some(Message::Command(c)) if c.seq == 0));
+        // Answered in time: the next tick only asks.
+        assert_eq!(svc.tick(1, false, &mut b), None);
+        assert_eq!(b.sent.pop(), Some(Message::SampleRequest { tick: 2 }));
+        assert_eq!(svc.stats().stale, 0);
+        // Unanswered: the tick after holds the output, counted stale, and asks again.
+        let held = svc.tick(2, false, &mut b).unwrap();
+        assert_eq!(held.u1_v, out.u1_v);
+        assert_eq!(b.sent.as_slice(), [Message::SampleRequest { tick: 3 }]);
+        assert_eq!((svc.stats().stale, svc.stats().steps), (1, 2));
+        // Other modes ignore on_frames (they step at the tick).
+        let (mut svc, mut b) = configured(LinkMode::FreeRunning, 0);
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        assert_eq!(svc.on_frames(&mut b), None);
+        assert!(b.sent.is_empty());
     }
 
     #[test]

@@ -65,6 +65,12 @@ pub enum LinkMode {
     /// a new one is counted stale and the controller's input guard sees the last sample again
     /// (and holds, then zeroes, the output).
     FreeRunning = 1,
+    /// The target's timer sets the pace and the sampling instant, as on a board that reads its
+    /// sensors at the tick: each tick sends [`Message::SampleRequest`]; the host answers with
+    /// the plant's sample at that instant, the target steps as soon as it arrives and answers
+    /// the command at once. A tick whose request went unanswered is counted stale (the input
+    /// guard holds, then zeroes).
+    TargetPaced = 2,
 }
 
 impl LinkMode {
@@ -73,6 +79,7 @@ impl LinkMode {
         match code {
             0 => Some(LinkMode::Lockstep),
             1 => Some(LinkMode::FreeRunning),
+            2 => Some(LinkMode::TargetPaced),
             _ => None,
         }
     }
@@ -200,7 +207,7 @@ pub struct FirmwareStats {
 }
 
 /// The messages of the link. Host to target: `Config`, `Sample`, `StatsRequest`, `Stop`.
-/// Target to host: `Hello`, `ConfigAck`, `Command`, `Status`, `Nack`.
+/// Target to host: `Hello`, `ConfigAck`, `Command`, `Status`, `Nack`, `SampleRequest`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Message {
@@ -251,6 +258,11 @@ pub enum Message {
         /// Frames refused by the target so far.
         bad_frames: u32,
     },
+    /// [`LinkMode::TargetPaced`]: the target's tick asks for the sample of this instant.
+    SampleRequest {
+        /// The target's tick count (1 for the first tick after `Config`).
+        tick: u32,
+    },
 }
 
 /// Wire codes of the message kinds.
@@ -264,6 +276,7 @@ mod kind {
     pub const STOP: u8 = 7;
     pub const NACK: u8 = 8;
     pub const HELLO: u8 = 9;
+    pub const SAMPLE_REQUEST: u8 = 10;
 }
 
 /// Why a frame was refused.
@@ -486,7 +499,7 @@ fn payload_len(kind: u8) -> Result<usize, FrameError> {
         kind::COMMAND => COMMAND_LEN,
         kind::STATS_REQUEST | kind::STOP => 0,
         kind::STATUS => STATUS_LEN,
-        kind::NACK => 4,
+        kind::NACK | kind::SAMPLE_REQUEST => 4,
         kind::HELLO => HELLO_LEN,
         k => return Err(FrameError::UnknownKind(k)),
     })
@@ -596,6 +609,10 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
             w.u8(kind::NACK);
             w.u32(*bad_frames);
         }
+        Message::SampleRequest { tick } => {
+            w.u8(kind::SAMPLE_REQUEST);
+            w.u32(*tick);
+        }
     }
 }
 
@@ -676,6 +693,7 @@ fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
         kind::NACK => Message::Nack {
             bad_frames: r.u32(),
         },
+        kind::SAMPLE_REQUEST => Message::SampleRequest { tick: r.u32() },
         k => return Err(FrameError::UnknownKind(k)),
     })
 }
@@ -814,7 +832,7 @@ mod tests {
         c
     }
 
-    fn all_messages() -> [Message; 9] {
+    fn all_messages() -> [Message; 10] {
         [
             Message::Hello {
                 board: board::STM32F405,
@@ -867,6 +885,7 @@ mod tests {
             }),
             Message::Stop,
             Message::Nack { bad_frames: 0 },
+            Message::SampleRequest { tick: 0x0102_0304 },
         ]
     }
 

@@ -28,6 +28,19 @@ pub enum PilMode {
     Realtime,
 }
 
+/// Who paces a real-time PIL run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pace {
+    /// The target's TIM2 tick: it asks for the sample of that instant, steps when it arrives
+    /// and answers at once; the plant applies each command when it arrives (a board that reads
+    /// its sensors at the tick; `LinkMode::TargetPaced`).
+    Target,
+    /// The host's 500 Hz pacer sends the samples, the target steps on the newest at its own
+    /// unsynchronised tick (`LinkMode::FreeRunning`); the plant applies each command when it
+    /// arrives.
+    Host,
+}
+
 /// Arguments.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -50,6 +63,14 @@ pub struct Args {
     /// stm32f405 only).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: PilMode,
+    /// Realtime: who sets the sampling instant, the target's tick (default) or the host's
+    /// pacer.
+    #[arg(long, value_enum, default_value = "target")]
+    pub pace: Pace,
+    /// Realtime: run this process's thread and every thread of QEMU under SCHED_FIFO at this
+    /// priority (1-99, needs CAP_SYS_NICE; all of them block between bytes), memory locked.
+    #[arg(long)]
+    pub rt_priority: Option<i32>,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -153,6 +174,9 @@ fn run_bridge(args: Args) -> anyhow::Result<ExitCode> {
 struct SharedLink<'a> {
     session: &'a RefCell<Option<PilSession>>,
     realtime: Option<Realtime>,
+    paced: Option<crate::pil::link::Paced>,
+    /// When the last command reached the plant after its sample (s).
+    arrival_s: f64,
 }
 
 /// The host's side of a real-time run.
@@ -169,6 +193,11 @@ impl ControllerLink for SharedLink<'_> {
         let Some(pil) = guard.as_mut() else {
             return Err(LinkError::Disconnected("the PIL session has ended".into()));
         };
+        if let Some(p) = self.paced.as_mut() {
+            let (cmd, arrival_s) = pil.link.exchange_paced(sample, p)?;
+            self.arrival_s = arrival_s;
+            return Ok(cmd);
+        }
         match self.realtime.as_mut() {
             None => pil.link.exchange(sample),
             Some(rt) => {
@@ -180,15 +209,21 @@ impl ControllerLink for SharedLink<'_> {
                 // microseconds): the target's tick falls somewhere in the period.
                 let deadline =
                     due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US - 100);
-                pil.link.exchange_until(
+                let r = pil.link.exchange_until(
                     sample,
                     deadline,
                     &mut rt.counters,
                     &mut rt.newest,
                     &mut rt.sent,
-                )
+                );
+                self.arrival_s = pil.link.arrival_s;
+                r
             }
         }
+    }
+
+    fn command_arrival_s(&self) -> f64 {
+        self.arrival_s
     }
 }
 
@@ -275,6 +310,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     args.scenario.validate()?;
     let mode = ControllerMode::from(args.controller);
     let realtime = args.mode == PilMode::Realtime;
+    let paced = realtime && args.pace == Pace::Target;
     if realtime && args.board != Machine::Stm32f405 {
         anyhow::bail!("--mode realtime needs a board with a control timer: --board stm32f405");
     }
@@ -286,7 +322,9 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         args.board.name()
     );
     let opts = PilOptions {
-        link_mode: if realtime {
+        link_mode: if paced {
+            LinkMode::TargetPaced
+        } else if realtime {
             LinkMode::FreeRunning
         } else {
             LinkMode::Lockstep
@@ -307,12 +345,31 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         crate::pil::settings_of(&config),
         steps,
     )?));
-    if realtime {
+    if let Some(prio) = args.rt_priority {
+        if !realtime {
+            anyhow::bail!("--rt-priority is for --mode realtime");
+        }
+        crate::hil::affinity::set_fifo(prio)
+            .map_err(|e| anyhow::anyhow!("--rt-priority {prio}: {e}"))?;
+        crate::hil::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
+        if let Some(pil) = session.borrow().as_ref() {
+            let n = pil
+                .qemu
+                .set_fifo(prio)
+                .map_err(|e| anyhow::anyhow!("--rt-priority {prio} for QEMU: {e}"))?;
+            println!("SCHED_FIFO {prio}: this thread and {n} QEMU threads");
+        }
+    }
+    if paced {
+        warm_up_paced(&session, mode, crate::pil::settings_of(&config))?;
+    } else if realtime {
         warm_up(&session, mode, crate::pil::settings_of(&config))?;
     }
     let mut shared = SharedLink {
         session: &session,
-        realtime: realtime.then(|| Realtime {
+        paced: paced.then(|| crate::pil::link::Paced::new(steps)),
+        arrival_s: 0.0,
+        realtime: (realtime && !paced).then(|| Realtime {
             pacer: crate::hil::pacer::Pacer::new(std::time::Duration::from_micros(
                 fip_shared::SAMPLE_PERIOD_US,
             )),
@@ -322,6 +379,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         }),
     };
     let rt_counters = std::cell::Cell::new(None);
+    let paced_stats: RefCell<Option<crate::pil::link::Paced>> = RefCell::new(None);
     let outcome: RefCell<Option<anyhow::Result<PilReport>>> = RefCell::new(None);
     // After the last period: stats, stop, QEMU's exit, the log; their figures go to the summary.
     let end_session = || {
@@ -344,9 +402,14 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let code = {
         let mut end = || {
             let mut m = end_session();
-            if let Some(rt) = rt_counters.get() {
+            if let Some(p) = paced_stats.borrow().as_ref() {
+                m.insert("pil_mode".into(), json!("realtime"));
+                m.insert("realtime_pace".into(), json!("target"));
+                m.insert("realtime_target_paced".into(), paced_json(p));
+            } else if let Some(rt) = rt_counters.get() {
                 let rt: crate::pil::link::RealtimeCounters = rt;
                 m.insert("pil_mode".into(), json!("realtime"));
+                m.insert("realtime_pace".into(), json!("host"));
                 m.insert(
                     "realtime_host".into(),
                     json!({
@@ -366,6 +429,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         let mut link = RtLink {
             inner: &mut shared,
             counters: &rt_counters,
+            paced: &paced_stats,
             name: format!("pil:{}", args.board.name()),
         };
         runner(mode, &args.scenario, &mut link, &mut end)?
@@ -405,6 +469,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
 struct RtLink<'a, 'b> {
     inner: &'a mut SharedLink<'b>,
     counters: &'a std::cell::Cell<Option<crate::pil::link::RealtimeCounters>>,
+    paced: &'a RefCell<Option<crate::pil::link::Paced>>,
     name: String,
 }
 
@@ -420,6 +485,79 @@ impl ControllerLink for RtLink<'_, '_> {
         }
         r
     }
+
+    fn command_arrival_s(&self) -> f64 {
+        self.inner.command_arrival_s()
+    }
+
+    fn finish(&mut self) -> Map<String, Value> {
+        // The target-paced figures, for the end-of-run closure.
+        *self.paced.borrow_mut() = self.inner.paced.take();
+        Map::new()
+    }
+}
+
+/// Percentiles (p50, p90, p99, max) of `v` in us, and how many exceed `budget_us`.
+fn percentiles_json(v: &[u32], budget_us: u32) -> Value {
+    let mut s = v.to_vec();
+    s.sort_unstable();
+    let at = |q: f64| -> Value {
+        if s.is_empty() {
+            return Value::Null;
+        }
+        let i = ((q * (s.len() - 1) as f64).round() as usize).min(s.len() - 1);
+        json!(s[i])
+    };
+    json!({
+        "n": s.len(),
+        "min": s.first(),
+        "p50": at(0.5),
+        "p90": at(0.9),
+        "p99": at(0.99),
+        "max": s.last(),
+        "over_budget": s.iter().filter(|&&x| x > budget_us).count(),
+    })
+}
+
+/// summary.json's `realtime_target_paced`: the host's counts and the measured latencies.
+fn paced_json(p: &crate::pil::link::Paced) -> Value {
+    let budget_us = (crate::pil::COMMAND_LATENCY_BUDGET_S * 1e6).round() as u32;
+    json!({
+        "requests": p.requests,
+        "requests_missed": p.requests_missed,
+        "commands_on_time": p.on_time,
+        "periods_held": p.held,
+        "late_commands": p.late_commands,
+        "latency_budget_us": budget_us,
+        "latency_us": percentiles_json(&p.latency_us, budget_us),
+        "round_trip_us": percentiles_json(&p.round_trip_us, budget_us),
+    })
+}
+
+/// Target-paced real time: 100 throw-away periods (QEMU translates the step's code on its
+/// first runs), then a fresh controller.
+fn warm_up_paced(
+    session: &RefCell<Option<PilSession>>,
+    mode: ControllerMode,
+    settings: fip_shared::frame::ControllerSettings,
+) -> anyhow::Result<()> {
+    let mut guard = session.borrow_mut();
+    let Some(pil) = guard.as_mut() else {
+        anyhow::bail!("no PIL session");
+    };
+    let mut p = crate::pil::link::Paced::new(100);
+    for k in 0..100u32 {
+        let s = SensorSample {
+            seq: k,
+            t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
+            ..Default::default()
+        };
+        pil.link.exchange_paced(&s, &mut p)?;
+    }
+    pil.link.instructions.clear();
+    pil.link.period_bytes.clear();
+    pil.link.configure(mode, settings, 0)?;
+    Ok(())
 }
 
 /// Real time: QEMU without icount translates the step's code on its first runs (a first step

@@ -69,6 +69,11 @@ pub struct PilLink<S: Read + Write> {
     injection: Option<Injection>,
     exchanges: u32,
     bytes: u32,
+    /// Host-paced real time: when the last sample went out.
+    sent_at: Option<std::time::Instant>,
+    /// Host-paced real time: when the command [`PilLink::exchange_until`] returned arrived,
+    /// in seconds after its sample went out (one period when none came in the period).
+    pub arrival_s: f64,
 }
 
 /// Maps an I/O failure to the link's error.
@@ -97,6 +102,8 @@ impl<S: Read + Write> PilLink<S> {
             injection: None,
             exchanges: 0,
             bytes: 0,
+            sent_at: None,
+            arrival_s: 0.0,
         }
     }
 
@@ -209,8 +216,10 @@ impl<S: Read + Write> PilLink<S> {
                         self.status = FirmwareStats::default();
                         return Ok(budget_instructions);
                     }
-                    // Answers of a free-running target still in flight.
-                    Ok(Message::Command(_) | Message::Status(_)) => self.counters.skipped += 1,
+                    // Answers (and requests) of a free-running target still in flight.
+                    Ok(
+                        Message::Command(_) | Message::Status(_) | Message::SampleRequest { .. },
+                    ) => self.counters.skipped += 1,
                     Ok(Message::Nack { .. }) => {
                         self.counters.nacks += 1;
                         break;
@@ -240,7 +249,9 @@ impl<S: Read + Write> PilLink<S> {
                         self.status = s;
                         return Ok(s);
                     }
-                    Ok(Message::Command { .. }) => self.counters.skipped += 1,
+                    Ok(Message::Command { .. } | Message::SampleRequest { .. }) => {
+                        self.counters.skipped += 1
+                    }
                     Ok(Message::Nack { .. }) => {
                         self.counters.nacks += 1;
                         break;
@@ -366,6 +377,7 @@ impl PilLink<std::net::TcpStream> {
     ) -> Result<ActuatorCommand, LinkError> {
         self.bytes = 0;
         self.send(&Message::Sample(*sample))?;
+        self.sent_at = Some(std::time::Instant::now());
         sent_t_us.push_back((sample.seq, sample.t_us, std::time::Instant::now()));
         while sent_t_us.len() > 64 {
             sent_t_us.pop_front();
@@ -390,6 +402,7 @@ impl PilLink<std::net::TcpStream> {
         newest: &mut Option<ActuatorCommand>,
         sent_t_us: &mut std::collections::VecDeque<(u32, u64, std::time::Instant)>,
     ) -> Result<ActuatorCommand, LinkError> {
+        self.arrival_s = f64::NAN;
         loop {
             if std::time::Instant::now() >= deadline && self.rx_pos >= self.rx_len {
                 break;
@@ -408,6 +421,7 @@ impl PilLink<std::net::TcpStream> {
                     let cmd = c.to_command(t_us, self.status.faults);
                     self.instructions.push(c.instructions);
                     *newest = Some(cmd);
+                    self.arrival_s = self.sent_at.map_or(0.0, |t0| t0.elapsed().as_secs_f64());
                     if c.seq == sample.seq {
                         rt.on_time += 1;
                         self.period_bytes.push(self.bytes);
@@ -422,6 +436,10 @@ impl PilLink<std::net::TcpStream> {
             }
         }
         rt.held += 1;
+        if self.arrival_s.is_nan() {
+            // Nothing came in this period: the plant keeps what it holds.
+            self.arrival_s = fip_shared::SAMPLE_PERIOD_S;
+        }
         self.period_bytes.push(self.bytes);
         Ok(match newest {
             // The held command keeps the seq of the sample it answered.
@@ -432,5 +450,160 @@ impl PilLink<std::net::TcpStream> {
                 ..Default::default()
             },
         })
+    }
+}
+
+/// The host's side of a target-paced run ([`LinkMode::TargetPaced`]): the target's tick asks
+/// for a sample, the host answers with the plant's sample of that instant, the target steps on
+/// arrival and answers. A period runs from one request to the next.
+#[derive(Clone, Debug, Default)]
+pub struct Paced {
+    /// A request received and not answered yet: (its tick, when it arrived).
+    pending: Option<(u32, std::time::Instant)>,
+    /// (seq, t_us) of the samples sent lately, to date their commands.
+    sent: std::collections::VecDeque<(u32, u64)>,
+    /// The newest command received (held when a period brings none).
+    newest: Option<ActuatorCommand>,
+    /// A late command received while waiting for a request: it acts from the period's start.
+    carried: Option<ActuatorCommand>,
+    /// Requests answered.
+    pub requests: u32,
+    /// Requests superseded by a newer one before the host read them (the host was late).
+    pub requests_missed: u32,
+    /// Periods whose own command arrived before the next request.
+    pub on_time: u32,
+    /// Periods whose own command did not arrive before the next request (the plant held the
+    /// newest command it had).
+    pub held: u32,
+    /// Commands that arrived in a later period than their sample's.
+    pub late_commands: u32,
+    /// Per answered period: from the request's arrival (the sampling instant) to the arrival
+    /// of its command (us).
+    pub latency_us: Vec<u32>,
+    /// Per answered period: from sending the sample to the arrival of its command (us).
+    pub round_trip_us: Vec<u32>,
+}
+
+impl Paced {
+    /// A fresh run (sized for `periods`).
+    pub fn new(periods: usize) -> Self {
+        Self {
+            latency_us: Vec::with_capacity(periods),
+            round_trip_us: Vec::with_capacity(periods),
+            ..Self::default()
+        }
+    }
+
+    fn t_us_of(&self, seq: u32) -> u64 {
+        self.sent
+            .iter()
+            .find(|(s, _)| *s == seq)
+            .map_or(0, |(_, t)| *t)
+    }
+}
+
+impl PilLink<std::net::TcpStream> {
+    /// Target-paced real time: waits for the target's request for this period (if it has not
+    /// come yet), answers it with `sample`, and takes the command for it, or, if the next
+    /// request comes first, the newest command so far (held). Returns the command and when it
+    /// reached the host, in seconds after the request (the sampling instant; one period when
+    /// this period brought no command). Blocking reads: the host wakes when bytes arrive.
+    pub fn exchange_paced(
+        &mut self,
+        sample: &SensorSample,
+        p: &mut Paced,
+    ) -> Result<(ActuatorCommand, f64), LinkError> {
+        use std::time::Instant;
+        let period_s = fip_shared::SAMPLE_PERIOD_S;
+        self.bytes = 0;
+        let (_tick, t_req) = match p.pending.take() {
+            Some(r) => r,
+            None => self.wait_request(sample.seq, p)?,
+        };
+        self.send(&Message::Sample(*sample))?;
+        let t_sent = Instant::now();
+        p.requests += 1;
+        p.sent.push_back((sample.seq, sample.t_us));
+        while p.sent.len() > 16 {
+            p.sent.pop_front();
+        }
+        let mut arrived: Option<(ActuatorCommand, Instant)> = p.carried.take().map(|c| (c, t_req));
+        loop {
+            match self.recv(sample.seq)? {
+                Ok(Message::Status(s)) => self.status = s,
+                Ok(Message::Command(c)) => {
+                    let now = Instant::now();
+                    let cmd = c.to_command(p.t_us_of(c.seq), self.status.faults);
+                    self.instructions.push(c.instructions);
+                    p.newest = Some(cmd);
+                    arrived = Some((cmd, now));
+                    if c.seq == sample.seq {
+                        p.on_time += 1;
+                        p.latency_us
+                            .push((now - t_req).as_micros().min(u32::MAX as u128) as u32);
+                        p.round_trip_us
+                            .push((now - t_sent).as_micros().min(u32::MAX as u128) as u32);
+                        break;
+                    }
+                    p.late_commands += 1;
+                }
+                Ok(Message::SampleRequest { tick }) => {
+                    // The next period began before this one's command came.
+                    p.pending = Some((tick, Instant::now()));
+                    p.held += 1;
+                    break;
+                }
+                Ok(Message::Nack { .. }) => self.counters.nacks += 1,
+                Ok(_) => self.counters.skipped += 1,
+                Err(()) => {}
+            }
+        }
+        self.period_bytes.push(self.bytes);
+        Ok(match arrived {
+            Some((cmd, at)) => (cmd, (at - t_req).as_secs_f64()),
+            None => (
+                p.newest.unwrap_or(ActuatorCommand {
+                    seq: sample.seq,
+                    t_us: sample.t_us,
+                    ..Default::default()
+                }),
+                period_s,
+            ),
+        })
+    }
+
+    /// Waits for the target's next sample request; a newer one already in the buffer
+    /// supersedes it (counted missed). Commands arriving meanwhile (late answers) are kept as
+    /// the newest.
+    fn wait_request(
+        &mut self,
+        seq: u32,
+        p: &mut Paced,
+    ) -> Result<(u32, std::time::Instant), LinkError> {
+        let mut got: Option<(u32, std::time::Instant)> = None;
+        loop {
+            if got.is_some() && self.rx_pos >= self.rx_len {
+                return Ok(got.unwrap_or((0, std::time::Instant::now())));
+            }
+            match self.recv(seq)? {
+                Ok(Message::SampleRequest { tick }) => {
+                    if got.is_some() {
+                        p.requests_missed += 1;
+                    }
+                    got = Some((tick, std::time::Instant::now()));
+                }
+                Ok(Message::Status(s)) => self.status = s,
+                Ok(Message::Command(c)) => {
+                    let cmd = c.to_command(p.t_us_of(c.seq), self.status.faults);
+                    self.instructions.push(c.instructions);
+                    p.newest = Some(cmd);
+                    p.carried = Some(cmd);
+                    p.late_commands += 1;
+                }
+                Ok(Message::Nack { .. }) => self.counters.nacks += 1,
+                Ok(_) => self.counters.skipped += 1,
+                Err(()) => {}
+            }
+        }
     }
 }

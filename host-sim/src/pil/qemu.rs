@@ -236,6 +236,32 @@ impl Qemu {
         }
     }
 
+    /// Puts every thread of QEMU (as they are now) under `SCHED_FIFO` at `priority`; returns
+    /// how many. Needs CAP_SYS_NICE.
+    pub fn set_fifo(&self, priority: i32) -> anyhow::Result<usize> {
+        let Some(child) = self.child.as_ref() else {
+            bail!("QEMU is not running");
+        };
+        let dir = format!("/proc/{}/task", child.id());
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).with_context(|| format!("listing {dir}"))? {
+            let tid: libc::pid_t = match entry?.file_name().to_string_lossy().parse() {
+                Ok(t) => t,
+                Err(_) => continue,
+            };
+            let param = libc::sched_param {
+                sched_priority: priority,
+            };
+            // SAFETY: valid pointer; tid names a thread of our child.
+            if unsafe { libc::sched_setscheduler(tid, libc::SCHED_FIFO, &param) } != 0 {
+                return Err(std::io::Error::last_os_error())
+                    .with_context(|| format!("SCHED_FIFO for QEMU thread {tid}"));
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+
     /// Kills QEMU (if it still runs) and reaps it.
     pub fn kill(&mut self) {
         if let Some(mut c) = self.child.take() {

@@ -1,10 +1,12 @@
 //! The STM32F405 application: RTIC 2, the controller on its own 500 Hz timer.
 //!
-//! - `usart1` (hardware task, USART1 RXNE, priority 2): assembles bytes into frames and queues
-//!   each decoded frame (a heapless `spsc::Queue`) for the control task.
-//! - `tick` (hardware task, TIM2 update, priority 1): drains the queue into the link service,
-//!   runs the period (`fip_firmware::service`: lockstep or free-running), drives the outputs,
-//!   feeds the watchdog, and notes an overrun when the next update arrived meanwhile.
+//! - `usart1` (hardware task, USART1 RXNE, priority 2): assembles bytes into frames, queues
+//!   each decoded frame (a heapless `spsc::Queue`) for the control task and pends it.
+//! - `tick` (hardware task, TIM2 update, priority 1): drains the queue into the link service;
+//!   at a timer update (a tick) it runs the period (`fip_firmware::service`: lockstep,
+//!   free-running or target-paced), drives the outputs, feeds the watchdog, and notes an
+//!   overrun when the next update arrived meanwhile; pended by a frame, it lets the service step
+//!   at once on a sample it asked for (target-paced; nothing in the other modes).
 //! - `idle`: WFI.
 //!
 //! The service (with the controller, its state and its coefficients) is the timer task's local
@@ -147,6 +149,8 @@ mod app {
             if cx.local.producer.enqueue(item).is_err() {
                 *cx.local.lost += 1;
             }
+            // The control task takes the frame now (a target-paced sample is stepped at once).
+            cortex_m::peripheral::NVIC::pend(stm32f4::stm32f405::Interrupt::TIM2);
         }
     }
 
@@ -154,8 +158,12 @@ mod app {
     #[task(binds = TIM2, priority = 1, local = [consumer, service, board, tick, outputs, watchdog, overran])]
     fn tick(cx: tick::Context) {
         let l = cx.local;
-        l.tick.acknowledge();
-        l.watchdog.feed();
+        // Entered for a timer update (a tick), or pended by the receive interrupt for a frame.
+        let is_tick = l.tick.update_pending();
+        if is_tick {
+            l.tick.acknowledge();
+            l.watchdog.feed();
+        }
         let now = l.board.clock.now_ns();
         while let Some(item) = l.consumer.dequeue() {
             if l.service.handle(item, l.board) == Event::Stop {
@@ -175,6 +183,14 @@ mod app {
                     cortex_m_semihosting::debug::exit(cortex_m_semihosting::debug::EXIT_SUCCESS);
                 }
             }
+        }
+        if !is_tick {
+            if let Some(cmd) = l.service.on_frames(l.board) {
+                l.outputs.set(cmd.u1_v, cmd.u2_n);
+                // A step that ran into the next tick.
+                *l.overran |= l.tick.overran();
+            }
+            return;
         }
         if let Some(cmd) = l.service.tick(now, *l.overran, l.board) {
             l.outputs.set(cmd.u1_v, cmd.u2_n);

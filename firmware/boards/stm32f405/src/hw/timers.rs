@@ -33,6 +33,12 @@ impl Tick {
         self.tim.sr().write(|w| w.uif().clear());
     }
 
+    /// Whether an update is pending: at entry to the TIM2 handler, whether it runs for a tick
+    /// (and not because the receive interrupt pended it for a frame).
+    pub fn update_pending(&self) -> bool {
+        self.tim.sr().read().uif().bit_is_set()
+    }
+
     /// Whether the next tick's update already happened (the work overran the period).
     pub fn overran(&self) -> bool {
         self.tim.sr().read().uif().bit_is_set()
