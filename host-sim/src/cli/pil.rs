@@ -67,10 +67,18 @@ pub struct Args {
     /// pacer.
     #[arg(long, value_enum, default_value = "target")]
     pub pace: Pace,
-    /// Realtime: run this process's thread and every thread of QEMU under SCHED_FIFO at this
-    /// priority (1-99, needs CAP_SYS_NICE; all of them block between bytes), memory locked.
+    /// Realtime: every thread of QEMU and this process's under SCHED_FIFO at this priority, all
+    /// on one CPU (`--rt-cpu`), memory locked; a guard thread one priority higher returns QEMU
+    /// to normal scheduling if the run stalls 2 s (a runaway guest would starve the host
+    /// side). 0: normal scheduling. Needs CAP_SYS_NICE; without it the run warns and goes on
+    /// unscheduled. All the threads block between bytes (the guest idles in WFI).
+    #[arg(long, default_value_t = RT_PRIORITY)]
+    pub rt_priority: i32,
+    /// Realtime: the CPU of `--rt-priority` (default: the last this process may use). On one
+    /// CPU every byte's hand-over between QEMU's threads and this one is a local wake-up, not a
+    /// cross-CPU one.
     #[arg(long)]
-    pub rt_priority: Option<i32>,
+    pub rt_cpu: Option<usize>,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -103,6 +111,88 @@ pub const PIL_DESIGN_FOR_PARAMS: &str = "--design-for params is not available ov
     your plant on the target, bake it into the image: `host-sim design --params FILE --emit \
     firmware/src/coefficients.rs`, rebuild the firmware, and pass it with --firmware ELF (or \
     use `run`/`hil --design-for params`)";
+
+/// The default `--rt-priority` (the HIL rig's, `host-sim hil --rt-priority`).
+pub const RT_PRIORITY: i32 = 20;
+
+/// How a real-time run is scheduled (summary.json `realtime_scheduling`).
+fn schedule_realtime(
+    session: &RefCell<Option<PilSession>>,
+    priority: i32,
+    cpu: Option<usize>,
+) -> Value {
+    if priority == 0 {
+        return json!({ "fifo_priority": null, "cpu": null });
+    }
+    let cpu = cpu.or_else(|| crate::hil::affinity::allowed_cpus().last().copied());
+    let result = (|| -> anyhow::Result<usize> {
+        if !(1..=98).contains(&priority) {
+            anyhow::bail!("--rt-priority {priority} not in 1..=98");
+        }
+        if let Some(c) = cpu {
+            crate::hil::affinity::pin_forever(c)?;
+        }
+        crate::hil::affinity::set_fifo(priority)?;
+        crate::hil::affinity::lock_memory()?;
+        let guard = session.borrow();
+        let Some(pil) = guard.as_ref() else {
+            anyhow::bail!("no PIL session");
+        };
+        let n = pil.qemu.set_fifo(priority, cpu)?;
+        if let Some(pid) = pil.qemu.pid() {
+            spawn_stall_guard(pid, priority + 1, cpu);
+        }
+        Ok(n)
+    })();
+    match result {
+        Ok(n) => {
+            println!("realtime: this thread and QEMU's {n} threads SCHED_FIFO {priority}, on CPU {cpu:?}");
+            json!({ "fifo_priority": priority, "cpu": cpu, "qemu_threads": n })
+        }
+        Err(e) => {
+            eprintln!(
+                "host-sim: warning: realtime scheduling not set ({e:#}); the run goes on with                  normal scheduling (latencies longer and spread, see the README)"
+            );
+            json!({ "fifo_priority": null, "cpu": null, "error": format!("{e:#}") })
+        }
+    }
+}
+
+/// Exchanges so far (the stall guard's sign of progress).
+static PROGRESS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// A thread at `priority` (above the run's) that wakes every 100 ms and, when no exchange
+/// progressed for 2 s (a guest spinning under SCHED_FIFO starves the host side on the shared
+/// CPU), puts QEMU's threads back to normal scheduling, once; then it ends.
+fn spawn_stall_guard(qemu_pid: u32, priority: i32, cpu: Option<usize>) {
+    use std::sync::atomic::Ordering;
+    std::thread::spawn(move || {
+        if let Some(c) = cpu {
+            let _ = crate::hil::affinity::pin_forever(c);
+        }
+        let _ = crate::hil::affinity::set_fifo(priority);
+        let (mut last, mut since) = (PROGRESS.load(Ordering::Relaxed), std::time::Instant::now());
+        loop {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            let now = PROGRESS.load(Ordering::Relaxed);
+            if now != last {
+                (last, since) = (now, std::time::Instant::now());
+            } else if since.elapsed() > std::time::Duration::from_secs(2) {
+                let Ok(dir) = std::fs::read_dir(format!("/proc/{qemu_pid}/task")) else {
+                    return;
+                };
+                for tid in dir.flatten() {
+                    if let Ok(tid) = tid.file_name().to_string_lossy().parse::<libc::pid_t>() {
+                        let param = libc::sched_param { sched_priority: 0 };
+                        // SAFETY: valid pointer; tid names a thread of our child.
+                        unsafe { libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param) };
+                    }
+                }
+                return;
+            }
+        }
+    });
+}
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -193,6 +283,7 @@ impl ControllerLink for SharedLink<'_> {
         let Some(pil) = guard.as_mut() else {
             return Err(LinkError::Disconnected("the PIL session has ended".into()));
         };
+        PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if let Some(p) = self.paced.as_mut() {
             let (cmd, arrival_s) = pil.link.exchange_paced(sample, p)?;
             self.arrival_s = arrival_s;
@@ -345,21 +436,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         crate::pil::settings_of(&config),
         steps,
     )?));
-    if let Some(prio) = args.rt_priority {
-        if !realtime {
-            anyhow::bail!("--rt-priority is for --mode realtime");
-        }
-        crate::hil::affinity::set_fifo(prio)
-            .map_err(|e| anyhow::anyhow!("--rt-priority {prio}: {e}"))?;
-        crate::hil::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
-        if let Some(pil) = session.borrow().as_ref() {
-            let n = pil
-                .qemu
-                .set_fifo(prio)
-                .map_err(|e| anyhow::anyhow!("--rt-priority {prio} for QEMU: {e}"))?;
-            println!("SCHED_FIFO {prio}: this thread and {n} QEMU threads");
-        }
-    }
+    let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
     if paced {
         warm_up_paced(&session, mode, crate::pil::settings_of(&config))?;
     } else if realtime {
@@ -406,10 +483,12 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
                 m.insert("pil_mode".into(), json!("realtime"));
                 m.insert("realtime_pace".into(), json!("target"));
                 m.insert("realtime_target_paced".into(), paced_json(p));
+                m.insert("realtime_scheduling".into(), json!(scheduling));
             } else if let Some(rt) = rt_counters.get() {
                 let rt: crate::pil::link::RealtimeCounters = rt;
                 m.insert("pil_mode".into(), json!("realtime"));
                 m.insert("realtime_pace".into(), json!("host"));
+                m.insert("realtime_scheduling".into(), json!(scheduling));
                 m.insert(
                     "realtime_host".into(),
                     json!({
@@ -552,6 +631,7 @@ fn warm_up_paced(
             t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
             ..Default::default()
         };
+        PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         pil.link.exchange_paced(&s, &mut p)?;
     }
     pil.link.instructions.clear();

@@ -513,6 +513,14 @@ impl PilLink<std::net::TcpStream> {
         sample: &SensorSample,
         p: &mut Paced,
     ) -> Result<(ActuatorCommand, f64), LinkError> {
+        self.exchange_paced_inner(sample, p)
+    }
+
+    fn exchange_paced_inner(
+        &mut self,
+        sample: &SensorSample,
+        p: &mut Paced,
+    ) -> Result<(ActuatorCommand, f64), LinkError> {
         use std::time::Instant;
         let period_s = fip_shared::SAMPLE_PERIOD_S;
         self.bytes = 0;

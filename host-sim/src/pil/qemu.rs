@@ -236,9 +236,9 @@ impl Qemu {
         }
     }
 
-    /// Puts every thread of QEMU (as they are now) under `SCHED_FIFO` at `priority`; returns
-    /// how many. Needs CAP_SYS_NICE.
-    pub fn set_fifo(&self, priority: i32) -> anyhow::Result<usize> {
+    /// Puts every thread of QEMU (as they are now) under `SCHED_FIFO` at `priority` and, with
+    /// `cpu`, on that CPU only; returns how many. Needs CAP_SYS_NICE.
+    pub fn set_fifo(&self, priority: i32, cpu: Option<usize>) -> anyhow::Result<usize> {
         let Some(child) = self.child.as_ref() else {
             bail!("QEMU is not running");
         };
@@ -249,6 +249,17 @@ impl Qemu {
                 Ok(t) => t,
                 Err(_) => continue,
             };
+            if let Some(cpu) = cpu {
+                // SAFETY: plain data; CPU_SET is given an index below CPU_SETSIZE.
+                let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+                unsafe { libc::CPU_SET(cpu.min(libc::CPU_SETSIZE as usize - 1), &mut set) };
+                // SAFETY: valid pointer and size; tid names a thread of our child.
+                if unsafe { libc::sched_setaffinity(tid, size_of::<libc::cpu_set_t>(), &set) } != 0
+                {
+                    return Err(std::io::Error::last_os_error())
+                        .with_context(|| format!("pinning QEMU thread {tid} to CPU {cpu}"));
+                }
+            }
             let param = libc::sched_param {
                 sched_priority: priority,
             };
@@ -260,6 +271,11 @@ impl Qemu {
             n += 1;
         }
         Ok(n)
+    }
+
+    /// QEMU's process id (while it runs).
+    pub fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(|c| c.id())
     }
 
     /// Kills QEMU (if it still runs) and reaps it.
