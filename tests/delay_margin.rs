@@ -162,3 +162,67 @@ fn the_command_latency_budget_of_the_coordinated_loop() {
         "measured budget {budget} s, stated {COMMAND_LATENCY_BUDGET_S} s"
     );
 }
+
+/// Latencies drawn per period from [lo, hi) (a fixed-seed LCG): the jitter of a real-time link.
+struct Jittered {
+    inner: InProcess,
+    arrival_s: f64,
+    state: u64,
+    lo: f64,
+    hi: f64,
+}
+
+impl ControllerLink for Jittered {
+    fn exchange(&mut self, s: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+        self.state = self
+            .state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let u = (self.state >> 11) as f64 / (1u64 << 53) as f64;
+        self.arrival_s = self.lo + (self.hi - self.lo) * u;
+        self.inner.exchange(s)
+    }
+    fn command_arrival_s(&self) -> f64 {
+        self.arrival_s
+    }
+}
+
+/// Why the real-time rig applies each command at a fixed instant (`host-sim pil --mode
+/// realtime --actuation-us`), not at its arrival: a latency well inside the budget but jittering
+/// by one sub-step from period to period (0.55-0.8 ms: 3 or 4 sub-steps, what QEMU's byte path
+/// measures) moves the cart's rms error by more than 10 % either way, while a fixed latency of
+/// 0.6 to 1.2 ms keeps it within 2 %.
+#[test]
+fn latency_jitter_of_one_sub_step_moves_the_cart_error_more_than_a_fixed_latency() {
+    let mode = ControllerMode::Coordinated;
+    let base = run_latent(mode, 0.0);
+    let scn = Scenario {
+        mode,
+        plant: PlantKind::Flexible,
+        params: Params::nominal(),
+        theta0_rad: 10f64.to_radians(),
+        duration_s: 10.0,
+        stop_on_divergence: true,
+    };
+    let mut spread: Vec<f64> = Vec::new();
+    for seed in 1..=5u64 {
+        let mut link = Jittered {
+            inner: scn.in_process_link(),
+            arrival_s: 0.0,
+            state: seed,
+            lo: 0.00055,
+            hi: 0.0008,
+        };
+        let r = closed_loop::run(&scn, &mut link).unwrap();
+        assert!(!r.report.diverged);
+        spread.push(r.report.rms_x_err_m / base.report.rms_x_err_m);
+    }
+    println!("jittered 0.55-0.8 ms, cart error ratios {spread:.3?}");
+    assert!(spread.iter().any(|&x| (x - 1.0).abs() > 0.10), "{spread:?}");
+    for tau in [0.0006, 0.0008, 0.0010, 0.0012] {
+        let r = run_latent(mode, tau);
+        let x = r.report.rms_x_err_m / base.report.rms_x_err_m;
+        println!("fixed {:.1} ms: cart error ratio {x:.3}", tau * 1e3);
+        assert!((x - 1.0).abs() <= 0.02, "{tau}: {x}");
+    }
+}

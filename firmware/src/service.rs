@@ -202,7 +202,7 @@ impl Service {
                     refused,
                 });
             }
-            Message::Sample(s) => self.newest = Some(s),
+            Message::Sample(s) | Message::SampleCompact(s) => self.newest = Some(s),
             Message::StatsRequest => self.send_status(board),
             Message::Stop => {
                 self.stopped = true;

@@ -258,6 +258,10 @@ pub enum Message {
         /// Frames refused by the target so far.
         bad_frames: u32,
     },
+    /// A sample on the period grid (`t_us` = `seq` x the period, no other field set) in 8 bytes
+    /// less: seq and y1..y3. Decodes as [`Message::Sample`]; [`SampleCompact::of`] says when a
+    /// sample fits. Real time over QEMU's USART costs about 20 us a byte host to target.
+    SampleCompact(SensorSample),
     /// [`LinkMode::TargetPaced`]: the target's tick asks for the sample of this instant.
     SampleRequest {
         /// The target's tick count (1 for the first tick after `Config`).
@@ -277,6 +281,57 @@ mod kind {
     pub const NACK: u8 = 8;
     pub const HELLO: u8 = 9;
     pub const SAMPLE_REQUEST: u8 = 10;
+    pub const SAMPLE_COMPACT: u8 = 11;
+}
+
+/// When a sample travels as [`Message::SampleCompact`].
+pub struct SampleCompact;
+
+impl SampleCompact {
+    /// The sample the compact frame of `s` decodes to.
+    pub fn decoded(s: &SensorSample) -> SensorSample {
+        SensorSample {
+            seq: s.seq,
+            t_us: u64::from(s.seq) * crate::SAMPLE_PERIOD_US,
+            y1_m: s.y1_m,
+            y2_rad: s.y2_rad,
+            y3_m_s2: s.y3_m_s2,
+            ..SensorSample::default()
+        }
+    }
+
+    /// The compact message for `s` if it decodes to exactly `s`, else the full
+    /// [`Message::Sample`].
+    pub fn of(s: &SensorSample) -> Message {
+        if same_sample(&Self::decoded(s), s) {
+            Message::SampleCompact(*s)
+        } else {
+            Message::Sample(*s)
+        }
+    }
+}
+
+/// Whether `a` and `b` are bit for bit the same in the fields a sample frame carries (seq,
+/// t_us, y1..y3) and equal in all others (the reserved words, and any field added later).
+fn same_sample(a: &SensorSample, b: &SensorSample) -> bool {
+    let bits = |s: &SensorSample| {
+        (
+            s.seq,
+            s.t_us,
+            s.y1_m.to_bits(),
+            s.y2_rad.to_bits(),
+            s.y3_m_s2.to_bits(),
+        )
+    };
+    let rest = |s: &SensorSample| SensorSample {
+        seq: 0,
+        t_us: 0,
+        y1_m: 0.0,
+        y2_rad: 0.0,
+        y3_m_s2: 0.0,
+        ..*s
+    };
+    bits(a) == bits(b) && rest(a) == rest(b)
 }
 
 /// Why a frame was refused.
@@ -485,6 +540,8 @@ impl Reader<'_> {
 
 /// Sample: seq, t_us, y1..y3 (the record's reserved words do not travel).
 const SAMPLE_LEN: usize = 4 + 8 + 3 * 4;
+/// Compact sample: seq, y1..y3 (t_us = seq x the period).
+const SAMPLE_COMPACT_LEN: usize = 4 + 3 * 4;
 const CONFIG_LEN: usize = 4 * 4 + 10 * 4;
 const CONFIG_ACK_LEN: usize = 4 * 4;
 const COMMAND_LEN: usize = 13 * 4;
@@ -500,6 +557,7 @@ fn payload_len(kind: u8) -> Result<usize, FrameError> {
         kind::STATS_REQUEST | kind::STOP => 0,
         kind::STATUS => STATUS_LEN,
         kind::NACK | kind::SAMPLE_REQUEST => 4,
+        kind::SAMPLE_COMPACT => SAMPLE_COMPACT_LEN,
         kind::HELLO => HELLO_LEN,
         k => return Err(FrameError::UnknownKind(k)),
     })
@@ -609,6 +667,13 @@ fn write_payload(msg: &Message, w: &mut Writer<'_>) {
             w.u8(kind::NACK);
             w.u32(*bad_frames);
         }
+        Message::SampleCompact(s) => {
+            w.u8(kind::SAMPLE_COMPACT);
+            w.u32(s.seq);
+            w.f32(s.y1_m);
+            w.f32(s.y2_rad);
+            w.f32(s.y3_m_s2);
+        }
         Message::SampleRequest { tick } => {
             w.u8(kind::SAMPLE_REQUEST);
             w.u32(*tick);
@@ -694,6 +759,16 @@ fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Message, FrameError> {
             bad_frames: r.u32(),
         },
         kind::SAMPLE_REQUEST => Message::SampleRequest { tick: r.u32() },
+        kind::SAMPLE_COMPACT => {
+            let seq = r.u32();
+            Message::Sample(SampleCompact::decoded(&SensorSample {
+                seq,
+                y1_m: r.f32(),
+                y2_rad: r.f32(),
+                y3_m_s2: r.f32(),
+                ..SensorSample::default()
+            }))
+        }
         k => return Err(FrameError::UnknownKind(k)),
     })
 }
@@ -887,6 +962,36 @@ mod tests {
             Message::Nack { bad_frames: 0 },
             Message::SampleRequest { tick: 0x0102_0304 },
         ]
+    }
+
+    #[test]
+    fn a_compact_sample_decodes_to_the_sample_and_others_go_in_full() {
+        let mut out = [0u8; MAX_FRAME];
+        let s = SensorSample {
+            seq: 7,
+            t_us: 7 * crate::SAMPLE_PERIOD_US,
+            y1_m: 0.25,
+            y2_rad: -0.0,
+            y3_m_s2: f32::from_bits(0x7fc0_0001),
+            ..Default::default()
+        };
+        let m = SampleCompact::of(&s);
+        assert!(matches!(m, Message::SampleCompact(_)));
+        let n = encode(&m, &mut out);
+        assert_eq!((n, wire_len(&Message::Sample(s))), (23, 31));
+        match feed(&mut Deframer::new(), &out[..n]) {
+            Some(Ok(Message::Sample(d))) => {
+                assert_eq!((d.seq, d.t_us), (s.seq, s.t_us));
+                assert_eq!(d.y2_rad.to_bits(), s.y2_rad.to_bits());
+                assert_eq!(d.y3_m_s2.to_bits(), s.y3_m_s2.to_bits());
+            }
+            other => panic!("{other:?}"),
+        }
+        // Off the period grid, or a field the compact frame does not carry: the full frame.
+        let off = SensorSample { t_us: 1, ..s };
+        assert!(matches!(SampleCompact::of(&off), Message::Sample(_)));
+        let extra = SensorSample { reserved: 1, ..s };
+        assert!(matches!(SampleCompact::of(&extra), Message::Sample(_)));
     }
 
     fn feed(d: &mut Deframer, bytes: &[u8]) -> Option<Result<Message, FrameError>> {

@@ -74,6 +74,13 @@ pub struct Args {
     /// unscheduled. All the threads block between bytes (the guest idles in WFI).
     #[arg(long, default_value_t = RT_PRIORITY)]
     pub rt_priority: i32,
+    /// Realtime: the plant applies each command at this fixed time after its sample (us), or at
+    /// its arrival if later: a board that latches its outputs at a timer compare event. A
+    /// latency that jitters by a sub-step from period to period moves the cart error by more
+    /// than 10 % (`tests/delay_margin.rs`); a fixed one inside the 1.4 ms budget does not.
+    /// 0: at arrival.
+    #[arg(long = "actuation-us", default_value_t = ACTUATION_US)]
+    pub actuation_us: u32,
     /// Realtime: the CPU of `--rt-priority` (default: the last this process may use). On one
     /// CPU every byte's hand-over between QEMU's threads and this one is a local wake-up, not a
     /// cross-CPU one.
@@ -111,6 +118,10 @@ pub const PIL_DESIGN_FOR_PARAMS: &str = "--design-for params is not available ov
     your plant on the target, bake it into the image: `host-sim design --params FILE --emit \
     firmware/src/coefficients.rs`, rebuild the firmware, and pass it with --firmware ELF (or \
     use `run`/`hil --design-for params`)";
+
+/// The default `--actuation-us`: above the measured p99 of the target-paced latency (0.8 ms),
+/// inside the 1.4 ms budget (`pil::COMMAND_LATENCY_BUDGET_S`).
+pub const ACTUATION_US: u32 = 1000;
 
 /// The default `--rt-priority` (the HIL rig's, `host-sim hil --rt-priority`).
 pub const RT_PRIORITY: i32 = 20;
@@ -267,6 +278,10 @@ struct SharedLink<'a> {
     paced: Option<crate::pil::link::Paced>,
     /// When the last command reached the plant after its sample (s).
     arrival_s: f64,
+    /// The fixed actuation instant after the sample (s; 0: at arrival).
+    actuation_s: f64,
+    /// Commands that arrived after the actuation instant (applied at their arrival).
+    after_actuation: u32,
 }
 
 /// The host's side of a real-time run.
@@ -286,7 +301,10 @@ impl ControllerLink for SharedLink<'_> {
         PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if let Some(p) = self.paced.as_mut() {
             let (cmd, arrival_s) = pil.link.exchange_paced(sample, p)?;
-            self.arrival_s = arrival_s;
+            if arrival_s > self.actuation_s && self.actuation_s > 0.0 {
+                self.after_actuation += 1;
+            }
+            self.arrival_s = arrival_s.max(self.actuation_s);
             return Ok(cmd);
         }
         match self.realtime.as_mut() {
@@ -307,7 +325,10 @@ impl ControllerLink for SharedLink<'_> {
                     &mut rt.newest,
                     &mut rt.sent,
                 );
-                self.arrival_s = pil.link.arrival_s;
+                if pil.link.arrival_s > self.actuation_s && self.actuation_s > 0.0 {
+                    self.after_actuation += 1;
+                }
+                self.arrival_s = pil.link.arrival_s.max(self.actuation_s);
                 r
             }
         }
@@ -446,6 +467,12 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         session: &session,
         paced: paced.then(|| crate::pil::link::Paced::new(steps)),
         arrival_s: 0.0,
+        actuation_s: if realtime {
+            f64::from(args.actuation_us) * 1e-6
+        } else {
+            0.0
+        },
+        after_actuation: 0,
         realtime: (realtime && !paced).then(|| Realtime {
             pacer: crate::hil::pacer::Pacer::new(std::time::Duration::from_micros(
                 fip_shared::SAMPLE_PERIOD_US,
@@ -457,6 +484,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     };
     let rt_counters = std::cell::Cell::new(None);
     let paced_stats: RefCell<Option<crate::pil::link::Paced>> = RefCell::new(None);
+    let after_actuation = std::cell::Cell::new(0u32);
     let outcome: RefCell<Option<anyhow::Result<PilReport>>> = RefCell::new(None);
     // After the last period: stats, stop, QEMU's exit, the log; their figures go to the summary.
     let end_session = || {
@@ -479,15 +507,21 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let code = {
         let mut end = || {
             let mut m = end_session();
+            let actuation = json!({
+                "actuation_us": if realtime { json!(args.actuation_us) } else { Value::Null },
+                "commands_after_actuation": after_actuation.get(),
+            });
             if let Some(p) = paced_stats.borrow().as_ref() {
                 m.insert("pil_mode".into(), json!("realtime"));
                 m.insert("realtime_pace".into(), json!("target"));
                 m.insert("realtime_target_paced".into(), paced_json(p));
+                m.insert("realtime_actuation".into(), actuation.clone());
                 m.insert("realtime_scheduling".into(), json!(scheduling));
             } else if let Some(rt) = rt_counters.get() {
                 let rt: crate::pil::link::RealtimeCounters = rt;
                 m.insert("pil_mode".into(), json!("realtime"));
                 m.insert("realtime_pace".into(), json!("host"));
+                m.insert("realtime_actuation".into(), actuation);
                 m.insert("realtime_scheduling".into(), json!(scheduling));
                 m.insert(
                     "realtime_host".into(),
@@ -509,6 +543,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
             inner: &mut shared,
             counters: &rt_counters,
             paced: &paced_stats,
+            after_actuation: &after_actuation,
             name: format!("pil:{}", args.board.name()),
         };
         runner(mode, &args.scenario, &mut link, &mut end)?
@@ -549,6 +584,7 @@ struct RtLink<'a, 'b> {
     inner: &'a mut SharedLink<'b>,
     counters: &'a std::cell::Cell<Option<crate::pil::link::RealtimeCounters>>,
     paced: &'a RefCell<Option<crate::pil::link::Paced>>,
+    after_actuation: &'a std::cell::Cell<u32>,
     name: String,
 }
 
@@ -572,6 +608,7 @@ impl ControllerLink for RtLink<'_, '_> {
     fn finish(&mut self) -> Map<String, Value> {
         // The target-paced figures, for the end-of-run closure.
         *self.paced.borrow_mut() = self.inner.paced.take();
+        self.after_actuation.set(self.inner.after_actuation);
         Map::new()
     }
 }

@@ -528,7 +528,8 @@ impl PilLink<std::net::TcpStream> {
             Some(r) => r,
             None => self.wait_request(sample.seq, p)?,
         };
-        self.send(&Message::Sample(*sample))?;
+        // 8 bytes less on the slow direction when the sample is on the period grid.
+        self.send(&frame::SampleCompact::of(sample))?;
         let t_sent = Instant::now();
         p.requests += 1;
         p.sent.push_back((sample.seq, sample.t_us));
