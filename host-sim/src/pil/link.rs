@@ -524,6 +524,12 @@ impl PilLink<std::net::TcpStream> {
         use std::time::Instant;
         let period_s = fip_shared::SAMPLE_PERIOD_S;
         self.bytes = 0;
+        if p.requests == 0 {
+            // The first period: requests the target sent while the host configured it are old
+            // (its next tick may be due at once): drop them and wait for a fresh one.
+            self.drain_waiting()?;
+            p.pending = None;
+        }
         let (_tick, t_req) = match p.pending.take() {
             Some(r) => r,
             None => self.wait_request(sample.seq, p)?,
@@ -579,6 +585,25 @@ impl PilLink<std::net::TcpStream> {
                 period_s,
             ),
         })
+    }
+
+    /// Reads and drops what has arrived so far (statuses are kept), without waiting.
+    fn drain_waiting(&mut self) -> Result<(), LinkError> {
+        self.stream
+            .set_nonblocking(true)
+            .map_err(|e| LinkError::Disconnected(format!("making the link non-blocking: {e}")))?;
+        let result = loop {
+            match self.recv(0) {
+                Ok(Ok(Message::Status(s))) => self.status = s,
+                Ok(_) => self.counters.skipped += 1,
+                Err(LinkError::Timeout { .. }) => break Ok(()),
+                Err(e) => break Err(e),
+            }
+        };
+        self.stream
+            .set_nonblocking(false)
+            .map_err(|e| LinkError::Disconnected(format!("making the link blocking again: {e}")))?;
+        result
     }
 
     /// Waits for the target's next sample request; a newer one already in the buffer
