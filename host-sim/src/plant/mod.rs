@@ -270,7 +270,9 @@ impl Plant {
     /// reaches the plant `at_substep` sub-steps after the sample (a command latency, quantised
     /// to the integrator's step). `at_substep` 0 is `apply` then `advance` (the same bits);
     /// `at_substep` >= [`Plant::substeps`] holds the old input over the whole period and the new
-    /// one from the next period boundary.
+    /// one from the next period boundary. The resolution is the sub-step: 0.2 ms with the
+    /// default rk4 (10 a period); the ETD methods may take a single sub-step a period, which
+    /// turns any latency into a whole period.
     pub fn advance_switching(&mut self, at_substep: usize, u1_v: f64, u2_n: f64) {
         let first = at_substep.min(self.substeps);
         if first > 0 {
@@ -441,5 +443,51 @@ impl Plant {
 
     fn y3_true(&self) -> f64 {
         self.derivative_now().y3
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Method;
+
+    fn plant(method: Method) -> Plant {
+        let mut p = Params::nominal();
+        p.integrator.method = method;
+        let mut plant = Plant::new(&p, PlantKind::Flexible).unwrap();
+        plant.reset(0.1);
+        plant
+    }
+
+    fn bits(p: &Plant) -> Vec<u64> {
+        let (pos, vel) = p.pos_vel();
+        pos.iter().chain(vel).map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn a_switch_at_sub_step_0_is_apply_then_advance_and_at_the_end_advance_then_apply() {
+        for method in [Method::Rk4, Method::Dp5, Method::Etd2, Method::Etd4] {
+            let (mut a, mut b) = (plant(method), plant(method));
+            a.apply(3.0, 0.5);
+            a.advance();
+            b.advance_switching(0, 3.0, 0.5);
+            assert_eq!(bits(&a), bits(&b), "{method:?} at 0");
+            let n = a.substeps();
+            a.advance();
+            a.apply(-2.0, 0.0);
+            b.advance_switching(n, -2.0, 0.0);
+            assert_eq!(bits(&a), bits(&b), "{method:?} at the end");
+            assert_eq!((a.t_s(), a.held_input()), (b.t_s(), b.held_input()));
+            // In between (with 2 sub-steps or more; the ETD methods may take one a period):
+            // neither, and between the two in effect.
+            if n >= 2 {
+                let (mut c, mut d, mut e) = (a.clone(), a.clone(), a.clone());
+                c.advance_switching(n / 2, 30.0, 0.0);
+                d.advance_switching(0, 30.0, 0.0);
+                e.advance_switching(n, 30.0, 0.0);
+                let v = |p: &Plant| p.pos_vel().1[0];
+                assert!(v(&e) < v(&c) && v(&c) < v(&d), "{method:?}");
+            }
+        }
     }
 }

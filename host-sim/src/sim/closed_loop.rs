@@ -654,3 +654,27 @@ pub fn run_cli(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<Exit
     let mut link = InProcess::new(mode);
     run_with_link(mode, args, &mut link, &mut serde_json::Map::new)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::arrival_substep;
+
+    #[test]
+    fn an_arrival_takes_effect_at_the_next_sub_step_boundary() {
+        // 10 sub-steps of 0.2 ms.
+        for (arrival_s, at) in [
+            (0.0, 0),
+            (-1.0, 0),
+            (f64::NAN, 0),
+            (1e-6, 1),
+            (0.0002, 1),
+            (0.00020001, 2),
+            (0.0006, 3),
+            (0.0019, 10),
+            (0.002, 10),
+            (0.005, 10),
+        ] {
+            assert_eq!(arrival_substep(arrival_s, 10), at, "{arrival_s}");
+        }
+    }
+}
