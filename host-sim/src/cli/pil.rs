@@ -2,8 +2,10 @@
 //! [scenario options]`: the scenario with the controller running in the Cortex-M4F image under
 //! QEMU, over the emulated UART. Lockstep (default): `-icount shift=0,sleep=off`, the target
 //! computes command k only after sample k, run.csv bit-identical to `run`. Realtime (STM32
-//! only): QEMU without icount, the plant paced at 500 Hz on the host, the target on its own
-//! timer. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
+//! only): QEMU without icount, the target on its own 500 Hz timer; by default its tick asks for
+//! each sample (`--pace target`), the plant applies each command at a fixed 1 ms after the sample
+//! or at its arrival if later (`--actuation-us`), host-sim and QEMU under SCHED_FIFO on one CPU
+//! (`--rt-priority`, `--rt-cpu`); `--pace host` keeps the host's 500 Hz pacer. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
 //! the firmware's decoded defmt log.
 
 use super::common::{ControllerArg, ScenarioArgs};

@@ -9,6 +9,11 @@
 //! send the sample again; the target answers a repeated seq with its status and last command
 //! without stepping, so resending never runs a step twice. A `Command` for an older seq (a
 //! duplicate answer) is skipped. Every refusal is counted, and so are the bytes of each period.
+//!
+//! Real time: [`PilLink::exchange_paced`] (target-paced: the target's `SampleRequest` at its
+//! tick, the compact sample back, the command on arrival, timed) and
+//! [`PilLink::exchange_until`] (host-paced: the sample at the host's release, the target on its
+//! own unsynchronised tick).
 
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::frame::{
