@@ -2,8 +2,10 @@
 //! [scenario options]`: the scenario with the controller running in the Cortex-M4F image under
 //! QEMU, over the emulated UART. Lockstep (default): `-icount shift=0,sleep=off`, the target
 //! computes command k only after sample k, run.csv bit-identical to `run`. Realtime (STM32
-//! only): QEMU without icount, the plant paced at 500 Hz on the host, the target on its own
-//! timer. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
+//! only): QEMU without icount, the target on its own 500 Hz timer; by default its tick asks for
+//! each sample (`--pace target`), the plant applies each command at a fixed 1 ms after the sample
+//! or at its arrival if later (`--actuation-us`), host-sim and QEMU under SCHED_FIFO on one CPU
+//! (`--rt-priority`, `--rt-cpu`); `--pace host` keeps the host's 500 Hz pacer. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
 //! the firmware's decoded defmt log.
 
 use super::common::{ControllerArg, ScenarioArgs};
@@ -28,6 +30,19 @@ pub enum PilMode {
     Realtime,
 }
 
+/// Who paces a real-time PIL run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pace {
+    /// The target's TIM2 tick: it asks for the sample of that instant, steps when it arrives
+    /// and answers at once; the plant applies each command when it arrives (a board that reads
+    /// its sensors at the tick; `LinkMode::TargetPaced`).
+    Target,
+    /// The host's 500 Hz pacer sends the samples, the target steps on the newest at its own
+    /// unsynchronised tick (`LinkMode::FreeRunning`); the plant applies each command when it
+    /// arrives.
+    Host,
+}
+
 /// Arguments.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -50,6 +65,29 @@ pub struct Args {
     /// stm32f405 only).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: PilMode,
+    /// Realtime: who sets the sampling instant, the target's tick (default) or the host's
+    /// pacer.
+    #[arg(long, value_enum, default_value = "target")]
+    pub pace: Pace,
+    /// Realtime: every thread of QEMU and this process's under SCHED_FIFO at this priority, all
+    /// on one CPU (`--rt-cpu`), memory locked; a guard thread one priority higher returns QEMU
+    /// to normal scheduling if the run stalls 2 s (a runaway guest would starve the host
+    /// side). 0: normal scheduling. Needs CAP_SYS_NICE; without it the run warns and goes on
+    /// unscheduled. All the threads block between bytes (the guest idles in WFI).
+    #[arg(long, default_value_t = RT_PRIORITY)]
+    pub rt_priority: i32,
+    /// Realtime: the plant applies each command at this fixed time after its sample (us), or at
+    /// its arrival if later: a board that latches its outputs at a timer compare event. A
+    /// latency that jitters by a sub-step from period to period moves the cart error by more
+    /// than 10 % (`tests/delay_margin.rs`); a fixed one inside the 1.4 ms budget does not.
+    /// 0: at arrival.
+    #[arg(long = "actuation-us", default_value_t = ACTUATION_US)]
+    pub actuation_us: u32,
+    /// Realtime: the CPU of `--rt-priority` (default: the last this process may use). On one
+    /// CPU every byte's hand-over between QEMU's threads and this one is a local wake-up, not a
+    /// cross-CPU one.
+    #[arg(long)]
+    pub rt_cpu: Option<usize>,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -82,6 +120,92 @@ pub const PIL_DESIGN_FOR_PARAMS: &str = "--design-for params is not available ov
     your plant on the target, bake it into the image: `host-sim design --params FILE --emit \
     firmware/src/coefficients.rs`, rebuild the firmware, and pass it with --firmware ELF (or \
     use `run`/`hil --design-for params`)";
+
+/// The default `--actuation-us`: above the measured p99 of the target-paced latency (0.8 ms),
+/// inside the 1.4 ms budget (`pil::COMMAND_LATENCY_BUDGET_S`).
+pub const ACTUATION_US: u32 = 1000;
+
+/// The default `--rt-priority` (the HIL rig's, `host-sim hil --rt-priority`).
+pub const RT_PRIORITY: i32 = 20;
+
+/// How a real-time run is scheduled (summary.json `realtime_scheduling`).
+fn schedule_realtime(
+    session: &RefCell<Option<PilSession>>,
+    priority: i32,
+    cpu: Option<usize>,
+) -> Value {
+    if priority == 0 {
+        return json!({ "fifo_priority": null, "cpu": null });
+    }
+    let cpu = cpu.or_else(|| crate::hil::affinity::allowed_cpus().last().copied());
+    let result = (|| -> anyhow::Result<usize> {
+        if !(1..=98).contains(&priority) {
+            anyhow::bail!("--rt-priority {priority} not in 1..=98");
+        }
+        if let Some(c) = cpu {
+            crate::hil::affinity::pin_forever(c)?;
+        }
+        crate::hil::affinity::set_fifo(priority)?;
+        crate::hil::affinity::lock_memory()?;
+        let guard = session.borrow();
+        let Some(pil) = guard.as_ref() else {
+            anyhow::bail!("no PIL session");
+        };
+        let n = pil.qemu.set_fifo(priority, cpu)?;
+        if let Some(pid) = pil.qemu.pid() {
+            spawn_stall_guard(pid, priority + 1, cpu);
+        }
+        Ok(n)
+    })();
+    match result {
+        Ok(n) => {
+            println!("realtime: this thread and QEMU's {n} threads SCHED_FIFO {priority}, on CPU {cpu:?}");
+            json!({ "fifo_priority": priority, "cpu": cpu, "qemu_threads": n })
+        }
+        Err(e) => {
+            eprintln!(
+                "host-sim: warning: realtime scheduling not set ({e:#}); the run goes on with                  normal scheduling (latencies longer and spread, see the README)"
+            );
+            json!({ "fifo_priority": null, "cpu": null, "error": format!("{e:#}") })
+        }
+    }
+}
+
+/// Exchanges so far (the stall guard's sign of progress).
+static PROGRESS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// A thread at `priority` (above the run's) that wakes every 100 ms and, when no exchange
+/// progressed for 2 s (a guest spinning under SCHED_FIFO starves the host side on the shared
+/// CPU), puts QEMU's threads back to normal scheduling, once; then it ends.
+fn spawn_stall_guard(qemu_pid: u32, priority: i32, cpu: Option<usize>) {
+    use std::sync::atomic::Ordering;
+    std::thread::spawn(move || {
+        if let Some(c) = cpu {
+            let _ = crate::hil::affinity::pin_forever(c);
+        }
+        let _ = crate::hil::affinity::set_fifo(priority);
+        let (mut last, mut since) = (PROGRESS.load(Ordering::Relaxed), std::time::Instant::now());
+        loop {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            let now = PROGRESS.load(Ordering::Relaxed);
+            if now != last {
+                (last, since) = (now, std::time::Instant::now());
+            } else if since.elapsed() > std::time::Duration::from_secs(2) {
+                let Ok(dir) = std::fs::read_dir(format!("/proc/{qemu_pid}/task")) else {
+                    return;
+                };
+                for tid in dir.flatten() {
+                    if let Ok(tid) = tid.file_name().to_string_lossy().parse::<libc::pid_t>() {
+                        let param = libc::sched_param { sched_priority: 0 };
+                        // SAFETY: valid pointer; tid names a thread of our child.
+                        unsafe { libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param) };
+                    }
+                }
+                return;
+            }
+        }
+    });
+}
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -153,6 +277,13 @@ fn run_bridge(args: Args) -> anyhow::Result<ExitCode> {
 struct SharedLink<'a> {
     session: &'a RefCell<Option<PilSession>>,
     realtime: Option<Realtime>,
+    paced: Option<crate::pil::link::Paced>,
+    /// When the last command reached the plant after its sample (s).
+    arrival_s: f64,
+    /// The fixed actuation instant after the sample (s; 0: at arrival).
+    actuation_s: f64,
+    /// Commands that arrived after the actuation instant (applied at their arrival).
+    after_actuation: u32,
 }
 
 /// The host's side of a real-time run.
@@ -169,6 +300,15 @@ impl ControllerLink for SharedLink<'_> {
         let Some(pil) = guard.as_mut() else {
             return Err(LinkError::Disconnected("the PIL session has ended".into()));
         };
+        PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if let Some(p) = self.paced.as_mut() {
+            let (cmd, arrival_s) = pil.link.exchange_paced(sample, p)?;
+            if arrival_s > self.actuation_s && self.actuation_s > 0.0 {
+                self.after_actuation += 1;
+            }
+            self.arrival_s = arrival_s.max(self.actuation_s);
+            return Ok(cmd);
+        }
         match self.realtime.as_mut() {
             None => pil.link.exchange(sample),
             Some(rt) => {
@@ -180,15 +320,24 @@ impl ControllerLink for SharedLink<'_> {
                 // microseconds): the target's tick falls somewhere in the period.
                 let deadline =
                     due + std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US - 100);
-                pil.link.exchange_until(
+                let r = pil.link.exchange_until(
                     sample,
                     deadline,
                     &mut rt.counters,
                     &mut rt.newest,
                     &mut rt.sent,
-                )
+                );
+                if pil.link.arrival_s > self.actuation_s && self.actuation_s > 0.0 {
+                    self.after_actuation += 1;
+                }
+                self.arrival_s = pil.link.arrival_s.max(self.actuation_s);
+                r
             }
         }
+    }
+
+    fn command_arrival_s(&self) -> f64 {
+        self.arrival_s
     }
 }
 
@@ -275,6 +424,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     args.scenario.validate()?;
     let mode = ControllerMode::from(args.controller);
     let realtime = args.mode == PilMode::Realtime;
+    let paced = realtime && args.pace == Pace::Target;
     if realtime && args.board != Machine::Stm32f405 {
         anyhow::bail!("--mode realtime needs a board with a control timer: --board stm32f405");
     }
@@ -286,7 +436,9 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         args.board.name()
     );
     let opts = PilOptions {
-        link_mode: if realtime {
+        link_mode: if paced {
+            LinkMode::TargetPaced
+        } else if realtime {
             LinkMode::FreeRunning
         } else {
             LinkMode::Lockstep
@@ -307,12 +459,23 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         crate::pil::settings_of(&config),
         steps,
     )?));
-    if realtime {
+    let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
+    if paced {
+        warm_up_paced(&session, mode, crate::pil::settings_of(&config))?;
+    } else if realtime {
         warm_up(&session, mode, crate::pil::settings_of(&config))?;
     }
     let mut shared = SharedLink {
         session: &session,
-        realtime: realtime.then(|| Realtime {
+        paced: paced.then(|| crate::pil::link::Paced::new(steps)),
+        arrival_s: 0.0,
+        actuation_s: if realtime {
+            f64::from(args.actuation_us) * 1e-6
+        } else {
+            0.0
+        },
+        after_actuation: 0,
+        realtime: (realtime && !paced).then(|| Realtime {
             pacer: crate::hil::pacer::Pacer::new(std::time::Duration::from_micros(
                 fip_shared::SAMPLE_PERIOD_US,
             )),
@@ -322,6 +485,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         }),
     };
     let rt_counters = std::cell::Cell::new(None);
+    let paced_stats: RefCell<Option<crate::pil::link::Paced>> = RefCell::new(None);
+    let after_actuation = std::cell::Cell::new(0u32);
     let outcome: RefCell<Option<anyhow::Result<PilReport>>> = RefCell::new(None);
     // After the last period: stats, stop, QEMU's exit, the log; their figures go to the summary.
     let end_session = || {
@@ -344,9 +509,22 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let code = {
         let mut end = || {
             let mut m = end_session();
-            if let Some(rt) = rt_counters.get() {
+            let actuation = json!({
+                "actuation_us": if realtime { json!(args.actuation_us) } else { Value::Null },
+                "commands_after_actuation": after_actuation.get(),
+            });
+            if let Some(p) = paced_stats.borrow().as_ref() {
+                m.insert("pil_mode".into(), json!("realtime"));
+                m.insert("realtime_pace".into(), json!("target"));
+                m.insert("realtime_target_paced".into(), paced_json(p));
+                m.insert("realtime_actuation".into(), actuation.clone());
+                m.insert("realtime_scheduling".into(), json!(scheduling));
+            } else if let Some(rt) = rt_counters.get() {
                 let rt: crate::pil::link::RealtimeCounters = rt;
                 m.insert("pil_mode".into(), json!("realtime"));
+                m.insert("realtime_pace".into(), json!("host"));
+                m.insert("realtime_actuation".into(), actuation);
+                m.insert("realtime_scheduling".into(), json!(scheduling));
                 m.insert(
                     "realtime_host".into(),
                     json!({
@@ -366,6 +544,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         let mut link = RtLink {
             inner: &mut shared,
             counters: &rt_counters,
+            paced: &paced_stats,
+            after_actuation: &after_actuation,
             name: format!("pil:{}", args.board.name()),
         };
         runner(mode, &args.scenario, &mut link, &mut end)?
@@ -405,6 +585,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
 struct RtLink<'a, 'b> {
     inner: &'a mut SharedLink<'b>,
     counters: &'a std::cell::Cell<Option<crate::pil::link::RealtimeCounters>>,
+    paced: &'a RefCell<Option<crate::pil::link::Paced>>,
+    after_actuation: &'a std::cell::Cell<u32>,
     name: String,
 }
 
@@ -420,6 +602,81 @@ impl ControllerLink for RtLink<'_, '_> {
         }
         r
     }
+
+    fn command_arrival_s(&self) -> f64 {
+        self.inner.command_arrival_s()
+    }
+
+    fn finish(&mut self) -> Map<String, Value> {
+        // The target-paced figures, for the end-of-run closure.
+        *self.paced.borrow_mut() = self.inner.paced.take();
+        self.after_actuation.set(self.inner.after_actuation);
+        Map::new()
+    }
+}
+
+/// Percentiles (p50, p90, p99, max) of `v` in us, and how many exceed `budget_us`.
+fn percentiles_json(v: &[u32], budget_us: u32) -> Value {
+    let mut s = v.to_vec();
+    s.sort_unstable();
+    let at = |q: f64| -> Value {
+        if s.is_empty() {
+            return Value::Null;
+        }
+        let i = ((q * (s.len() - 1) as f64).round() as usize).min(s.len() - 1);
+        json!(s[i])
+    };
+    json!({
+        "n": s.len(),
+        "min": s.first(),
+        "p50": at(0.5),
+        "p90": at(0.9),
+        "p99": at(0.99),
+        "max": s.last(),
+        "over_budget": s.iter().filter(|&&x| x > budget_us).count(),
+    })
+}
+
+/// summary.json's `realtime_target_paced`: the host's counts and the measured latencies.
+fn paced_json(p: &crate::pil::link::Paced) -> Value {
+    let budget_us = (crate::pil::COMMAND_LATENCY_BUDGET_S * 1e6).round() as u32;
+    json!({
+        "requests": p.requests,
+        "requests_missed": p.requests_missed,
+        "commands_on_time": p.on_time,
+        "periods_held": p.held,
+        "late_commands": p.late_commands,
+        "latency_budget_us": budget_us,
+        "latency_us": percentiles_json(&p.latency_us, budget_us),
+        "round_trip_us": percentiles_json(&p.round_trip_us, budget_us),
+    })
+}
+
+/// Target-paced real time: 100 throw-away periods (QEMU translates the step's code on its
+/// first runs), then a fresh controller.
+fn warm_up_paced(
+    session: &RefCell<Option<PilSession>>,
+    mode: ControllerMode,
+    settings: fip_shared::frame::ControllerSettings,
+) -> anyhow::Result<()> {
+    let mut guard = session.borrow_mut();
+    let Some(pil) = guard.as_mut() else {
+        anyhow::bail!("no PIL session");
+    };
+    let mut p = crate::pil::link::Paced::new(100);
+    for k in 0..100u32 {
+        let s = SensorSample {
+            seq: k,
+            t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
+            ..Default::default()
+        };
+        PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        pil.link.exchange_paced(&s, &mut p)?;
+    }
+    pil.link.instructions.clear();
+    pil.link.period_bytes.clear();
+    pil.link.configure(mode, settings, 0)?;
+    Ok(())
 }
 
 /// Real time: QEMU without icount translates the step's code on its first runs (a first step

@@ -260,6 +260,40 @@ impl Plant {
     /// Holds a new input (ZOH) until the next `apply`, saturated at `limits`; a non-finite
     /// command holds 0.
     pub fn apply(&mut self, u1_v: f64, u2_n: f64) {
+        self.held = self.saturated(u1_v, u2_n);
+    }
+
+    /// Integrates one control period d = 2 ms with the held input (allocation-free), and the
+    /// tip pulse of [`Plant::push_tip`] if there is one.
+    pub fn advance(&mut self) {
+        let pulse = std::mem::take(&mut self.tip_pulse_n);
+        self.integrate_with_pulse(self.substeps, pulse);
+        self.period_index += 1;
+    }
+
+    /// Integrates one control period with the held input for its first `at_substep` sub-steps
+    /// and then with (u1, u2) (saturated as [`Plant::apply`] does) for the rest: a command that
+    /// reaches the plant `at_substep` sub-steps after the sample (a command latency, quantised
+    /// to the integrator's step). `at_substep` 0 is `apply` then `advance` (the same bits);
+    /// `at_substep` >= [`Plant::substeps`] holds the old input over the whole period and the new
+    /// one from the next period boundary. The resolution is the sub-step: 0.2 ms with the
+    /// default rk4 (10 a period); the ETD methods may take a single sub-step a period, which
+    /// turns any latency into a whole period.
+    pub fn advance_switching(&mut self, at_substep: usize, u1_v: f64, u2_n: f64) {
+        let pulse = std::mem::take(&mut self.tip_pulse_n);
+        let first = at_substep.min(self.substeps);
+        if first > 0 {
+            self.integrate_with_pulse(first, pulse);
+        }
+        self.apply(u1_v, u2_n);
+        if first < self.substeps {
+            self.integrate_with_pulse(self.substeps - first, pulse);
+        }
+        self.period_index += 1;
+    }
+
+    /// The input [`Plant::apply`] would hold for (u1, u2): saturated, non-finite to 0.
+    pub fn saturated(&self, u1_v: f64, u2_n: f64) -> Input {
         let sat = |u: f64, max: f64| {
             if u.is_finite() {
                 u.clamp(-max, max)
@@ -267,41 +301,38 @@ impl Plant {
                 0.0
             }
         };
-        self.held = Input {
+        Input {
             u1_v: sat(u1_v, self.limits.u1_max_v),
             u2_n: sat(u2_n, self.limits.u2_max_n),
             tip_n: 0.0,
-        };
+        }
     }
 
     /// An impulse of `impulse_ns` (N s) on the tip, normal to the beam (along +b2, +X when
-    /// upright), delivered by the next [`Plant::advance`] as a rectangular force pulse
-    /// `impulse_ns / d` over that whole period [t_k, t_k + d] (d = 2 ms), on top of the held
-    /// input; it adds up if pushed twice before the advance. The pulse acts on the plant only:
-    /// the samples at t_k and t_k + d (taken before and after it) do not see its force. Short
-    /// against the rigid motion (poles of a few rad/s) and the first beam modes: against an
-    /// ideal impulse its spectrum (sinc(pi f d)) is 2.1 % down at the 57 Hz mode, 23 % at 195 Hz.
-    /// A finite value only (anything else is ignored).
+    /// upright), delivered by the next [`Plant::advance`] (or [`Plant::advance_switching`]) as a
+    /// rectangular force pulse `impulse_ns / d` over that whole period [t_k, t_k + d] (d = 2 ms),
+    /// on top of the held input; it adds up if pushed twice before the advance. The pulse acts
+    /// on the plant only: the samples at t_k and t_k + d (taken before and after it) do not see
+    /// its force. Short against the rigid motion (poles of a few rad/s) and the first beam
+    /// modes: against an ideal impulse its spectrum (sinc(pi f d)) is 2.1 % down at the 57 Hz
+    /// mode, 23 % at 195 Hz. A finite value only (anything else is ignored).
     pub fn push_tip(&mut self, impulse_ns: f64) {
         if impulse_ns.is_finite() {
             self.tip_pulse_n += impulse_ns / SAMPLE_PERIOD_S;
         }
     }
 
-    /// Integrates one control period d = 2 ms with the held input (allocation-free), and the
-    /// tip pulse of [`Plant::push_tip`] if there is one.
-    pub fn advance(&mut self) {
-        if self.tip_pulse_n != 0.0 {
-            self.held.tip_n = self.tip_pulse_n;
-            self.advance_held();
-            self.held.tip_n = 0.0;
-            self.tip_pulse_n = 0.0;
-        } else {
-            self.advance_held();
-        }
+    /// `n` integrator sub-steps with the held input and the period's tip pulse (0 without
+    /// one: the held input's bits are then the ones it always had).
+    fn integrate_with_pulse(&mut self, n: usize, pulse_n: f64) {
+        self.held.tip_n = pulse_n;
+        self.integrate(n);
+        self.held.tip_n = 0.0;
     }
 
-    fn advance_held(&mut self) {
+    /// `n` integrator sub-steps with the held input (the clock of whole periods is the
+    /// caller's).
+    fn integrate(&mut self, n: usize) {
         let h = SAMPLE_PERIOD_S / self.substeps as f64;
         let fx = self.derivative_now();
         let sys = Counted {
@@ -311,13 +342,13 @@ impl Plant {
         match self.method {
             Method::Rk4 => {
                 self.rk
-                    .advance_from(&sys, &mut self.x, &self.held, h, self.substeps, &fx.dx);
+                    .advance_from(&sys, &mut self.x, &self.held, h, n, &fx.dx);
                 self.now.set(None);
             }
             Method::Dp5 => {
                 self.dp.set_first_stage(&fx.dx);
                 let (mut err, mut y3) = (0.0, 0.0);
-                for _ in 0..self.substeps {
+                for _ in 0..n {
                     y3 = self
                         .dp
                         .step(&sys, &mut self.x, &self.held, h, &ONES, &mut err);
@@ -331,7 +362,7 @@ impl Plant {
             Method::Etd2 | Method::Etd4 => {
                 let etd = self.etd.as_mut().expect("made with the method");
                 let mut f = fx.dx;
-                for i in 0..self.substeps {
+                for i in 0..n {
                     if i > 0 {
                         sys.derivative(&self.x, &self.held, &mut f);
                     }
@@ -340,7 +371,6 @@ impl Plant {
                 self.now.set(None);
             }
         }
-        self.period_index += 1;
     }
 
     /// f(x, u) and y3 at the current state and held input: the cached evaluation when there
@@ -449,6 +479,20 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::params::Method;
+
+    fn plant(method: Method) -> Plant {
+        let mut p = Params::nominal();
+        p.integrator.method = method;
+        let mut plant = Plant::new(&p, PlantKind::Flexible).unwrap();
+        plant.reset(0.1);
+        plant
+    }
+
+    fn bits(p: &Plant) -> Vec<u64> {
+        let (pos, vel) = p.pos_vel();
+        pos.iter().chain(vel).map(|v| v.to_bits()).collect()
+    }
 
     /// The nominal parameters without the cart's viscous forces (a2 = Beq = 0), so an impulse
     /// is the only external impulse over the pulse.
@@ -538,5 +582,32 @@ mod tests {
             b.advance();
         }
         assert_eq!(a.pos_vel(), b.pos_vel());
+    }
+
+    #[test]
+    fn a_switch_at_sub_step_0_is_apply_then_advance_and_at_the_end_advance_then_apply() {
+        for method in [Method::Rk4, Method::Dp5, Method::Etd2, Method::Etd4] {
+            let (mut a, mut b) = (plant(method), plant(method));
+            a.apply(3.0, 0.5);
+            a.advance();
+            b.advance_switching(0, 3.0, 0.5);
+            assert_eq!(bits(&a), bits(&b), "{method:?} at 0");
+            let n = a.substeps();
+            a.advance();
+            a.apply(-2.0, 0.0);
+            b.advance_switching(n, -2.0, 0.0);
+            assert_eq!(bits(&a), bits(&b), "{method:?} at the end");
+            assert_eq!((a.t_s(), a.held_input()), (b.t_s(), b.held_input()));
+            // In between (with 2 sub-steps or more; the ETD methods may take one a period):
+            // neither, and between the two in effect.
+            if n >= 2 {
+                let (mut c, mut d, mut e) = (a.clone(), a.clone(), a.clone());
+                c.advance_switching(n / 2, 30.0, 0.0);
+                d.advance_switching(0, 30.0, 0.0);
+                e.advance_switching(n, 30.0, 0.0);
+                let v = |p: &Plant| p.pos_vel().1[0];
+                assert!(v(&e) < v(&c) && v(&c) < v(&d), "{method:?}");
+            }
+        }
     }
 }

@@ -371,9 +371,16 @@ pub fn run_observed(
         faults = cmd.telemetry.faults;
         let tel = cmd.telemetry;
         let o = plant.observe();
+        // When the command reaches the plant: at the sample (0, every lockstep link) or, on a
+        // real-time link, at its measured arrival, in sub-steps of the integrator.
+        let switch_at = arrival_substep(link.command_arrival_s(), plant.substeps());
         // What the plant applies over the coming period (after its own saturation).
-        plant.apply(cmd.u1_v as f64, cmd.u2_n as f64);
-        let applied = plant.observe();
+        let applied = if switch_at == 0 {
+            plant.apply(cmd.u1_v as f64, cmd.u2_n as f64);
+            plant.held_input()
+        } else {
+            plant.saturated(cmd.u1_v as f64, cmd.u2_n as f64)
+        };
         let ctrl = ControllerColumns {
             x_ref_m: tel.x_ref_m as f64,
             theta_ref_rad: tel.theta_ref_rad as f64,
@@ -420,7 +427,11 @@ pub fn run_observed(
             if let Some(j) = scn.events.impulse_at(k) {
                 plant.push_tip(j);
             }
-            plant.advance();
+            if switch_at == 0 {
+                plant.advance();
+            } else {
+                plant.advance_switching(switch_at, applied.u1_v, applied.u2_n);
+            }
         }
     }
     let events = scn
@@ -628,6 +639,23 @@ fn settled_after(after: &[[f64; 3]], inside: impl Fn(&[f64; 3]) -> bool) -> Opti
         None => Some(0.0),
         Some(i) if i + 1 < after.len() => Some(after[i + 1][0] - t0),
         Some(_) => None,
+    }
+}
+
+/// The sub-step of the period at which a command that reaches the plant `arrival_s` after the
+/// sample takes effect: rounded up (a command cannot act before it arrives; 1e-9 of a sub-step
+/// absorbs the rounding of `arrival_s` itself), 0 for 0 or less, at most `substeps` (the next
+/// period boundary).
+pub fn arrival_substep(arrival_s: f64, substeps: usize) -> usize {
+    if arrival_s.is_nan() || arrival_s <= 0.0 {
+        return 0;
+    }
+    let h = SAMPLE_PERIOD_S / substeps as f64;
+    let n = (arrival_s / h - 1e-9).ceil();
+    if n >= substeps as f64 {
+        substeps
+    } else {
+        n.max(0.0) as usize
     }
 }
 
@@ -951,4 +979,28 @@ pub fn run_cli(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<Exit
     // Configured by `run_with_link` with the scenario's design (`--design-for`).
     let mut link = InProcess::new(mode);
     run_with_link(mode, args, &mut link, &mut serde_json::Map::new)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::arrival_substep;
+
+    #[test]
+    fn an_arrival_takes_effect_at_the_next_sub_step_boundary() {
+        // 10 sub-steps of 0.2 ms.
+        for (arrival_s, at) in [
+            (0.0, 0),
+            (-1.0, 0),
+            (f64::NAN, 0),
+            (1e-6, 1),
+            (0.0002, 1),
+            (0.00020001, 2),
+            (0.0006, 3),
+            (0.0019, 10),
+            (0.002, 10),
+            (0.005, 10),
+        ] {
+            assert_eq!(arrival_substep(arrival_s, 10), at, "{arrival_s}");
+        }
+    }
 }
