@@ -983,7 +983,7 @@ mod tests {
         let m = SampleCompact::of(&s);
         assert!(matches!(m, Message::SampleCompact(_)));
         let n = encode(&m, &mut out);
-        assert_eq!((n, wire_len(&Message::Sample(s))), (23, 31));
+        assert_eq!((n, wire_len(&Message::Sample(s))), (23, 35));
         match feed(&mut Deframer::new(), &out[..n]) {
             Some(Ok(Message::Sample(d))) => {
                 assert_eq!((d.seq, d.t_us), (s.seq, s.t_us));
@@ -997,6 +997,11 @@ mod tests {
         assert!(matches!(SampleCompact::of(&off), Message::Sample(_)));
         let extra = SensorSample { reserved: 1, ..s };
         assert!(matches!(SampleCompact::of(&extra), Message::Sample(_)));
+        let setpoint = SensorSample {
+            cart_setpoint_m: 0.1,
+            ..s
+        };
+        assert!(matches!(SampleCompact::of(&setpoint), Message::Sample(_)));
     }
 
     fn feed(d: &mut Deframer, bytes: &[u8]) -> Option<Result<Message, FrameError>> {
