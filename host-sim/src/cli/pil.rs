@@ -164,7 +164,8 @@ fn schedule_realtime(
         }
         Err(e) => {
             eprintln!(
-                "host-sim: warning: realtime scheduling not set ({e:#}); the run goes on with                  normal scheduling (latencies longer and spread, see the README)"
+                "host-sim: warning: realtime scheduling not set ({e:#}); the run goes on with \
+                 normal scheduling (latencies longer and spread, see the README)"
             );
             json!({ "fifo_priority": null, "cpu": null, "error": format!("{e:#}") })
         }
