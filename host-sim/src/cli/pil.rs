@@ -461,10 +461,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         steps,
     )?));
     let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
-    if paced {
-        warm_up_paced(&session, mode, crate::pil::settings_of(&config))?;
-    } else if realtime {
-        warm_up(&session, mode, crate::pil::settings_of(&config))?;
+    if realtime {
+        warm_up(&session, mode, crate::pil::settings_of(&config), paced)?;
     }
     let mut shared = SharedLink {
         session: &session,
@@ -653,60 +651,44 @@ fn paced_json(p: &crate::pil::link::Paced) -> Value {
     })
 }
 
-/// Target-paced real time: 100 throw-away periods (QEMU translates the step's code on its
-/// first runs), then a fresh controller.
-fn warm_up_paced(
-    session: &RefCell<Option<PilSession>>,
-    mode: ControllerMode,
-    settings: fip_shared::frame::ControllerSettings,
-) -> anyhow::Result<()> {
-    let mut guard = session.borrow_mut();
-    let Some(pil) = guard.as_mut() else {
-        anyhow::bail!("no PIL session");
-    };
-    let mut p = crate::pil::link::Paced::new(100);
-    for k in 0..100u32 {
-        let s = SensorSample {
-            seq: k,
-            t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
-            ..Default::default()
-        };
-        PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        pil.link.exchange_paced(&s, &mut p)?;
-    }
-    pil.link.instructions.clear();
-    pil.link.period_bytes.clear();
-    pil.link.configure(mode, settings, 0)?;
-    Ok(())
-}
-
 /// Real time: QEMU without icount translates the step's code on its first runs (a first step
-/// took 2.2 ms of host time): run 100 throw-away periods, then start a fresh controller.
+/// took 2.2 ms of host time): 100 throw-away periods, each exchanged by `exchange` (target-paced
+/// or host-paced), then a fresh controller.
 fn warm_up(
     session: &RefCell<Option<PilSession>>,
     mode: ControllerMode,
     settings: fip_shared::frame::ControllerSettings,
+    paced: bool,
 ) -> anyhow::Result<()> {
     let mut guard = session.borrow_mut();
     let Some(pil) = guard.as_mut() else {
         anyhow::bail!("no PIL session");
     };
+    const PERIODS: u32 = 100;
+    let mut p = crate::pil::link::Paced::new(PERIODS as usize);
     let mut rt = crate::pil::link::RealtimeCounters::default();
     let (mut newest, mut sent) = (None, Default::default());
     let period = std::time::Duration::from_micros(fip_shared::SAMPLE_PERIOD_US);
     let t0 = std::time::Instant::now();
-    for k in 0..100u32 {
+    for k in 0..PERIODS {
         let s = SensorSample {
             seq: k,
             t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
             ..Default::default()
         };
-        pil.link
-            .exchange_until(&s, t0 + period * (k + 1), &mut rt, &mut newest, &mut sent)?;
+        if paced {
+            PROGRESS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            pil.link.exchange_paced(&s, &mut p)?;
+        } else {
+            pil.link
+                .exchange_until(&s, t0 + period * (k + 1), &mut rt, &mut newest, &mut sent)?;
+        }
     }
-    pil.link
-        .stream()
-        .set_read_timeout(Some(crate::pil::REPLY_TIMEOUT))?;
+    if !paced {
+        pil.link
+            .stream()
+            .set_read_timeout(Some(crate::pil::REPLY_TIMEOUT))?;
+    }
     pil.link.instructions.clear();
     pil.link.period_bytes.clear();
     pil.link.configure(mode, settings, 0)?;
