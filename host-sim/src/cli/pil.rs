@@ -451,7 +451,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let steps = (args.scenario.duration / fip_shared::SAMPLE_PERIOD_S).ceil() as usize + 1;
     let files = args.scenario.out.join("pil");
     // The target's controller is configured like the in-process one of this scenario.
-    let config = Scenario::from_args(mode, &args.scenario)?.controller_config();
+    let scenario = Scenario::from_args(mode, &args.scenario)?;
+    let config = scenario.controller_config();
     let session = RefCell::new(Some(PilSession::start_with(
         &opts,
         &elf,
@@ -462,7 +463,13 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     )?));
     let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
     if realtime {
-        warm_up(&session, mode, crate::pil::settings_of(&config), paced)?;
+        warm_up(
+            &session,
+            mode,
+            crate::pil::settings_of(&config),
+            paced,
+            scenario.theta0_rad as f32,
+        )?;
     }
     let mut shared = SharedLink {
         session: &session,
@@ -633,6 +640,15 @@ fn percentiles_json(v: &[u32], budget_us: u32) -> Value {
         "p99": at(0.99),
         "max": s.last(),
         "over_budget": s.iter().filter(|&&x| x > budget_us).count(),
+        // Where they were (answered period index, latency): a late first period is QEMU
+        // translating code the warm-up did not run, a late one mid-run the host's scheduling.
+        "over_budget_first": v
+            .iter()
+            .enumerate()
+            .filter(|(_, &x)| x > budget_us)
+            .take(8)
+            .map(|(k, &x)| json!([k, x]))
+            .collect::<Vec<_>>(),
     })
 }
 
@@ -652,13 +668,15 @@ fn paced_json(p: &crate::pil::link::Paced) -> Value {
 }
 
 /// Real time: QEMU without icount translates the step's code on its first runs (a first step
-/// took 2.2 ms of host time): 100 throw-away periods, each exchanged by `exchange` (target-paced
-/// or host-paced), then a fresh controller.
+/// took 2.2 ms of host time): 100 throw-away periods (target-paced or host-paced), then a
+/// fresh controller. The throw-away samples hold the run's tilt `theta0_rad`, so that what the
+/// first real periods compute (large commands) has run before.
 fn warm_up(
     session: &RefCell<Option<PilSession>>,
     mode: ControllerMode,
     settings: fip_shared::frame::ControllerSettings,
     paced: bool,
+    theta0_rad: f32,
 ) -> anyhow::Result<()> {
     let mut guard = session.borrow_mut();
     let Some(pil) = guard.as_mut() else {
@@ -674,6 +692,7 @@ fn warm_up(
         let s = SensorSample {
             seq: k,
             t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
+            y2_rad: theta0_rad,
             ..Default::default()
         };
         if paced {
