@@ -662,6 +662,7 @@ fn paced_json(p: &crate::pil::link::Paced) -> Value {
         "periods_held": p.held,
         "late_commands": p.late_commands,
         "latency_budget_us": budget_us,
+        "first_command_us": p.first_command_us,
         "latency_us": percentiles_json(&p.latency_us, budget_us),
         "round_trip_us": percentiles_json(&p.round_trip_us, budget_us),
     })

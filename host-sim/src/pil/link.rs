@@ -487,6 +487,9 @@ pub struct Paced {
     pub latency_us: Vec<u32>,
     /// Per answered period: from sending the sample to the arrival of its command (us).
     pub round_trip_us: Vec<u32>,
+    /// Period 0: from its request to its command (us). The plant's clock starts with the
+    /// first command (see [`PilLink::exchange_paced`]), so this is not in `latency_us`.
+    pub first_command_us: Option<u32>,
 }
 
 impl Paced {
@@ -535,6 +538,12 @@ impl PilLink<std::net::TcpStream> {
             self.drain_waiting()?;
             p.pending = None;
         }
+        // Period 0 starts the plant's clock: it waits for its own command, which acts as every
+        // later one does (at the fixed actuation instant, `--actuation-us`), whenever it comes.
+        // A rig's controller runs before the pendulum is let go; here the target's first step on
+        // a fresh controller is the one that can take more than a period (measured: 1 run in 6
+        // under load had command 0 miss period 0 and theta's error 1.87x lockstep's).
+        let first = p.requests == 0;
         let (_tick, t_req) = match p.pending.take() {
             Some(r) => r,
             None => self.wait_request(sample.seq, p)?,
@@ -558,18 +567,27 @@ impl PilLink<std::net::TcpStream> {
                     p.newest = Some(cmd);
                     arrived = Some((cmd, now));
                     if c.seq == sample.seq {
+                        let us =
+                            |d: std::time::Duration| d.as_micros().min(u32::MAX as u128) as u32;
+                        if first {
+                            p.first_command_us = Some(us(now - t_req));
+                            break;
+                        }
                         p.on_time += 1;
-                        p.latency_us
-                            .push((now - t_req).as_micros().min(u32::MAX as u128) as u32);
-                        p.round_trip_us
-                            .push((now - t_sent).as_micros().min(u32::MAX as u128) as u32);
+                        p.latency_us.push(us(now - t_req));
+                        p.round_trip_us.push(us(now - t_sent));
                         break;
                     }
                     p.late_commands += 1;
                 }
                 Ok(Message::SampleRequest { tick }) => {
                     // The next period began before this one's command came.
-                    p.pending = Some((tick, Instant::now()));
+                    if p.pending.replace((tick, Instant::now())).is_some() {
+                        p.requests_missed += 1;
+                    }
+                    if first {
+                        continue; // period 0 waits for its command (the clock starts with it)
+                    }
                     p.held += 1;
                     break;
                 }
@@ -580,6 +598,7 @@ impl PilLink<std::net::TcpStream> {
         }
         self.period_bytes.push(self.bytes);
         Ok(match arrived {
+            Some((cmd, _)) if first => (cmd, 0.0),
             Some((cmd, at)) => (cmd, (at - t_req).as_secs_f64()),
             None => (
                 p.newest.unwrap_or(ActuatorCommand {
