@@ -35,8 +35,9 @@ impl ControllerLink for Late {
     }
 }
 
-fn run(mode: ControllerMode, periods: usize) -> closed_loop::RunResult {
-    let scn = Scenario {
+/// The paper's case: the flexible plant from a 10 degree tilt, 10 s.
+fn paper_case(mode: ControllerMode) -> Scenario {
+    Scenario {
         mode,
         plant: PlantKind::Flexible,
         params: Params::nominal(),
@@ -44,7 +45,11 @@ fn run(mode: ControllerMode, periods: usize) -> closed_loop::RunResult {
         duration_s: 10.0,
         stop_on_divergence: true,
         events: Default::default(),
-    };
+    }
+}
+
+fn run(mode: ControllerMode, periods: usize) -> closed_loop::RunResult {
+    let scn = paper_case(mode);
     let mut link = Late {
         inner: scn.in_process_link(),
         periods,
@@ -93,15 +98,7 @@ impl ControllerLink for Latent {
 }
 
 fn run_latent(mode: ControllerMode, arrival_s: f64) -> closed_loop::RunResult {
-    let scn = Scenario {
-        mode,
-        plant: PlantKind::Flexible,
-        params: Params::nominal(),
-        theta0_rad: 10f64.to_radians(),
-        duration_s: 10.0,
-        stop_on_divergence: true,
-        events: Default::default(),
-    };
+    let scn = paper_case(mode);
     let mut link = Latent {
         inner: scn.in_process_link(),
         arrival_s,
@@ -198,15 +195,7 @@ impl ControllerLink for Jittered {
 fn latency_jitter_of_one_sub_step_moves_the_cart_error_more_than_a_fixed_latency() {
     let mode = ControllerMode::Coordinated;
     let base = run_latent(mode, 0.0);
-    let scn = Scenario {
-        mode,
-        plant: PlantKind::Flexible,
-        params: Params::nominal(),
-        theta0_rad: 10f64.to_radians(),
-        duration_s: 10.0,
-        stop_on_divergence: true,
-        events: Default::default(),
-    };
+    let scn = paper_case(mode);
     let mut spread: Vec<f64> = Vec::new();
     for seed in 1..=5u64 {
         let mut link = Jittered {
