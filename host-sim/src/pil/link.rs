@@ -389,10 +389,19 @@ impl PilLink<std::net::TcpStream> {
         }
         // Non-blocking reads and short sleeps: a socket read timeout is rounded up to the
         // kernel's tick (4 ms here), far coarser than the period.
+        self.nonblocking(|link| link.receive_until(sample, deadline, rt, newest, sent_t_us))
+    }
+
+    /// Runs `f` with the link's reads non-blocking (a read with nothing waiting is a
+    /// [`LinkError::Timeout`]), blocking again afterwards whatever `f` returned.
+    fn nonblocking<T>(
+        &mut self,
+        f: impl FnOnce(&mut Self) -> Result<T, LinkError>,
+    ) -> Result<T, LinkError> {
         self.stream
             .set_nonblocking(true)
             .map_err(|e| LinkError::Disconnected(format!("making the link non-blocking: {e}")))?;
-        let result = self.receive_until(sample, deadline, rt, newest, sent_t_us);
+        let result = f(self);
         self.stream
             .set_nonblocking(false)
             .map_err(|e| LinkError::Disconnected(format!("making the link blocking again: {e}")))?;
@@ -613,21 +622,14 @@ impl PilLink<std::net::TcpStream> {
 
     /// Reads and drops what has arrived so far (statuses are kept), without waiting.
     fn drain_waiting(&mut self) -> Result<(), LinkError> {
-        self.stream
-            .set_nonblocking(true)
-            .map_err(|e| LinkError::Disconnected(format!("making the link non-blocking: {e}")))?;
-        let result = loop {
-            match self.recv(0) {
-                Ok(Ok(Message::Status(s))) => self.status = s,
-                Ok(_) => self.counters.skipped += 1,
+        self.nonblocking(|link| loop {
+            match link.recv(0) {
+                Ok(Ok(Message::Status(s))) => link.status = s,
+                Ok(_) => link.counters.skipped += 1,
                 Err(LinkError::Timeout { .. }) => break Ok(()),
                 Err(e) => break Err(e),
             }
-        };
-        self.stream
-            .set_nonblocking(false)
-            .map_err(|e| LinkError::Disconnected(format!("making the link blocking again: {e}")))?;
-        result
+        })
     }
 
     /// Waits for the target's next sample request; a newer one already in the buffer
