@@ -6,6 +6,24 @@ use std::process::{Child, Command, Output};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+/// `host-sim ARGS`, run to its end (status and both outputs).
+pub fn host_sim(args: &[&str]) -> Output {
+    Command::new(host_sim_bin()).args(args).output().unwrap()
+}
+
+/// `host-sim ARGS`, which must succeed: its standard output (the test fails with both outputs
+/// otherwise).
+pub fn host_sim_ok(args: &[&str]) -> String {
+    let o = host_sim(args);
+    assert!(
+        o.status.success(),
+        "host-sim {args:?}: {}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
 /// The `host-sim` binary of the profile these tests were built with, built once on first use
 /// (`cargo build -p fip-host-sim --bin host-sim`; `CARGO_BIN_EXE_*` does not cross crates).
 pub fn host_sim_bin() -> PathBuf {

@@ -4,26 +4,11 @@
 //! HIL, where the node's design is proven by the handshake), and bad input is refused before
 //! anything runs, naming what is wrong.
 
-use fip_tests::{host_sim_bin, out_dir};
+use fip_tests::{host_sim, host_sim_bin, host_sim_ok, out_dir};
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn host_sim(args: &[&str]) -> Output {
-    Command::new(host_sim_bin()).args(args).output().unwrap()
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = host_sim(args);
-    assert!(
-        o.status.success(),
-        "host-sim {args:?}: {}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 /// The command fails with exit code 1 and its message contains every one of `words`.
 fn refused(args: &[&str], words: &[&str]) -> String {
@@ -72,7 +57,7 @@ fn a_run_records_what_reproduces_it_and_rerun_check_repeats_it_to_the_byte() {
     )
     .unwrap();
     let e = d.join("E");
-    let out = ok(&[
+    let out = host_sim_ok(&[
         "run",
         "--controller",
         "coordinated",
@@ -107,7 +92,7 @@ fn a_run_records_what_reproduces_it_and_rerun_check_repeats_it_to_the_byte() {
 
     // The same plant with the nominal design: another design, said on the terminal and recorded.
     let n = d.join("N");
-    let out = ok(&[
+    let out = host_sim_ok(&[
         "run",
         "--controller",
         "coordinated",
@@ -133,7 +118,7 @@ fn a_run_records_what_reproduces_it_and_rerun_check_repeats_it_to_the_byte() {
     );
     // No file: null file and hash.
     let z = d.join("Z");
-    ok(&[
+    host_sim_ok(&[
         "run",
         "--controller",
         "lqg",
@@ -149,7 +134,7 @@ fn a_run_records_what_reproduces_it_and_rerun_check_repeats_it_to_the_byte() {
     );
 
     // rerun --check: same bytes (the seeded noise included).
-    let out = ok(&["rerun", s(&e), "--check"]);
+    let out = host_sim_ok(&["rerun", s(&e), "--check"]);
     assert!(out.contains("run.csv identical"), "{out}");
     assert_eq!(
         summary(&e.join("rerun"))["coefficients_sha256"],
@@ -157,7 +142,7 @@ fn a_run_records_what_reproduces_it_and_rerun_check_repeats_it_to_the_byte() {
     );
     // The parameter file changed since: the recorded parameters are used, still the same bytes.
     std::fs::write(&params, "[tip]\nmass_kg = 0.3\n").unwrap();
-    ok(&["rerun", s(&e), "--check", "--out", s(&d.join("E2"))]);
+    host_sim_ok(&["rerun", s(&e), "--check", "--out", s(&d.join("E2"))]);
     assert!(d.join("E2").join("params.toml").exists());
     // A tampered run.csv fails the check (exit 4), naming the line.
     let csv = std::fs::read_to_string(e.join("run.csv")).unwrap();
@@ -202,14 +187,18 @@ fn design_for_params_over_hil_is_the_in_process_run_and_pil_refuses_it() {
         a
     };
     let (r, h) = (d.join("run"), d.join("hil"));
-    ok(&args("run", &r)
-        .iter()
-        .map(|x| x.as_str())
-        .collect::<Vec<_>>());
-    ok(&args("hil", &h)
-        .iter()
-        .map(|x| x.as_str())
-        .collect::<Vec<_>>());
+    host_sim_ok(
+        &args("run", &r)
+            .iter()
+            .map(|x| x.as_str())
+            .collect::<Vec<_>>(),
+    );
+    host_sim_ok(
+        &args("hil", &h)
+            .iter()
+            .map(|x| x.as_str())
+            .collect::<Vec<_>>(),
+    );
     assert_eq!(
         std::fs::read(r.join("run.csv")).unwrap(),
         std::fs::read(h.join("run.csv")).unwrap(),
@@ -309,7 +298,7 @@ fn bad_input_is_refused_before_the_run_naming_what_is_wrong() {
         ],
         &["-60"],
     );
-    ok(&[
+    host_sim_ok(&[
         "run",
         "--controller",
         "lqg",
@@ -401,10 +390,10 @@ fn csv_every_thins_the_csv_only() {
     let common = ["run", "--controller", "coordinated", "--duration", "2"];
     let mut args: Vec<&str> = common.to_vec();
     args.extend(["--out", s(&a)]);
-    ok(&args);
+    host_sim_ok(&args);
     let mut args: Vec<&str> = common.to_vec();
     args.extend(["--csv-every", "10", "--out", s(&b)]);
-    ok(&args);
+    host_sim_ok(&args);
     let full = std::fs::read_to_string(a.join("run.csv")).unwrap();
     let thin = std::fs::read_to_string(b.join("run.csv")).unwrap();
     let full: Vec<&str> = full.lines().collect();

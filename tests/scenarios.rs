@@ -7,9 +7,8 @@
 use fip_host_sim::cli::common::{Disturbance, ScenarioArgs, SetpointStep};
 use fip_host_sim::sim::closed_loop::{self, Events, RunResult, Scenario};
 use fip_shared::ControllerMode;
-use fip_tests::{host_sim_bin, out_dir, summary};
+use fip_tests::{host_sim, host_sim_ok, out_dir, summary};
 use std::path::Path;
-use std::process::{Command, Output};
 
 /// The scenario of the README's figure: upright at rest (no tilt, so only the event moves the
 /// loop), nominal plant, 20 s.
@@ -276,21 +275,6 @@ fn a_tip_impulse_is_rejected_and_its_response_decays() {
     }
 }
 
-fn host_sim(args: &[&str]) -> Output {
-    Command::new(host_sim_bin()).args(args).output().unwrap()
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = host_sim(args);
-    assert!(
-        o.status.success(),
-        "host-sim {args:?}: {}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -323,7 +307,7 @@ fn hil_lockstep_and_rerun_give_the_runs_run_csv_for_both_scenarios() {
         let mut a = vec!["run"];
         a.extend(common);
         a.extend(["--out", s(&r)]);
-        ok(&a);
+        host_sim_ok(&a);
         let mut a = vec!["hil"];
         a.extend(common);
         a.extend([
@@ -334,7 +318,7 @@ fn hil_lockstep_and_rerun_give_the_runs_run_csv_for_both_scenarios() {
             "--out",
             s(&h),
         ]);
-        ok(&a);
+        host_sim_ok(&a);
         assert!(csv(&r) == csv(&h), "{name}: HIL run.csv differs from run's");
         let (jr, jh) = (summary(&r), summary(&h));
         assert_eq!(jh["link"], "hil");
@@ -342,7 +326,7 @@ fn hil_lockstep_and_rerun_give_the_runs_run_csv_for_both_scenarios() {
         assert!(jr["events"][name].is_object(), "{name}: {jr:#}");
         // rerun repeats the recorded command line, the scenario options with it.
         let again = d.join(format!("{name}-again"));
-        ok(&["rerun", s(&r), "--out", s(&again), "--check"]);
+        host_sim_ok(&["rerun", s(&r), "--out", s(&again), "--check"]);
         assert!(csv(&r) == csv(&again), "{name}: rerun differs");
     }
     assert!(
@@ -419,7 +403,7 @@ fn bad_scenario_specs_are_refused_naming_the_option() {
 #[test]
 fn a_sweep_runs_every_point_with_the_scenario() {
     let sweep = |dir: &Path, opt: &str, spec: &str| -> (Vec<String>, Vec<Vec<String>>) {
-        ok(&[
+        host_sim_ok(&[
             "sweep",
             "--grid",
             "tip.mass_kg=0.08:0.12:2",
@@ -504,7 +488,7 @@ fn pil_gives_the_runs_run_csv_with_a_setpoint_and_an_impulse() {
     let mut a = vec!["run"];
     a.extend(common);
     a.extend(["--out", s(&r)]);
-    ok(&a);
+    host_sim_ok(&a);
     for (board, machine) in [
         ("mps2-an386", Machine::Mps2An386),
         ("stm32f405", Machine::Stm32f405),
@@ -514,7 +498,7 @@ fn pil_gives_the_runs_run_csv_with_a_setpoint_and_an_impulse() {
         let mut a = vec!["pil", "--board", board];
         a.extend(common);
         a.extend(["--firmware", s(&elf), "--out", s(&p)]);
-        let out = ok(&a);
+        let out = host_sim_ok(&a);
         println!("{out}");
         assert!(
             csv(&r) == csv(&p),
