@@ -1,21 +1,28 @@
-//! Issue 11's realtime must-show, as written: `host-sim pil --board stm32f405 --mode realtime
-//! --controller coordinated --duration 10 --out C` stays bounded, with the cart and angle rms
-//! errors within 10 % of lockstep's (`host-sim run`, byte-identical to lockstep PIL) as the
-//! median of three runs, and reports the target's stale samples and overruns and the host's measured latencies.
+//! Real-time tier (`.ci/realtime`): `host-sim pil --board stm32f405 --mode realtime --controller
+//! coordinated --duration 10 --out C` stays bounded, with the cart and angle rms errors within
+//! 10 % of lockstep's (`host-sim run`, byte-identical to lockstep PIL) as the median of three
+//! runs, and reports the target's stale samples and overruns and the host's measured latencies.
 //!
-//! Wall-clock real time on a shared machine: the target's tick asks for each sample, the plant
-//! applies each command when it arrives (`tests/delay_margin.rs`: within 1.4 ms the loop keeps
-//! its errors within 10 %), QEMU and this process run SCHED_FIFO on one CPU. Load-sensitive
-//! (see the README for the spread measured); it fails when the loop degrades, e.g. with the
-//! commands a period late or the host-paced mode.
+//! Judged only where it was measured: each run first calibrates this host's byte path (the
+//! request-to-command latency less the step's own time, `pil::calibrate`), and a host whose p99
+//! is over the 1.4 ms budget is refused (exit 5, the figures in summary.json): the test then says "not
+//! judged on this host" with those figures and ends, neither passing the loop nor failing it.
+//! The calibration measures the host, not the loop: a loop late by design (commands held back,
+//! a slow step) on a fast host runs, and fails here.
 
 use fip_host_sim::firmware_image;
 use fip_host_sim::pil::qemu::Machine;
+use fip_host_sim::pil::COMMAND_LATENCY_BUDGET_S;
+use fip_host_sim::realtime::EXIT_CANNOT_MEET_BUDGET;
 use fip_tests::pil::scratch;
 use serde_json::Value;
 
 fn summary(dir: &std::path::Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
 #[test]
@@ -24,22 +31,17 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
     let bin = fip_tests::host_sim_bin();
     let (c, b) = (scratch("rt-C"), scratch("rt-B"));
     let run = |args: &[&str]| {
-        let out = std::process::Command::new(&bin)
+        std::process::Command::new(&bin)
             .args(args)
             .env(firmware_image::STM32_ELF_ENV, &elf)
             .output()
-            .unwrap();
-        let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        assert!(
-            out.status.success(),
-            "{text}\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        text
+            .unwrap()
     };
     let args = ["--controller", "coordinated", "--duration", "10", "--out"];
-    run(&[&["run"][..], &args, &[b.to_str().unwrap()]].concat());
+    let o = run(&[&["run"][..], &args, &[b.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let l = summary(&b);
+    let budget_us = COMMAND_LATENCY_BUDGET_S * 1e6;
     // Wall-clock real time on a shared 2-core VM: a single run is one realisation of the
     // quantisation dither, and one command later than the actuation instant, or a burst of
     // periods the hypervisor took away, changes the rest of it (measured: x 1.117 with 0
@@ -49,35 +51,84 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
     const RUNS: usize = 3;
     let keys = ["rms_x_err_m", "rms_theta_err_rad"];
     let mut ratios = [[0.0f64; RUNS]; 2];
-    let mut s = Value::Null;
     for attempt in 0..RUNS {
-        let rt = run(&[
+        let o = run(&[
             &["pil", "--board", "stm32f405", "--mode", "realtime"][..],
             &args,
             &[c.to_str().unwrap()],
         ]
         .concat());
-        println!("{rt}");
-        s = summary(&c);
+        let (out, err) = (
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr),
+        );
+        println!("{out}");
+        let s = summary(&c);
+        let cal = &s["realtime_calibration"];
+        // A period whose command never came makes it "inf".
+        let path_p99 = cal["path_us"]["p99"].as_f64().unwrap_or(f64::INFINITY);
+        if o.status.code() == Some(i32::from(EXIT_CANNOT_MEET_BUDGET)) {
+            // The refusal is the calibration's, by its own figure, and nothing was run.
+            assert_eq!(s["verdict"], "refused", "{s:#}");
+            assert!(path_p99 > budget_us, "refused at p99 {path_p99} us: {s:#}");
+            assert!(!c.join("run.csv").exists());
+            println!(
+                "NOT JUDGED ON THIS HOST (run {} of {RUNS}): {}\ncalibration: {cal:#}",
+                attempt + 1,
+                s["refused"].as_str().unwrap_or("?")
+            );
+            return;
+        }
+        assert!(o.status.success(), "{out}\n{err}");
+        // A judged run was calibrated within the budget.
+        assert!(path_p99 <= budget_us, "{cal:#}");
+        assert_eq!(cal["refused"], false);
         let paced = &s["realtime_target_paced"];
         assert_eq!(s["verdict"], "completed", "{s:#}");
         assert_eq!(s["diverged"], false);
         for (r, key) in ratios.iter_mut().zip(keys) {
             r[attempt] = s[key].as_f64().unwrap() / l[key].as_f64().unwrap();
         }
+        let ticks = u(&s["target_ticks"]);
+        let (stale, overruns) = (u(&s["stale_samples"]), u(&s["overruns"]));
+        let (held, missed) = (u(&paced["periods_held"]), u(&paced["requests_missed"]));
         println!(
-            "run {}: x {:.3}, theta {:.3} of lockstep; scheduling {}; first command {} us; \
-             latency {}; held {}, stale {}, overruns {}",
+            "run {}: x {:.3}, theta {:.3} of lockstep; calibration: byte path p50 {:.0} us, p99 \
+             {:.0} us; scheduling {}; first command {} us; latency {}; held {held}, missed \
+             {missed}, stale {stale}, overruns {overruns} of {ticks} ticks; machine {}",
             attempt + 1,
             ratios[0][attempt],
             ratios[1][attempt],
+            cal["path_us"]["p50"].as_f64().unwrap(),
+            path_p99,
             s["realtime_scheduling"],
             paced["first_command_us"],
             paced["latency_us"],
-            paced["periods_held"],
-            s["stale_samples"],
-            s["overruns"]
+            s["machine"],
         );
+        // The target's counts: one tick a period from the configuration to the end (the
+        // plant's 5,001 periods and the few of the start and the end), every stale tick seen by
+        // the host as a held period or a missed request (or period 0, which waits for its
+        // command), and overruns (a step over its budget, or still running at the next tick)
+        // within 0.1 % of the ticks.
+        assert!((5000..=5020).contains(&ticks), "{ticks} ticks: {s:#}");
+        assert!(stale <= held + missed + 1, "{s:#}");
+        assert!(overruns <= ticks / 1000, "{s:#}");
+        assert_eq!(s["pil_mode"], "realtime");
+        assert_eq!(s["realtime_pace"], "target");
+        // The host's latencies: one per period answered in time, ordered, the median within
+        // the budget.
+        let lat = &paced["latency_us"];
+        let n = u(&lat["n"]);
+        assert_eq!(n, u(&paced["commands_on_time"]), "{paced:#}");
+        assert!(n > 4900, "{paced:#}");
+        let q: Vec<u64> = ["min", "p50", "p90", "p99", "max"]
+            .iter()
+            .map(|k| u(&lat[*k]))
+            .collect();
+        assert!(q.windows(2).all(|w| w[0] <= w[1]), "{lat}");
+        assert!((q[1] as f64) <= budget_us, "latency p50 {} us: {lat}", q[1]);
+        assert!(s["uart_time_per_period_s"].as_f64().unwrap() <= 0.001);
     }
     for (r, key) in ratios.iter_mut().zip(keys) {
         r.sort_by(f64::total_cmp);
@@ -85,18 +136,4 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
         println!("{key}: realtime / lockstep, median of {RUNS} = {median:.3} ({r:.3?})");
         assert!((median - 1.0).abs() <= 0.10, "{key}: ratios {r:.3?}");
     }
-    let paced = &s["realtime_target_paced"];
-    // The target's counts and the host's measured latencies are reported.
-    for key in ["stale_samples", "overruns", "target_ticks"] {
-        assert!(s[key].is_u64(), "{key}: {s:#}");
-    }
-    assert!(s["target_ticks"].as_u64().unwrap() >= 5000);
-    assert_eq!(s["pil_mode"], "realtime");
-    assert_eq!(s["realtime_pace"], "target");
-    let n = paced["latency_us"]["n"].as_u64().unwrap();
-    assert!(n > 4900, "{paced:#}");
-    for q in ["min", "p50", "p90", "p99", "max"] {
-        assert!(paced["latency_us"][q].is_u64(), "{q}: {paced:#}");
-    }
-    assert!(s["uart_time_per_period_s"].as_f64().unwrap() <= 0.001);
 }

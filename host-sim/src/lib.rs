@@ -11,6 +11,7 @@ pub mod params;
 pub mod pil;
 pub mod plant;
 pub mod provenance;
+pub mod realtime;
 pub mod report;
 pub mod sim;
 pub mod sweep;

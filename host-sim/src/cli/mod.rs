@@ -43,10 +43,20 @@ pub enum Command {
     /// The paper's cases: the main job.
     Paper(paper::Args),
     /// Hardware-in-the-loop: the controller in its own process over iceoryx2.
+    ///
+    /// Exit codes: 0 done, 1 an error before the run, 2 the link failed during the run, 3 the
+    /// realtime deadline verdict failed (`--max-miss-rate`), 130 / 143 stopped by SIGINT /
+    /// SIGTERM.
     Hil(hil::Args),
     /// The controller node of the HIL rig (started by `hil`, or by hand).
     Controller(controller::Args),
     /// Processor-in-the-loop: the Cortex-M4F image under QEMU.
+    ///
+    /// Exit codes: 0 done, 1 an error before the run, 2 the link failed during the run, 3 the
+    /// run failed its link checks, 5 a realtime run refused to start: its calibration showed
+    /// that this host's emulator cannot meet the loop's latency budget (1.4 ms at the 99th
+    /// percentile; the figures are printed and in summary.json, nothing else is written),
+    /// 130 / 143 stopped by SIGINT / SIGTERM.
     Pil(pil::Args),
     /// Benchmarks, printed as figures.
     Bench(bench::Args),

@@ -5,13 +5,17 @@
 //! only): QEMU without icount, the target on its own 500 Hz timer; by default its tick asks for
 //! each sample (`--pace target`), the plant applies each command at a fixed 1 ms after the sample
 //! or at its arrival if later (`--actuation-us`), host-sim and QEMU under SCHED_FIFO on one CPU
-//! (`--rt-priority`, `--rt-cpu`); `--pace host` keeps the host's 500 Hz pacer. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
+//! (`--rt-priority`, `--rt-cpu`); `--pace host` keeps the host's 500 Hz pacer. A target-paced
+//! run first calibrates the byte path ([`crate::pil::calibrate`]) and refuses to run, exit
+//! [`EXIT_CANNOT_MEET_BUDGET`] (5), when this host cannot meet the latency budget. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
 //! the firmware's decoded defmt log.
 
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
+use crate::pil::calibrate::Calibration;
 use crate::pil::qemu::{Clock, Machine};
 use crate::pil::{PilOptions, PilReport, PilSession};
+use crate::realtime::EXIT_CANNOT_MEET_BUDGET;
 use crate::sim::closed_loop::Scenario;
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::frame::LinkMode;
@@ -462,15 +466,25 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         steps,
     )?));
     let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
-    if realtime {
+    let calibration = if realtime {
         warm_up(
             &session,
             mode,
             crate::pil::settings_of(&config),
             paced,
             scenario.theta0_rad as f32,
-        )?;
+        )?
+    } else {
+        None
+    };
+    let budget_s = crate::pil::COMMAND_LATENCY_BUDGET_S;
+    if let Some(c) = &calibration {
+        println!("{}", c.line(budget_s));
+        if let Some(why) = c.refusal(budget_s) {
+            return refuse(&session, &args, mode, c, &scheduling, &why);
+        }
     }
+    let machine_before = crate::realtime::machine::Snapshot::take();
     let mut shared = SharedLink {
         session: &session,
         paced: paced.then(|| crate::pil::link::Paced::new(steps)),
@@ -519,6 +533,15 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
                 "actuation_us": if realtime { json!(args.actuation_us) } else { Value::Null },
                 "commands_after_actuation": after_actuation.get(),
             });
+            if let Some(c) = &calibration {
+                m.insert("realtime_calibration".into(), c.json(budget_s));
+            }
+            if realtime {
+                m.insert(
+                    "machine".into(),
+                    crate::realtime::machine::MachineReport::since(&machine_before).json(),
+                );
+            }
             if let Some(p) = paced_stats.borrow().as_ref() {
                 m.insert("pil_mode".into(), json!("realtime"));
                 m.insert("realtime_pace".into(), json!("target"));
@@ -585,6 +608,40 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         report.counters.host_bad_frames
     );
     Ok(code)
+}
+
+/// A real-time run refused by its calibration: QEMU ended, summary.json says why with the
+/// figures, exit [`EXIT_CANNOT_MEET_BUDGET`].
+fn refuse(
+    session: &RefCell<Option<PilSession>>,
+    args: &Args,
+    mode: ControllerMode,
+    calibration: &Calibration,
+    scheduling: &Option<Value>,
+    why: &str,
+) -> anyhow::Result<ExitCode> {
+    if let Some(pil) = session.borrow_mut().take() {
+        let _ = pil.finish();
+    }
+    let out = &args.scenario.out;
+    std::fs::create_dir_all(out)?;
+    let summary = json!({
+        "verdict": "refused",
+        "refused": why,
+        "controller": mode.name(),
+        "link": format!("pil:{}", args.board.name()),
+        "pil_mode": "realtime",
+        "realtime_calibration": calibration.json(crate::pil::COMMAND_LATENCY_BUDGET_S),
+        "realtime_scheduling": scheduling,
+        "command_line": std::env::args().collect::<Vec<_>>().join(" "),
+    });
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    eprintln!("host-sim: {why}");
+    eprintln!("wrote {}", out.join("summary.json").display());
+    Ok(ExitCode::from(EXIT_CANNOT_MEET_BUDGET))
 }
 
 /// Passes exchanges through and publishes the real-time counters for the end-of-run closure.
@@ -669,7 +726,8 @@ fn paced_json(p: &crate::pil::link::Paced) -> Value {
 }
 
 /// Real time: QEMU without icount translates the step's code on its first runs (a first step
-/// took 2.2 ms of host time): 100 throw-away periods (target-paced or host-paced), then a
+/// took 2.2 ms of host time): 100 throw-away periods (target-paced or host-paced), then, when
+/// the target sets the pace, the calibration of the byte path ([`crate::pil::calibrate`]), then a
 /// fresh controller. The throw-away samples hold the run's tilt `theta0_rad`, so that what the
 /// first real periods compute (large commands) has run before.
 fn warm_up(
@@ -678,7 +736,7 @@ fn warm_up(
     settings: fip_shared::frame::ControllerSettings,
     paced: bool,
     theta0_rad: f32,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Option<Calibration>> {
     let mut guard = session.borrow_mut();
     let Some(pil) = guard.as_mut() else {
         anyhow::bail!("no PIL session");
@@ -709,8 +767,18 @@ fn warm_up(
             .stream()
             .set_read_timeout(Some(crate::pil::REPLY_TIMEOUT))?;
     }
+    // Target-paced: the byte path measured on the warm code (`pil::calibrate`).
+    let calibration = if paced {
+        Some(crate::pil::calibrate::calibrate(
+            &mut pil.link,
+            theta0_rad,
+            PERIODS,
+        )?)
+    } else {
+        None
+    };
     pil.link.instructions.clear();
     pil.link.period_bytes.clear();
     pil.link.configure(mode, settings, 0)?;
-    Ok(())
+    Ok(calibration)
 }

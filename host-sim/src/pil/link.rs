@@ -474,8 +474,8 @@ impl PilLink<std::net::TcpStream> {
 pub struct Paced {
     /// A request received and not answered yet: (its tick, when it arrived).
     pending: Option<(u32, std::time::Instant)>,
-    /// (seq, t_us) of the samples sent lately, to date their commands.
-    sent: std::collections::VecDeque<(u32, u64)>,
+    /// (seq, t_us, when its request came) of the samples sent lately, to date their commands.
+    sent: std::collections::VecDeque<(u32, u64, std::time::Instant)>,
     /// The newest command received (held when a period brings none).
     newest: Option<ActuatorCommand>,
     /// A late command received while waiting for a request: it acts from the period's start.
@@ -499,6 +499,8 @@ pub struct Paced {
     /// Period 0: from its request to its command (us). The plant's clock starts with the
     /// first command (see [`PilLink::exchange_paced`]), so this is not in `latency_us`.
     pub first_command_us: Option<u32>,
+    /// Every command received for a sample of this run, on time or late, in order of arrival.
+    pub answers: Vec<Answer>,
 }
 
 impl Paced {
@@ -507,6 +509,7 @@ impl Paced {
         Self {
             latency_us: Vec::with_capacity(periods),
             round_trip_us: Vec::with_capacity(periods),
+            answers: Vec::with_capacity(periods),
             ..Self::default()
         }
     }
@@ -514,9 +517,35 @@ impl Paced {
     fn t_us_of(&self, seq: u32) -> u64 {
         self.sent
             .iter()
-            .find(|(s, _)| *s == seq)
-            .map_or(0, |(_, t)| *t)
+            .find(|(s, _, _)| *s == seq)
+            .map_or(0, |(_, t, _)| *t)
     }
+
+    /// Records the arrival (`now`) of the command for `seq` with its step cost `step`.
+    fn answered(&mut self, seq: u32, step: u32, now: std::time::Instant, late: bool) {
+        if let Some((_, _, t_req)) = self.sent.iter().find(|(s, _, _)| *s == seq) {
+            let latency_us = (now - *t_req).as_micros().min(u32::MAX as u128) as u32;
+            self.answers.push(Answer {
+                latency_us,
+                step,
+                late,
+            });
+        }
+    }
+}
+
+/// One command of a target-paced run, as it reached the host: from its period's request (the
+/// sampling instant) to its arrival (us), and the step's own cost as the target measured it (the
+/// command frame's `instructions`: ns of the emulator's clock on the STM32 image under QEMU
+/// without icount, TIM5 at 1 GHz).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Answer {
+    /// From the request to the command (us).
+    pub latency_us: u32,
+    /// The step's cost (the target's meter).
+    pub step: u32,
+    /// Whether it came after the next request (its period held the command before).
+    pub late: bool,
 }
 
 impl PilLink<std::net::TcpStream> {
@@ -561,7 +590,7 @@ impl PilLink<std::net::TcpStream> {
         self.send(&frame::SampleCompact::of(sample))?;
         let t_sent = Instant::now();
         p.requests += 1;
-        p.sent.push_back((sample.seq, sample.t_us));
+        p.sent.push_back((sample.seq, sample.t_us, t_req));
         while p.sent.len() > 16 {
             p.sent.pop_front();
         }
@@ -573,6 +602,7 @@ impl PilLink<std::net::TcpStream> {
                     let now = Instant::now();
                     let cmd = c.to_command(p.t_us_of(c.seq), self.status.faults);
                     self.instructions.push(c.instructions);
+                    p.answered(c.seq, c.instructions, now, c.seq != sample.seq);
                     p.newest = Some(cmd);
                     arrived = Some((cmd, now));
                     if c.seq == sample.seq {
@@ -656,6 +686,7 @@ impl PilLink<std::net::TcpStream> {
                 Ok(Message::Command(c)) => {
                     let cmd = c.to_command(p.t_us_of(c.seq), self.status.faults);
                     self.instructions.push(c.instructions);
+                    p.answered(c.seq, c.instructions, std::time::Instant::now(), true);
                     p.newest = Some(cmd);
                     p.carried = Some(cmd);
                     p.late_commands += 1;

@@ -4,6 +4,7 @@
 //! [`defmt_log`] decodes the firmware's log; [`PilSession`] ties them together for one run.
 
 pub mod bridge;
+pub mod calibrate;
 pub mod defmt_log;
 pub mod link;
 pub mod qemu;
