@@ -206,7 +206,7 @@ fn random_state(rng: &mut ChaCha8Rng, dof: usize) -> ([f64; MAX_DOF], [f64; MAX_
     (pos, vel)
 }
 
-/// Tip position from MODEL.md's geometry, written here apart from the model.
+/// Tip position from docs/model.md's geometry, written here apart from the model.
 fn tip(m: &Model, pos: &[f64]) -> [f64; 2] {
     let w: f64 = (0..m.n).map(|i| m.phi_tip[i] * pos[2 + i]).sum();
     let (s, c) = pos[1].sin_cos();

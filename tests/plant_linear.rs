@@ -234,7 +234,7 @@ fn modal_frequencies_of_the_nominal_plant() {
     let free = linear::free_modes_hz(&m).unwrap();
     println!("clamped {clamped:?} Hz, free {free:?} Hz");
     assert_eq!((clamped.len(), free.len()), (3, 3));
-    // MODEL.md: first clamped mode about 2.3 Hz; freeing the root stiffens every mode.
+    // docs/model.md: first clamped mode about 2.3 Hz; freeing the root stiffens every mode.
     assert!((clamped[0] - 2.3).abs() < 0.1);
     for i in 0..3 {
         assert!(free[i] > clamped[i]);

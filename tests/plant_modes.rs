@@ -1,13 +1,13 @@
 //! The beam's modal frequencies against references nobody here wrote: the exact frequency
 //! equation of a clamped-free beam with a tip mass and tip inertia (Karnovsky and Lebed 7.5.3,
-//! as printed in MODEL.md), solved here by its own bracketing and bisection, and Greenhill's
+//! as the textbook prints it), solved here by its own bracketing and bisection, and Greenhill's
 //! self-buckling load.
 
 use fip_host_sim::plant::{linear, Model};
 use fip_host_sim::Params;
 use nalgebra::DMatrix;
 
-/// MODEL.md's frequency equation, written out as printed.
+/// The textbook's frequency equation, written out as printed.
 fn freq_eq(l: f64, mu: f64, j: f64) -> f64 {
     let (c, s, ch, sh) = (l.cos(), l.sin(), l.cosh(), l.sinh());
     1.0 + c * ch + mu * l * (c * sh - s * ch) - j * l.powi(3) * (s * ch + c * sh)

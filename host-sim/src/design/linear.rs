@@ -291,7 +291,7 @@ mod tests {
         eprintln!("fixed {fixed} printed {printed}");
         // The fixed observer: positive gain from u_ad to r on both channels.
         assert!(fixed[(0, 0)] > 0.0 && fixed[(1, 1)] > 0.0, "{fixed}");
-        // As printed, the u2 channel's sign flips (MODEL.md: -43 against +66).
+        // As printed, the u2 channel's sign flips (docs/design-notes.md, the error observer).
         assert!(printed[(1, 1)] < 0.0, "{printed}");
     }
 }

@@ -3,7 +3,7 @@
 //! are designed.
 //!
 //! States x = [x (m), theta (rad), xdot (m/s), thetadot (rad/s)], inputs u = [u1 (V), u2 (N at
-//! ka = 1)]. Equations (MODEL.md, q = 0):
+//! ka = 1)]. Equations (docs/model.md, q = 0):
 //! (m_c + m_t) xdd + S0 thdd = a1 u1 - (a2 + Beq) xd - ka u2,
 //! S0 xdd + I0 thdd - g S0 th = -ka L u2.
 //! Tip acceleration along b2, linearised: y3 = xdd + L thdd (- g th when the accelerometer

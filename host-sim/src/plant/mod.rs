@@ -1,7 +1,7 @@
 //! The plant: the nonlinear flexible inverted pendulum on a cart (the rig's "hardware").
 //!
 //! - [`modes`]: clamped-free mode shapes with a tip mass and their integrals;
-//! - [`model`]: the equations of motion, energy, momentum and tip kinematics (MODEL.md);
+//! - [`model`]: the equations of motion, energy, momentum and tip kinematics (docs/model.md);
 //! - [`integrator`]: fixed-step RK4, sub-steps inside the 2 ms period, ZOH inputs;
 //! - [`sensors`]: encoder quantisation and the seeded accelerometer noise;
 //! - [`linear`]: the linearisation about upright and the modal frequencies.

@@ -1,28 +1,26 @@
 //! The nonlinear equations of motion of the cart, the pinned flexible beam and the tip mass
-//! (MODEL.md), as an immutable [`Model`] that gives accelerations, energy, momentum and the tip
-//! kinematics of a state. The integrator is elsewhere (`integrator.rs`).
+//! (docs/model.md), as an immutable [`Model`] that gives accelerations, energy, momentum and the
+//! tip kinematics of a state. The integrator is elsewhere (`integrator.rs`).
 //!
-//! # Derivation (checked against MODEL.md)
+//! # Derivation (docs/model.md writes it out)
 //! Generalised coordinates Q = [x, theta, q1..qn]. A beam point at arc length r sits at
 //! `R = (x, 0) + r e_a + w e_p`, e_a = (sin th, cos th), e_p = (cos th, -sin th),
 //! w = phi(r)^T q, so `Rdot = xd e_X + (r thd + wd) e_p - w thd e_a`. Integrating
 //! `1/2 rhoA |Rdot|^2` over the beam, adding the tip mass at r = L, its rotary inertia
-//! `1/2 Jt (thd + betad)^2` and the hub `1/2 Jh thd^2` gives MODEL.md's T exactly. The potential
-//! is the strain energy, gravity on `R . e_Y`, and the foreshortening of the inextensible beam
-//! (`u(s) = 1/2 int_0^s w'^2` along e_a), which gives the `-1/2 g cos th q^T G q` term: this is
-//! MODEL.md's V. Lagrange's equations of these T and V reproduce MODEL.md's three equations term
-//! by term (the `xd thd` terms of dT/dth cancel against d/dt of the x coupling), and the virtual
-//! work of the follower force `-ka u2 b2` on `dR_L = dx e_X + (L dth + dw_L) e_p - w_L dth e_a`
-//! (with e_X.b2 = cos(th+beta), e_p.b2 = cos beta, e_a.b2 = -sin beta) gives its right-hand
-//! sides. The tip acceleration along b2 (y3) is MODEL.md's formula. The tests in
-//! `tests/plant_*.rs` check all of this numerically (energy and momentum conservation, the power
-//! balance, y3 against a derivative of the tip velocity, exact beam frequencies, Greenhill).
+//! `1/2 Jt (thd + betad)^2` and the hub `1/2 Jh thd^2` gives the kinetic energy T. The potential
+//! V is the strain energy, gravity on `R . e_Y`, and the foreshortening of the inextensible beam
+//! (`u(s) = 1/2 int_0^s w'^2` along e_a), which gives the `-1/2 g cos th q^T G q` term.
+//! Lagrange's equations of these T and V give the three equations below term by term (the
+//! `xd thd` terms of dT/dth cancel against d/dt of the x coupling), and the virtual work of the
+//! follower force `-ka u2 b2` on `dR_L = dx e_X + (L dth + dw_L) e_p - w_L dth e_a` (with
+//! e_X.b2 = cos(th+beta), e_p.b2 = cos beta, e_a.b2 = -sin beta) gives their right-hand sides.
+//! y3 is the kinematic tip acceleration along b2. The tests in `tests/plant_*.rs` check all of
+//! this numerically (energy and momentum conservation, the power balance, y3 against a
+//! derivative of the tip velocity, exact beam frequencies, Greenhill).
 //!
-//! Findings on MODEL.md: its equations, energies, frequency equation (it is 1/2 of the 2x2
-//! determinant of the tip boundary conditions used in `modes.rs`), y3 formula and linearisation
-//! were all confirmed; no sign or term error was found. Two remarks, not errors:
-//! - its linearisation lists damping "only at xx"; with modal damping on, the q block adds
-//!   `C = diag(2 zeta omega_i)` (mass-normalised modes), which is used here;
+//! Two remarks on the model:
+//! - with modal damping on, the linearisation's q block has `C = diag(2 zeta omega_i)`
+//!   (mass-normalised modes) besides the cart's damping;
 //! - like the usual linear-elastic assumed-modes model, it keeps the foreshortening in the
 //!   gravity potential but not in the kinetic energy: the centrifugal term
 //!   `-1/2 thd^2 q^T G_c q` with `G_c = int [rhoA (L^2 - s^2)/2 + Mt L] phi' phi'` (and the
@@ -30,7 +28,7 @@
 //!   so the q stiffness `K - thd^2 M^w` softens with spin instead of stiffening. The relative
 //!   error is of order thd^2/omega_1^2: about 1 % at 1.5 rad/s for the nominal plant
 //!   (omega_1 = 14.7 rad/s). The model stays conservative (the energy test holds for any swing),
-//!   but fast spins (|thd| approaching omega_1) are outside its validity. Kept as MODEL.md has it.
+//!   but fast spins (|thd| approaching omega_1) are outside its validity.
 //!
 //! Structural damping is `C qd` on the q rows, `C = diag(2 zeta omega_i)`. The state-dependent
 //! mass matrix is solved at every evaluation, on the stack, by block elimination: its modal block

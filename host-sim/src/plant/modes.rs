@@ -1,6 +1,6 @@
 //! Assumed modes of the beam: the exact clamped-free mode shapes of a uniform Euler-Bernoulli
 //! beam carrying a tip mass Mt with rotary inertia Jt, mass-normalised, and the integrals the
-//! equations of motion need (MODEL.md, "Constants"), computed by composite Gauss-Legendre
+//! equations of motion need (docs/model.md, "The beam's modes"), computed by composite Gauss-Legendre
 //! quadrature.
 //!
 //! Shape i, with x = lambda_i r / L:
@@ -176,7 +176,7 @@ pub type ModeMatrix = [[f64; MAX_MODES]; MAX_MODES];
 /// A vector over the modes (only the first n entries are used).
 pub type ModeVector = [f64; MAX_MODES];
 
-/// The retained modes and the constant integrals of MODEL.md, for mass-normalised shapes
+/// The retained modes and the constant integrals of docs/model.md, for mass-normalised shapes
 /// (so `m` is the identity up to quadrature error and `k` is diag(omega^2)).
 #[derive(Clone, Debug)]
 pub struct ModalBasis {
