@@ -233,3 +233,59 @@ fn design_json_has_the_promised_keys() {
     assert_eq!(shape(&["h_hat"]), (2, 2));
     assert!(j["acceleration_filter"]["a"].as_f64().unwrap() > 0.9);
 }
+
+/// The design JSON's 8-state `reference_model` (eq. (7): the rigid plant and the prediction of
+/// the LQG closing it, input y_d) and the 4-state form the firmware runs
+/// (`firmware_coefficients.reference`: x_m(k+1) = Acl (x_m - x_r) + x_r) are one model, as
+/// docs/protocol.md says: started with the LQG's prediction at x_m(0) - x_r and a constant
+/// y_d = [r, 0], the 8-state x_m is the 4-state x_m at every step, for r = 0 and r != 0. A
+/// wrong block in either form, or a wrong start, separates them at once.
+#[test]
+fn the_8_state_reference_model_is_the_4_state_one_the_firmware_runs() {
+    let j = design().to_json();
+    let mat = |v: &serde_json::Value| -> nalgebra::DMatrix<f64> {
+        let rows: Vec<Vec<f64>> = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        nalgebra::DMatrix::from_fn(rows.len(), rows[0].len(), |i, k| rows[i][k])
+    };
+    let (a, b, c) = (
+        mat(&j["reference_model"]["a"]),
+        mat(&j["reference_model"]["b"]),
+        mat(&j["reference_model"]["c"]),
+    );
+    let fw = codegen::coefficients_json(&codegen::coefficients(&design()));
+    let acl = mat(&fw["reference"]["acl"]);
+    let x0 = nalgebra::DVector::from_column_slice(&[0.01, 10f64.to_radians(), 0.0, 0.0]);
+    for r in [0.0, 0.12] {
+        let xr = nalgebra::DVector::from_column_slice(&[r, 0.0, 0.0, 0.0]);
+        let yd = nalgebra::DVector::from_column_slice(&[r, 0.0]);
+        let mut z = nalgebra::DVector::zeros(8);
+        z.rows_mut(0, 4).copy_from(&x0);
+        z.rows_mut(4, 4).copy_from(&(&x0 - &xr));
+        let mut xm = x0.clone();
+        for k in 0..3000 {
+            let eight = z.rows(0, 4).into_owned();
+            let err = (&eight - &xm).amax();
+            assert!(
+                err < 1e-5,
+                "r = {r}, step {k}: 8-state {eight} vs 4-state {xm}"
+            );
+            // The outputs agree too (x_m, theta_m).
+            let y = &c * &z;
+            assert!((y[0] - xm[0]).abs() < 1e-5 && (y[1] - xm[1]).abs() < 1e-5);
+            z = &a * &z + &b * &yd;
+            xm = &acl * (&xm - &xr) + &xr;
+        }
+        assert!((xm[0] - r).abs() < 1e-3, "r = {r}: x_m after 6 s {xm}");
+    }
+}

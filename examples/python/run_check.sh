@@ -2,8 +2,9 @@
 # The Python controllers in the loop (called by .ci/test): a venv with iceoryx2 0.10.0 and numpy
 # (target/py-venv, made once and reused), then 10 s lockstep HIL runs of the rigid plant from a
 # 10 degree tilt, seed 1, with the Rust node and with examples/python's LQG, compared:
-#   - Python LQG in float64 (numpy): bounded, rms x / theta / y3 errors within 1 % of the Rust
-#     run's on the plant with ideal encoders; on the nominal plant (quantised encoders) printed;
+#   - Python LQG in float64 and float32 (numpy): bounded, rms x / theta errors and rms y3 within
+#     1e-4 relative of the Rust run's with ideal encoders; on the nominal plant (quantised
+#     encoders) printed;
 #   - Python LQG in the firmware's f32 order (--arith exact): run.csv identical to the Rust run's;
 #   - the handshake: an external controller is refused unless the plant says --external (and the
 #     firmware's node when it does), a controller of another session is refused; summary.json
@@ -204,8 +205,10 @@ compare("rust-nominal", "py-f64-nominal", None)
 print("  (not asserted: one angle encoder count is 1.53 mrad; a 1e-6 V difference flips a count "
       "sooner or later and the runs become two realisations of the quantisation dither)")
 compare("rust-nominal", "py-exact-nominal", 0.0)
-compare("rust-ideal", "py-f64-ideal", 1.0)
-compare("rust-ideal", "py-f32-ideal", 1.0)
+# docs/protocol.md's promise: written from that page, the LQG reproduces the Rust node's rms
+# figures within 1e-4 relative (0.01 %) with ideal encoders.
+compare("rust-ideal", "py-f64-ideal", 0.01)
+compare("rust-ideal", "py-f32-ideal", 0.01)
 t = s("py-template")
 print(f"py-template: own law {t.get('controller_own_law')}, diverged {t.get('diverged')}, "
       f"rms x {t['rms_x_err_m']:.4g} m (against x_ref = 0), max |u1| {t['max_abs_u1_v']:.3g} V")
@@ -218,7 +221,7 @@ EOF
 # Period by period. With ideal encoders the loop contracts differences, so the float64 and
 # float32 commands stay within rounding of the firmware's f32: asserted below 0.1 mV (measured
 # 2.6e-5 and 3.7e-5 V; a Kalman gain L 1 % off gives 6.4e-4 V, and only 0.47 % in rms x error,
-# which the 1 % rms check alone would pass).
+# which a 1 % rms check alone would pass).
 for name in py-f64-nominal py-f64-ideal py-f32-ideal; do
     ref=rust-nominal limit=none
     case $name in *ideal) ref=rust-ideal limit=1e-4 ;; esac

@@ -1,5 +1,5 @@
-"""The rigid-model LQG of firmware/src/lqg.rs and its reference model
-(firmware/src/reference_model.rs), as `fip_firmware::Controller` runs them in mode `lqg`:
+"""The rigid-model LQG and its reference model as docs/protocol.md ("The controllers'
+equations") writes them down, i.e. as `fip_firmware::Controller` runs them in mode `lqg`:
 
 - start (first sample): x_hat(0|-1) = [y1, y2, 0, 0], reference model x_m(0) = [y1, y2, 0, 0];
 - per sample: innovation nu = [y1, y2] - x_hat[0:2]; x_hat(k|k) = x_hat + L nu;
@@ -24,7 +24,7 @@ from . import wire
 from .wire import ActuatorCommand
 
 HOLD_LIMIT = 25
-# The input guard's ranges (fip_firmware::input_guard::GuardConfig::default()).
+# The input guard's ranges (docs/protocol.md, "Refused samples").
 Y_MAX = (1.0, 1.6, 5000.0)
 
 

@@ -19,7 +19,7 @@
 //! - Kalman: process noise on the u1 channel, W = w b b' with b = Bd1 / |Bd1| (trace w), w =
 //!   1e3, V = I2. This is the paper's own picture of the modelling error (eqs. (9) and (12):
 //!   Delta enters through the input matrix b-bar, matched) and the textbook structure of loop
-//!   transfer recovery. It also reproduces what MODEL.md's prototype reported for its loop and
+//!   transfer recovery. It also reproduces what an independent prototype of the loop reported and
 //!   the state-noise structure W = w I4 does not: LQG-only linear max Re +2.08 1/s (prototype
 //!   +2.75; W = I4: +1.71), decentralized -0.072 1/s (prototype -0.07; I4: -0.091), the
 //!   LQG-only loop stable from about 0.1-0.2 % modal damping (prototype 0.2 %; I4: 0.03 %), and
@@ -433,7 +433,9 @@ impl Design {
             "reference_model": {
                 "a": rows(&self.a_ref), "b": rows(&self.b_ref), "c": rows(&self.c_ref),
                 "state": "[x_m (4), LQG state x_hat_m(k|k-1) (4)]; input y_d = [x_d, theta_d]; \
-                          outputs [x_m, theta_m, c3 x_m] (+ d3[0] u_m1(k-1) in y_m3)",
+                          outputs [x_m, theta_m, c3 x_m] (+ d3[0] u_m1(k-1) in y_m3); started \
+                          at x_hat_m = x_m it reduces to the 4-state x_m(k+1) = Acl x_m(k) the \
+                          firmware runs (firmware_coefficients.reference, docs/protocol.md)",
                 "eigenvalues_s": s_plane(&self.a_ref),
             },
             "acceleration_filter": {
