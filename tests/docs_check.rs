@@ -159,6 +159,70 @@ fn the_readme_is_a_front_page() {
     );
 }
 
+/// The README's first run works as written: its `host-sim run` command, run in a fresh
+/// directory, prints the lines the README shows (the plot's line after them) and writes the
+/// files it names.
+#[test]
+fn the_readme_first_run_prints_what_it_shows() {
+    let text = read("README.md");
+    let cmd = text
+        .lines()
+        .find(|l| l.contains("--bin host-sim -- run "))
+        .expect("README.md: no `cargo run ... --bin host-sim -- run` line");
+    let args: Vec<&str> = cmd
+        .split(" -- ")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    let after = &text[text.find(cmd).unwrap()..];
+    let start = after
+        .find("```text\n")
+        .expect("README.md: no ```text block with the first run's output after its command")
+        + "```text\n".len();
+    let block = &after[start..];
+    let shown: Vec<&str> = block[..block.find("```").unwrap()].lines().collect();
+    let dir = out_dir("docs-first-run");
+    let o = std::process::Command::new(host_sim_bin())
+        .args(&args)
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "the README's first run `host-sim {}` failed:\n{}",
+        args.join(" "),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let stdout = String::from_utf8(o.stdout).unwrap();
+    let printed: Vec<&str> = stdout.lines().collect();
+    assert!(
+        shown.len() >= printed.len() && shown[..printed.len()] == printed[..],
+        "README.md shows the first run printing\n{}\nbut `host-sim {}` prints\n{}",
+        shown.join("\n"),
+        args.join(" "),
+        stdout
+    );
+    let out = args
+        .iter()
+        .position(|a| *a == "--out")
+        .map(|i| args[i + 1])
+        .expect("the first run names its --out");
+    for f in ["run.csv", "summary.json"] {
+        let p = Path::new(out).join(f);
+        assert!(
+            text.contains(&p.display().to_string()),
+            "README.md does not name {}",
+            p.display()
+        );
+        assert!(
+            dir.join(&p).is_file(),
+            "the first run wrote no {}",
+            p.display()
+        );
+    }
+}
+
 #[test]
 fn every_relative_link_and_image_resolves() {
     let r = root();
@@ -214,7 +278,10 @@ const TOP_DIRS: [&str; 7] = [
 /// A path segment that stands for a name the reader chooses (`DIR`, `docs/NAME.md`).
 fn is_placeholder(segment: &str) -> bool {
     let stem = segment.split('.').next().unwrap_or("");
-    ["NAME", "DIR", "CASE", "MODE", "BOARD", "KEY", "FILE", "ELF", "OUT", "N", "K"].contains(&stem)
+    [
+        "NAME", "DIR", "CASE", "MODE", "BOARD", "KEY", "FILE", "ELF", "OUT", "N", "K",
+    ]
+    .contains(&stem)
 }
 
 /// Every code span of the prose that is a path in the repository (`firmware/src/lqg.rs`,
@@ -1060,10 +1127,22 @@ fn names_an_issue(lower: &str) -> bool {
 
 #[test]
 fn the_issue_pattern_finds_what_it_should() {
-    for yes in ["see issue 12", "issues 3 and 4", "(issue #7)", "fixed in #23", "#5 says"] {
+    for yes in [
+        "see issue 12",
+        "issues 3 and 4",
+        "(issue #7)",
+        "fixed in #23",
+        "#5 says",
+    ] {
         assert!(names_an_issue(yes), "{yes}");
     }
-    for no in ["no issue here", "an issue with 3 modes", "a#1 b", "colour #fff", "step 23"] {
+    for no in [
+        "no issue here",
+        "an issue with 3 modes",
+        "a#1 b",
+        "colour #fff",
+        "step 23",
+    ] {
         assert!(!names_an_issue(no), "{no}");
     }
 }
