@@ -6,7 +6,8 @@
 //! NaN, a repeat and a time jump in it). When a deliberate change to the controller or its
 //! coefficients changes the outputs, print the new values with
 //! `GOLDEN_PRINT=1 cargo test -p fip-tests --test controller_golden -- --nocapture`
-//! and paste them into `GOLDEN` below (say why in the commit).
+//! (the test still fails on a changed hash) and paste them into `GOLDEN` below (say why in the
+//! commit).
 
 use fip_firmware::{ActuatorCommand, Controller, ControllerMode, SensorSample};
 
@@ -85,14 +86,15 @@ fn two_runs_are_bit_identical_and_match_the_golden_hashes() {
     for (mode, golden) in GOLDEN {
         let (a, b) = (run(mode), run(mode));
         assert_eq!(a, b, "{mode:?}: two runs differ");
+        // GOLDEN_PRINT prints the lines to paste; the comparison runs all the same (a changed
+        // hash fails, printed or not).
         if print {
             println!("    (ControllerMode::{mode:?}, {a:#018x}),");
-        } else {
-            assert_eq!(
-                a, golden,
-                "{mode:?}: hash {a:#018x} != golden {golden:#018x}"
-            );
         }
+        assert_eq!(
+            a, golden,
+            "{mode:?}: hash {a:#018x} != golden {golden:#018x}"
+        );
     }
 }
 

@@ -2,6 +2,7 @@
 //! answered by each other's controller, a node of another mode, limits or session is refused,
 //! and every controller setting reaches the node as it reaches the in-process controller.
 
+use fip_host_sim::hil::services::ROLE_TAKEN;
 use fip_tests::{host_sim_bin, iox_leftovers, out_dir, summary, unique_rig, Proc};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -28,14 +29,30 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// Checks one run of a race: it failed with a clear message, or it ran with its own
-/// controller (the LQG never uses u2; the coordinated controller does). Returns whether it ran.
+/// Checks one run of a race: it was refused because the other run holds the rig (exit code 1,
+/// its last line the rig's refusal, no run data written), or it ran with its own controller
+/// (the LQG never uses u2; the coordinated controller does). Returns whether it ran. A run that
+/// failed in any other way (a link fault, a crash, another error) fails the test.
 fn judge_race_run(mode: &str, o: &Output, out: &Path, trial: u32) -> bool {
     let err = stderr(o);
     if !o.status.success() {
+        let last = err
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("");
         assert!(
-            err.contains("refused") || err.contains("error:"),
-            "trial {trial}: {mode} failed without a clear message: {err}"
+            o.status.code() == Some(1)
+                && last.starts_with("host-sim: error: ")
+                && last.contains(ROLE_TAKEN)
+                && last.contains("already running on HIL service"),
+            "trial {trial}: {mode} failed, and not because the other run holds the rig \
+             ({:?}): {err}",
+            o.status
+        );
+        assert!(
+            !out.join("summary.json").exists(),
+            "trial {trial}: a refused {mode} run wrote a summary"
         );
         return false;
     }

@@ -67,8 +67,11 @@ fn theta_err2(r: &RunResult, t0: f64, t1: f64) -> f64 {
         .sum()
 }
 
-/// Fig. 4: the network cuts the cart and the angle errors by at least 30 % at the same
-/// acceleration level (y3 rms within 25 %).
+/// Fig. 4: the network cuts the cart and the angle errors at the same acceleration level. The
+/// paper's claim is "at least 30 %"; these bounds pin the figures measured here (2026-12-17:
+/// x cut 70.3 %, theta cut 33.2 %, y3 rms +7.3 %) within a stated margin, so a regression that
+/// still clears the paper's floor fails: x cut >= 65 %, theta cut >= 30 %, y3 rms within
+/// +-10 % of the decentralized loop's.
 #[test]
 fn fig4_the_network_cuts_the_rigid_body_errors_at_the_same_acceleration_level() {
     let p = Params::nominal();
@@ -84,11 +87,15 @@ fn fig4_the_network_cuts_the_rigid_body_errors_at_the_same_acceleration_level() 
     let x_cut = cut_pct(dec.report.rms_x_err_m, coord.report.rms_x_err_m);
     let th_cut = cut_pct(dec.report.rms_theta_err_rad, coord.report.rms_theta_err_rad);
     let y3_change = (coord.report.rms_y3_m_s2 / dec.report.rms_y3_m_s2 - 1.0) * 100.0;
-    assert!(x_cut >= 30.0, "x error cut {x_cut:.1} %");
-    assert!(th_cut >= 30.0, "theta error cut {th_cut:.1} %");
+    println!("fig4: x cut {x_cut:.2} %, theta cut {th_cut:.2} %, y3 rms change {y3_change:+.2} %");
+    assert!(x_cut >= 65.0, "x error cut {x_cut:.1} % (measured 70.3 %)");
     assert!(
-        y3_change.abs() <= 25.0,
-        "y3 rms changed by {y3_change:.1} %"
+        th_cut >= 30.0,
+        "theta error cut {th_cut:.1} % (measured 33.2 %)"
+    );
+    assert!(
+        y3_change.abs() <= 10.0,
+        "y3 rms changed by {y3_change:.1} % (measured +7.3 %)"
     );
 }
 
@@ -134,11 +141,14 @@ fn the_angle_cut_depends_on_the_estimator_structure() {
         ..DesignConfig::default()
     };
     let states_cut = cut(&states);
+    // Measured 26.0 %: within 3 points, and short of the 30 % the default clears.
     assert!(
-        (20.0..30.0).contains(&states_cut),
-        "W = 1e5 I4: theta cut {states_cut:.1} %"
+        (23.0..29.0).contains(&states_cut),
+        "W = 1e5 I4: theta cut {states_cut:.1} % (measured 26.0 %)"
     );
+    println!("W = 1e5 I4: theta cut {states_cut:.2} %");
     let default_cut = cut(&DesignConfig::default());
+    println!("default: theta cut {default_cut:.2} %");
     assert!(default_cut >= 30.0, "default: theta cut {default_cut:.1} %");
 
     let mut soft = Params::nominal();
@@ -152,12 +162,22 @@ fn the_angle_cut_depends_on_the_estimator_structure() {
 }
 
 /// Away from the nominal case (5 to 15 degrees, beam stiffness and tip mass off by 30 %) the
-/// network never lets the loop diverge, never does worse on the cart error, and keeps cutting it
-/// by at least 20 %. (The angle cut is reported by `host-sim paper`; it shrinks at small tilts,
+/// network never lets the loop diverge, and keeps cutting the cart error by what was measured
+/// (2026-12-17) less 5 points: 33.9 % at 5 degrees, 67.8-71.1 % elsewhere. (The angle cut is reported by `host-sim paper`; it shrinks at small tilts,
 /// where the part of the angle error the network removes, the nonlinear one, is small.)
 #[test]
 fn away_from_nominal_the_network_never_diverges_and_keeps_cutting_the_cart_error() {
     let nominal = Params::nominal();
+    // (case, x cut measured in %).
+    let measured = [
+        ("5 deg", 33.9),
+        ("15 deg", 70.2),
+        ("EI x0.7", 70.1),
+        ("tip mass x0.7", 71.1),
+        ("EI x1.3", 70.3),
+        ("tip mass x1.3", 67.8),
+    ];
+    const MARGIN_POINTS: f64 = 5.0;
     let mut cases: Vec<(String, Params, f64)> = [5.0, 15.0]
         .into_iter()
         .map(|d| (format!("{d} deg"), nominal.clone(), d))
@@ -170,7 +190,13 @@ fn away_from_nominal_the_network_never_diverges_and_keeps_cutting_the_cart_error
         p.tip.mass_kg *= f;
         cases.push((format!("tip mass x{f}"), p, 10.0));
     }
+    assert_eq!(cases.len(), measured.len());
     for (name, p, theta0) in cases {
+        let was = measured
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| *v)
+            .unwrap_or_else(|| panic!("no measured figure for {name}"));
         let dec = run(
             ControllerMode::Decentralized,
             PlantKind::Flexible,
@@ -189,6 +215,10 @@ fn away_from_nominal_the_network_never_diverges_and_keeps_cutting_the_cart_error
             coord.one_line()
         );
         let x_cut = cut_pct(dec.report.rms_x_err_m, coord.report.rms_x_err_m);
-        assert!(x_cut >= 20.0, "{name}: x error cut {x_cut:.1} %");
+        println!("{name}: x cut {x_cut:.2} % (measured {was} %)");
+        assert!(
+            x_cut >= was - MARGIN_POINTS,
+            "{name}: x error cut {x_cut:.1} %, measured {was} % less {MARGIN_POINTS} points"
+        );
     }
 }

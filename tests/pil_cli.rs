@@ -5,7 +5,6 @@
 use clap::Parser;
 use fip_host_sim::cli::common::ScenarioArgs;
 use fip_host_sim::cli::pil::{run_with, Args};
-use fip_host_sim::firmware_image::Sizes;
 use fip_host_sim::sim::link::ControllerLink;
 use fip_shared::ControllerMode;
 use fip_tests::pil::{firmware_elf, samples, scratch};
@@ -34,6 +33,25 @@ fn sample_runner(
         serde_json::to_string(&Value::Object(summary))?,
     )?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// text, data and bss of `elf` as `arm-none-eabi-size` (Berkeley format) prints them.
+fn binutils_size(elf: &std::path::Path) -> (u64, u64, u64) {
+    let o = std::process::Command::new("arm-none-eabi-size")
+        .arg(elf)
+        .output()
+        .expect("arm-none-eabi-size (Debian binutils-arm-none-eabi)");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let nums: Vec<u64> = text
+        .lines()
+        .nth(1)
+        .unwrap_or_default()
+        .split_whitespace()
+        .take(3)
+        .map(|w| w.parse().unwrap())
+        .collect();
+    (nums[0], nums[1], nums[2])
 }
 
 #[derive(Parser)]
@@ -69,14 +87,20 @@ fn pil_command_adds_the_targets_figures_to_the_summary() {
     assert_eq!(ips["steps"], STEPS);
     assert_eq!(s["instructions_per_step"]["max"], ips["max"]);
     assert_eq!(s["instructions_per_step"]["mean"], ips["mean"]);
-    // The link's figures: bytes per period (both directions, framing included) and the line.
-    let bytes = s["uart_bytes_per_period"].as_u64().unwrap();
-    assert!(bytes >= 31 + 59, "{bytes}");
-    assert_eq!(s["uart_baud"], 115_200);
-    assert_eq!(
-        s["uart_time_per_period_s"].as_f64().unwrap(),
-        bytes as f64 * 10.0 / 115_200.0
+    // The link's figures, as the protocol fixes them: per period a sample frame (35 B on the
+    // wire: kind, seq, t_us, y1..y3, the set-point, CRC-32, the COBS code byte and the closing
+    // zero) and a compact command (59 B); one period of the 50 also carries the 71 B status
+    // frame (every 50 periods). At 115,200 baud and 10 bits a byte (8N1) the worst period takes
+    // 165 x 10 / 115,200 s.
+    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 71, "{s:#}");
+    let mean = s["uart_bytes_per_period_mean"].as_f64().unwrap();
+    assert!(
+        (mean - (50.0 * 94.0 + 71.0) / 50.0).abs() < 1e-9,
+        "{mean} B"
     );
+    assert_eq!(s["uart_baud"], 115_200);
+    let t = s["uart_time_per_period_s"].as_f64().unwrap();
+    assert!((t - 0.014_322_916_666_666_666).abs() < 1e-12, "{t} s");
     assert_eq!(s["board"], "mps2-an386");
     assert_eq!(s["target_ticks"], 0, "mps2-an386 has no control timer");
     assert_eq!(s["stale_samples"], 0);
@@ -84,9 +108,10 @@ fn pil_command_adds_the_targets_figures_to_the_summary() {
     assert!(ips["max"].as_u64().unwrap() > 0);
     assert!(ips["mean"].as_f64().unwrap() <= ips["max"].as_f64().unwrap());
     assert_eq!(ips["budget"], 336_000);
-    let sizes = Sizes::of(&elf).unwrap();
-    assert_eq!(s["flash_bytes"], sizes.flash_bytes());
-    assert_eq!(s["static_ram_bytes"], sizes.static_ram_bytes());
+    // The image's sizes as binutils reads them (text + data of flash, data + bss of RAM).
+    let (text, data, bss) = binutils_size(&elf);
+    assert_eq!(s["flash_bytes"], text + data, "{s:#}");
+    assert_eq!(s["static_ram_bytes"], data + bss, "{s:#}");
     assert_eq!(s["firmware_elf"], elf.display().to_string());
     let stack = s["stack_peak_bytes"].as_u64().unwrap();
     assert!(stack > 0 && stack < 32 * 1024, "{stack}");

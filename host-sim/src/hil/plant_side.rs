@@ -367,6 +367,13 @@ impl HilLink {
             && self.services.peer(&self.node) == Peer::Alive
     }
 
+    /// The controller's node: the process that answered the hello once one has (a dead node
+    /// of another run on this rig is not a death of this run's controller).
+    fn controller_peer(&self) -> Peer {
+        self.services
+            .peer_of(&self.node, self.answered_by.as_ref().map(|a| a.pid))
+    }
+
     fn process_status(&mut self) -> Option<String> {
         self.process.as_mut().and_then(|p| p.exit_status())
     }
@@ -750,7 +757,7 @@ impl HilLink {
             if let Some(sig) = interrupt::requested() {
                 return Err(LinkError::Interrupted(sig));
             }
-            if let Peer::Dead { pid } = self.services.peer(&self.node) {
+            if let Peer::Dead { pid } = self.controller_peer() {
                 self.handle_death_lockstep(pid, seq, t_send.elapsed())?;
                 t_send = self.send_or_recover(sample)?;
                 give_up = t_send + self.opts.command_timeout;
@@ -765,7 +772,7 @@ impl HilLink {
     fn send_or_recover(&mut self, sample: &SensorSample) -> Result<Instant, LinkError> {
         match self.send(sample) {
             Ok(t) => Ok(t),
-            Err(e) => match self.services.peer(&self.node) {
+            Err(e) => match self.controller_peer() {
                 Peer::Dead { pid } => {
                     self.handle_death_lockstep(pid, sample.seq, Duration::ZERO)?;
                     self.send(sample)
@@ -874,7 +881,7 @@ impl HilLink {
         let t_send = match self.send(sample) {
             Ok(t) => t,
             Err(e) => {
-                let what = match self.services.peer(&self.node) {
+                let what = match self.controller_peer() {
                     Peer::Dead { pid } => self.describe_death(pid, seq, Duration::ZERO),
                     _ => e.to_string(),
                 };
@@ -895,7 +902,7 @@ impl HilLink {
             // at most once per LIVENESS_SLICE, not after every missed command.
             if self.last_liveness.elapsed() >= LIVENESS_SLICE {
                 self.last_liveness = Instant::now();
-                if let Peer::Dead { pid } = self.services.peer(&self.node) {
+                if let Peer::Dead { pid } = self.controller_peer() {
                     let what = self.describe_death(pid, seq, t_send.elapsed());
                     return self.lost_realtime(sample, what);
                 }

@@ -101,8 +101,18 @@ mod tests {
     use crate::sim::link::InProcess;
 
     #[test]
-    fn synthetic_samples_are_deterministic_and_distinct() {
-        assert_eq!(synthetic_sample(17), synthetic_sample(17));
+    fn synthetic_samples_are_the_documented_sequence_and_distinct() {
+        // Sample 17 to the bit, as computed outside Rust (Python's math on the same formula:
+        // t = 34 ms, noise from FNV-1a of 17 = 0x140c74bc), so a sequence that drew on a random
+        // source, the clock or a changed formula fails here.
+        let s = synthetic_sample(17);
+        assert_eq!((s.seq, s.t_us, s.reserved), (17, 34_000, 0));
+        assert_eq!(
+            (s.y1_m.to_bits(), s.y2_rad.to_bits(), s.y3_m_s2.to_bits()),
+            (0x3c09_e0e7, 0x3e21_1b7b, 0x4039_0d1d),
+            "{s:?}"
+        );
+        assert_eq!(s.cart_setpoint_m, 0.0);
         assert_ne!(synthetic_sample(17).y3_m_s2, synthetic_sample(18).y3_m_s2);
         assert_eq!(synthetic_sample(5).t_us, 10_000);
     }

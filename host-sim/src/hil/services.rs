@@ -115,6 +115,13 @@ impl Services {
 
     /// The other side's node on this rig: alive, dead (its process is gone), or not there.
     pub fn peer(&self, own: &Node<Ipc>) -> Peer {
+        self.peer_of(own, None)
+    }
+
+    /// [`Services::peer`], where the other side is the process `pid` when known (the one that
+    /// answered the hello): a dead node of another process (the node of a run that lost the
+    /// race for this rig, killed with it) is not this side's peer.
+    pub fn peer_of(&self, own: &Node<Ipc>, pid: Option<u32>) -> Peer {
         let own_id = *own.id();
         let mut peer = Peer::Absent;
         let _ = self.sample.nodes(|state| {
@@ -123,12 +130,14 @@ impl Services {
                     peer = Peer::Alive;
                 }
                 NodeState::Dead(view) => {
-                    let pid = view
+                    let dead = view
                         .details()
                         .as_ref()
                         .map(|d| d.process_id().value())
                         .unwrap_or(-1);
-                    peer = Peer::Dead { pid };
+                    if pid.is_none_or(|p| i64::from(p) == i64::from(dead)) {
+                        peer = Peer::Dead { pid: dead };
+                    }
                 }
                 _ => {}
             }

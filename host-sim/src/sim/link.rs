@@ -282,7 +282,21 @@ mod tests {
         let mut b = a;
         b.period_s = f32::from_bits(b.period_s.to_bits() ^ 1);
         assert_ne!(coefficients_hash(&a), coefficients_hash(&b));
-        assert_eq!(coefficients_hash(&a), coefficients_hash(&a.clone()));
+    }
+
+    /// The hash is of the values alone: the coefficients designed now for the nominal plant
+    /// (built apart from the compiled-in constant, equal to it bit for bit) hash alike, as the
+    /// handshake between a node and a plant that designed its own controller needs. (The value
+    /// itself is pinned by tests/protocol_layout.rs against the one docs/protocol.md states.)
+    #[test]
+    fn equal_coefficients_built_apart_hash_alike() {
+        use crate::design::{codegen, Design, DesignConfig};
+        let design = Design::new(&crate::Params::nominal(), &DesignConfig::default()).unwrap();
+        let built = codegen::coefficients(&design);
+        let shipped = fip_firmware::coefficients::COEFFICIENTS;
+        assert_eq!(built, shipped);
+        assert_eq!(coefficients_hash(&built), coefficients_hash(&shipped));
+        assert_eq!(coefficients_sha256(&built), coefficients_sha256(&shipped));
     }
 
     #[test]
