@@ -257,3 +257,34 @@ pub mod pil {
         }
     }
 }
+
+pub mod fuzz {
+    //! The property-based fuzz tests' shared set-up (proptest): the number of cases and where a
+    //! failure is kept.
+
+    use proptest::test_runner::{Config, FileFailurePersistence};
+
+    /// Cases per property when `PROPTEST_CASES` is not set: the gate's figure.
+    pub const GATE_CASES: u32 = 10_000;
+
+    /// The configuration of the properties of `target` (the test file's name): `PROPTEST_CASES`
+    /// cases (default [`GATE_CASES`]), failures kept in `tests/proptest-regressions/TARGET.txt`
+    /// and replayed before the random cases on every run.
+    pub fn config(target: &str) -> Config {
+        let cases = std::env::var("PROPTEST_CASES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(GATE_CASES);
+        let file = format!(
+            "{}/proptest-regressions/{target}.txt",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        Config {
+            cases,
+            failure_persistence: Some(Box::new(FileFailurePersistence::Direct(Box::leak(
+                file.into_boxed_str(),
+            )))),
+            ..Config::default()
+        }
+    }
+}

@@ -320,6 +320,9 @@ impl Controller {
             cmd.u2_n = 0.0;
             self.state.started = false;
         }
+        // A command held across a configuration that lowered the limits obeys the new ones.
+        cmd.u1_v = clamp(cmd.u1_v, self.config.u1_max_v).0;
+        cmd.u2_n = clamp(cmd.u2_n, self.config.u2_max_n).0;
         cmd.seq = seq;
         cmd.t_us = t_us;
         cmd.status = status::SAFE_HOLD;

@@ -16,6 +16,13 @@ use fip_shared::SAMPLE_PERIOD_US;
 /// The longest hold a configuration may ask for: 250 periods (0.5 s at 500 Hz).
 pub const MAX_HOLD_LIMIT: u32 = 250;
 
+/// The widest measurement ranges a configuration may set for the input guard (|y1| in m, |y2|
+/// in rad, |y3| in m/s^2): 25 times the track's half-length, half a turn, 20 times the default
+/// acceleration range. A wider range would let samples through whose values overflow the
+/// estimators' f32 arithmetic (an angle of 3e38 rad made the reference model's y3 infinite): it
+/// would switch the range check off.
+pub const MAX_RANGE: [f32; 3] = [10.0, core::f32::consts::PI, 1.0e5];
+
 /// Why a configuration was refused (the controller keeps the one it had).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SettingsError {
@@ -68,9 +75,12 @@ impl SettingsError {
 impl core::fmt::Display for SettingsError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            SettingsError::BadLimit(l) => {
-                write!(f, "{l:?} limit must be a positive finite number")
-            }
+            SettingsError::BadLimit(l) => write!(
+                f,
+                "{l:?} limit must be a positive finite number (a range at most {:?}, {:?}, {:?} \
+                 for y1, y2, y3)",
+                MAX_RANGE[0], MAX_RANGE[1], MAX_RANGE[2]
+            ),
             SettingsError::TimeTolerance(t) => write!(
                 f,
                 "time tolerance {t} us must be below half the period ({} us)",
@@ -85,8 +95,8 @@ impl core::fmt::Display for SettingsError {
     }
 }
 
-/// Checks `config`: every limit positive and finite, the tolerance below half a period, the
-/// hold limit at most [`MAX_HOLD_LIMIT`].
+/// Checks `config`: every limit positive and finite, the guard's ranges at most [`MAX_RANGE`],
+/// the tolerance below half a period, the hold limit at most [`MAX_HOLD_LIMIT`].
 pub fn validate(config: &Config) -> Result<(), SettingsError> {
     let g = &config.guard;
     for (v, limit) in [
@@ -98,6 +108,15 @@ pub fn validate(config: &Config) -> Result<(), SettingsError> {
     ] {
         // `!(v > 0)` is true for NaN too.
         if !(v > 0.0 && v.is_finite()) {
+            return Err(SettingsError::BadLimit(limit));
+        }
+    }
+    for (v, max, limit) in [
+        (g.y1_max_m, MAX_RANGE[0], Limit::Y1),
+        (g.y2_max_rad, MAX_RANGE[1], Limit::Y2),
+        (g.y3_max_m_s2, MAX_RANGE[2], Limit::Y3),
+    ] {
+        if v > max {
             return Err(SettingsError::BadLimit(limit));
         }
     }
