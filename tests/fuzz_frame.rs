@@ -177,12 +177,9 @@ proptest! {
         // decode() on the bytes without the closing zero says the same as the deframer.
         let mut direct = bytes[..bytes.len() - 1].to_vec();
         prop_assert_eq!(verdict(&decode(&mut direct)), verdict(r));
-        match r {
-            Ok(msg) => {
-                prop_assert!(re_encodes_to(msg, &bytes), "{:?} from {:02x?}", msg, bytes);
-                prop_assert!(accepted_shapes().contains(&(kind, payload.len())));
-            }
-            Err(_) => {}
+        if let Ok(msg) = r {
+            prop_assert!(re_encodes_to(msg, &bytes), "{:?} from {:02x?}", msg, bytes);
+            prop_assert!(accepted_shapes().contains(&(kind, payload.len())));
         }
     }
 
