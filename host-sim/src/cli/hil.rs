@@ -102,6 +102,11 @@ pub struct Args {
     /// Do not pin plant and node to two CPUs (busy-polled lockstep pins them by default).
     #[arg(long)]
     pub no_pin: bool,
+    /// Realtime: let the CPUs idle between periods (by default a spinning thread at the lowest
+    /// priority, SCHED_IDLE, keeps each CPU busy over the run, so that no vCPU halts and comes
+    /// back late; see docs/hil.md). For comparison runs.
+    #[arg(long)]
+    pub no_keep_cpus: bool,
     /// No plant: feed synthetic samples through the link (soak and fault runs, benchmarks).
     #[arg(long)]
     pub link_only: bool,
@@ -194,6 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         pin: !args.no_pin,
         rt_priority: args.rt_priority,
         fault,
+        keep_cpus: !args.no_keep_cpus,
         external: args.external,
     };
     if let Some(p) = args.rt_priority {
@@ -280,7 +286,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     summary.get("controller_misses"),
                     summary.get("plant_overruns")
                 ) {
-                    (Some(m), Some(o)) => format!(", {m} controller misses, {o} plant overruns"),
+                    (Some(m), Some(o)) => format!(
+                        ", {m} controller misses, {o} plant overruns; steal {:.3} s in the run",
+                        summary["machine"]["steal_s"].as_f64().unwrap_or(f64::NAN)
+                    ),
                     _ => String::new(),
                 },
                 path.display()

@@ -92,6 +92,11 @@ pub struct Args {
     /// cross-CPU one.
     #[arg(long)]
     pub rt_cpu: Option<usize>,
+    /// Realtime: let the CPUs idle between bytes and periods (by default a spinning thread at
+    /// the lowest priority, SCHED_IDLE, keeps each CPU busy over the calibration and the run,
+    /// as in HIL; QEMU's threads and this one preempt it at once). For comparison runs.
+    #[arg(long)]
+    pub no_keep_cpus: bool,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -465,6 +470,17 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         crate::pil::settings_of(&config),
         steps,
     )?));
+    // Realtime, as in HIL: every CPU of this process kept busy and the machine's wake-up
+    // lateness probed over the calibration and the run (the CPUs taken before the pinning
+    // narrows the mask; a refused run drops them on return).
+    let mut rt_machine = realtime.then(|| {
+        crate::realtime::RunMachine::start(
+            !args.no_keep_cpus,
+            &crate::hil::affinity::allowed_cpus(),
+            (args.rt_priority > 0).then_some(args.rt_priority),
+            crate::hil::plant_side::PLANT_SLACK,
+        )
+    });
     let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
     let calibration = if realtime {
         warm_up(
@@ -537,10 +553,16 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
                 m.insert("realtime_calibration".into(), c.json(budget_s));
             }
             if realtime {
-                m.insert(
-                    "machine".into(),
-                    crate::realtime::machine::MachineReport::since(&machine_before).json(),
-                );
+                // The run's machine; the probe's figures and the keepers over the calibration
+                // and the run.
+                let mut machine =
+                    crate::realtime::machine::MachineReport::since(&machine_before).json();
+                if let Some(rt) = rt_machine.take() {
+                    let (all, keepers) = rt.finish();
+                    machine["wakeup_probe"] = all["wakeup_probe"].clone();
+                    m.insert("cpu_keepers".into(), keepers);
+                }
+                m.insert("machine".into(), machine);
             }
             if let Some(p) = paced_stats.borrow().as_ref() {
                 m.insert("pil_mode".into(), json!("realtime"));

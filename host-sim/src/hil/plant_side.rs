@@ -114,6 +114,9 @@ pub struct LinkOptions {
     pub rt_priority: Option<i32>,
     /// Fault injection (tests only).
     pub fault: PlantFault,
+    /// Realtime: keep the machine's CPUs busy over the run with lowest-priority spinning
+    /// threads ([`crate::realtime::keeper`]), so that no vCPU halts between periods.
+    pub keep_cpus: bool,
     /// Accept an external controller (not `fip_firmware`, e.g. `examples/python`) instead of
     /// the firmware's: the hello asks for [`super::frame::ORIGIN_EXTERNAL`] (`hil --attach
     /// --external`).
@@ -151,6 +154,7 @@ impl LinkOptions {
             pin: true,
             rt_priority: None,
             fault: PlantFault::None,
+            keep_cpus: true,
             external: false,
         }
     }
@@ -194,6 +198,15 @@ pub struct HilLink {
     last_refusal: Option<String>,
     answered_by: Option<AnsweredBy>,
     last_liveness: Instant,
+    /// Realtime: from the first release to the end, the CPU keepers, the wake-up probe and
+    /// the machine's counters; then what they measured (summary.json's `machine` and
+    /// `cpu_keepers`).
+    rt_machine: Option<crate::realtime::RunMachine>,
+    rt_machine_report: Option<(Value, Value)>,
+    /// Realtime: when the first and the latest period were released.
+    releases: Option<(Instant, Instant)>,
+    /// Realtime: the CPUs to keep busy over the run (the process's, before any pinning).
+    keep_cpus_on: Vec<usize>,
     failed: bool,
     finished: bool,
     // Last: the plant thread's CPU mask is restored after everything else is gone.
@@ -253,6 +266,10 @@ impl HilLink {
             last_refusal: None,
             answered_by: None,
             last_liveness: Instant::now(),
+            rt_machine: None,
+            rt_machine_report: None,
+            releases: None,
+            keep_cpus_on: affinity::allowed_cpus(),
             failed: false,
             finished: false,
             _pin: None,
@@ -293,6 +310,8 @@ impl HilLink {
     /// thread) and node run on two different CPUs. With a restart window the node is started
     /// again if it dies.
     pub fn spawn_and_connect(mut cmd: NodeCommand, mut opts: LinkOptions) -> anyhow::Result<Self> {
+        // The keepers' CPUs: all of the process's, not just the plant's after pinning.
+        let all_cpus = affinity::allowed_cpus();
         let pinned = if opts.pin
             && ((!opts.realtime && opts.wake == Wake::BusyPoll) || opts.rt_priority.is_some())
         {
@@ -318,6 +337,7 @@ impl HilLink {
         let mut link = Self::connect(opts, Some(process))?;
         link.stats.pinned = pinned;
         link._pin = pin;
+        link.keep_cpus_on = all_cpus;
         link.respawn = Some(cmd);
         link.configure(&spec).map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(link)
@@ -336,6 +356,20 @@ impl HilLink {
     /// The keys this link adds to summary.json (see [`summary_of`]).
     pub fn summary(&self) -> Map<String, Value> {
         let mut m = summary_of(&self.stats, &self.opts);
+        if let Some((first, last)) = self.releases {
+            // From the first release to the last: (periods - 1) x 2 ms on a pacer that keeps
+            // wall time.
+            m.insert(
+                "realtime_release_span_s".into(),
+                last.duration_since(first).as_secs_f64().into(),
+            );
+        }
+        if let Some((machine, keepers)) = &self.rt_machine_report {
+            m.insert("machine".into(), machine.clone());
+            m.insert("cpu_keepers".into(), keepers.clone());
+        } else if let Some(rt) = &self.rt_machine {
+            m.insert("machine".into(), rt.so_far());
+        }
         // Who answered (the last accepted hello): its origin and pid as its answer says, and
         // the node iceoryx2's registry has for that pid (null: none of the rig's nodes).
         if let Some(a) = &self.answered_by {
@@ -866,7 +900,19 @@ impl HilLink {
     fn exchange_realtime(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         let seq = sample.seq;
         let idx = self.check_seq(seq)?;
+        if self.rt_machine.is_none() && self.rt_machine_report.is_none() {
+            // From the first release to the end of the run: the CPUs kept busy, the machine's
+            // wake-up lateness probed against the plant's slack, the machine measured.
+            self.rt_machine = Some(crate::realtime::RunMachine::start(
+                self.opts.keep_cpus,
+                &self.keep_cpus_on,
+                self.opts.rt_priority,
+                self.opts.plant_slack,
+            ));
+        }
         let (due, late_ns) = self.pacer.wait_release(idx);
+        let now = Instant::now();
+        self.releases = Some(self.releases.map_or((now, now), |(first, _)| (first, now)));
         self.stats.jitter.push(late_ns);
         let overrun = late_ns > self.opts.plant_slack.as_nanos() as f64;
         if overrun {
@@ -960,6 +1006,9 @@ impl HilLink {
             return;
         }
         self.finished = true;
+        if let Some(rt) = self.rt_machine.take() {
+            self.rt_machine_report = Some(rt.finish());
+        }
         self.end_session();
         if let Some(p) = self.process.as_mut() {
             p.finish(Duration::from_secs(2));

@@ -959,7 +959,7 @@ fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<S
     Some(format!(
         "deadlines: {} controller misses, {} plant overruns ({} misses on them), {} periods \
          without a controller, of {} periods; round trip p50 {:.1} us, p99.9 {:.1} us (misses \
-         at their time-out); verdict {}",
+         at their time-out); verdict {}; the machine: steal {:.3} s in the run",
         misses,
         n("plant_overruns").unwrap_or(0),
         n("misses_on_overrun").unwrap_or(0),
@@ -970,7 +970,11 @@ fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<S
         extra
             .get("deadline_verdict")
             .and_then(|v| v.as_str())
-            .unwrap_or("-")
+            .unwrap_or("-"),
+        extra
+            .get("machine")
+            .and_then(|m| m["steal_s"].as_f64())
+            .unwrap_or(f64::NAN)
     ))
 }
 
