@@ -288,3 +288,79 @@ pub mod fuzz {
         }
     }
 }
+
+/// The real-time tier's judgement of a failed criterion (`bash .ci/realtime`): the machine's,
+/// and a retry allowed, only where the run's own measurement (summary.json's `machine`) shows
+/// it: the hypervisor took more than its steal limit while the run kept its CPUs busy, or the
+/// wake-up probe (a thread above the run's priority that only sleeps) woke late more often than
+/// the run may be late. Otherwise the loop's. A run that let its CPUs idle makes its own steal
+/// (a halted vCPU comes back late), so that steal is not the machine's.
+pub mod realtime_tier {
+    use serde_json::Value;
+
+    /// The CPUs' idle share over the run (0 with the CPU keepers running).
+    pub fn idle_share(s: &Value) -> f64 {
+        let m = &s["machine"];
+        let cpus = m["per_cpu"].as_array().map_or(1, Vec::len).max(1) as f64;
+        m["idle_s"].as_f64().unwrap_or(0.0) / (m["interval_s"].as_f64().unwrap_or(1.0) * cpus)
+    }
+
+    /// Whether the machine, not the loop, is to blame for a failed criterion of run `s`.
+    pub fn machine_to_blame(s: &Value) -> bool {
+        let m = &s["machine"];
+        (m["steal_above_limit"] == true && idle_share(s) < 0.05)
+            || m["wakeup_probe"]["above_limit"] == true
+    }
+
+    /// The machine's figures of run `s` in one line.
+    pub fn machine_line(s: &Value) -> String {
+        let m = &s["machine"];
+        format!(
+            "steal {:.3} s = {:.2} % of the CPUs over {:.1} s (limit {:.0} %), CPUs idle {:.1} %, \
+             {} interrupts, load {}; wake-up probe: {} of {} wake-ups later than {} us ({:.3} %, \
+             limit {:.1} %), {} over 1 ms, max {:.0} us",
+            m["steal_s"].as_f64().unwrap_or(f64::NAN),
+            m["steal_share"].as_f64().unwrap_or(f64::NAN) * 100.0,
+            m["interval_s"].as_f64().unwrap_or(f64::NAN),
+            m["steal_share_limit"].as_f64().unwrap_or(f64::NAN) * 100.0,
+            idle_share(s) * 100.0,
+            m["interrupts"],
+            m["load_average_1min"],
+            m["wakeup_probe"]["late"],
+            m["wakeup_probe"]["wakeups"],
+            m["wakeup_probe"]["slack_us"],
+            m["wakeup_probe"]["late_share"].as_f64().unwrap_or(f64::NAN) * 100.0,
+            m["wakeup_probe"]["late_share_limit"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
+                * 100.0,
+            m["wakeup_probe"]["late_1ms"],
+            m["wakeup_probe"]["max_late_us"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
+        )
+    }
+
+    /// Fails the test for criterion `what` of run `s`, saying whose the failure is:
+    /// `RETRY ALLOWED: the machine, not the loop` (the tier runs the test once more) or the
+    /// loop's, with the machine's figures either way.
+    pub fn fail(what: &str, s: &Value) -> ! {
+        if machine_to_blame(s) {
+            panic!(
+                "{what}\nRETRY ALLOWED: the machine, not the loop: {}",
+                machine_line(s)
+            );
+        }
+        panic!(
+            "{what}\nthe loop's (the machine: {}; a run whose CPUs idle makes its own steal)",
+            machine_line(s)
+        );
+    }
+
+    /// Whether this process may use SCHED_FIFO (tried on a thread that ends at once).
+    pub fn fifo_permitted() -> bool {
+        std::thread::spawn(|| fip_host_sim::hil::affinity::set_fifo(1).is_ok())
+            .join()
+            .unwrap_or(false)
+    }
+}

@@ -15,6 +15,7 @@ use fip_host_sim::pil::qemu::Machine;
 use fip_host_sim::pil::COMMAND_LATENCY_BUDGET_S;
 use fip_host_sim::realtime::EXIT_CANNOT_MEET_BUDGET;
 use fip_tests::pil::scratch;
+use fip_tests::realtime_tier::{fail, machine_line, machine_to_blame};
 use serde_json::Value;
 
 fn summary(dir: &std::path::Path) -> Value {
@@ -26,6 +27,7 @@ fn u(v: &Value) -> u64 {
 }
 
 #[test]
+#[ignore = "real-time tier: bash .ci/realtime"]
 fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
     let elf = firmware_image::locate_for(Machine::Stm32f405, None).unwrap();
     let bin = fip_tests::host_sim_bin();
@@ -51,6 +53,7 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
     const RUNS: usize = 3;
     let keys = ["rms_x_err_m", "rms_theta_err_rad"];
     let mut ratios = [[0.0f64; RUNS]; 2];
+    let mut machines = Vec::new();
     for attempt in 0..RUNS {
         let o = run(&[
             &["pil", "--board", "stm32f405", "--mode", "realtime"][..],
@@ -83,9 +86,24 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
         // A judged run was calibrated within the budget.
         assert!(path_p99 <= budget_us, "{cal:#}");
         assert_eq!(cal["refused"], false);
+        machines.push(s.clone());
+        // The run kept every CPU busy over the calibration and the run (QEMU's threads
+        // preempting the keepers), as HIL does.
+        let kept = &s["cpu_keepers"];
+        assert!(
+            kept["cpus"].as_array().is_some_and(|c| !c.is_empty()),
+            "no CPU keepers: {kept}"
+        );
         let paced = &s["realtime_target_paced"];
-        assert_eq!(s["verdict"], "completed", "{s:#}");
-        assert_eq!(s["diverged"], false);
+        // A real-time criterion that fails says whose the failure is (the machine's steal, or
+        // the loop).
+        let check = |ok: bool, what: &str| {
+            if !ok {
+                fail(&format!("run {}: {what}: {s:#}", attempt + 1), &s);
+            }
+        };
+        check(s["verdict"] == "completed", "verdict not completed");
+        check(s["diverged"] == false, "diverged");
         for (r, key) in ratios.iter_mut().zip(keys) {
             r[attempt] = s[key].as_f64().unwrap() / l[key].as_f64().unwrap();
         }
@@ -95,7 +113,7 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
         println!(
             "run {}: x {:.3}, theta {:.3} of lockstep; calibration: byte path p50 {:.0} us, p99 \
              {:.0} us; scheduling {}; first command {} us; latency {}; held {held}, missed \
-             {missed}, stale {stale}, overruns {overruns} of {ticks} ticks; machine {}",
+             {missed}, stale {stale}, overruns {overruns} of {ticks} ticks; {}",
             attempt + 1,
             ratios[0][attempt],
             ratios[1][attempt],
@@ -104,16 +122,22 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
             s["realtime_scheduling"],
             paced["first_command_us"],
             paced["latency_us"],
-            s["machine"],
+            machine_line(&s),
         );
         // The target's counts: one tick a period from the configuration to the end (the
         // plant's 5,001 periods and the few of the start and the end), every stale tick seen by
         // the host as a held period or a missed request (or period 0, which waits for its
         // command), and overruns (a step over its budget, or still running at the next tick)
         // within 0.1 % of the ticks.
-        assert!((5000..=5020).contains(&ticks), "{ticks} ticks: {s:#}");
-        assert!(stale <= held + missed + 1, "{s:#}");
-        assert!(overruns <= ticks / 1000, "{s:#}");
+        check((5000..=5020).contains(&ticks), &format!("{ticks} ticks"));
+        check(
+            stale <= held + missed + 1,
+            "stale ticks the host did not see",
+        );
+        check(
+            overruns <= ticks / 1000,
+            &format!("{overruns} target overruns"),
+        );
         assert_eq!(s["pil_mode"], "realtime");
         assert_eq!(s["realtime_pace"], "target");
         // The host's latencies: one per period answered in time, ordered, the median within
@@ -121,19 +145,32 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
         let lat = &paced["latency_us"];
         let n = u(&lat["n"]);
         assert_eq!(n, u(&paced["commands_on_time"]), "{paced:#}");
-        assert!(n > 4900, "{paced:#}");
+        check(n > 4900, &format!("only {n} commands on time"));
         let q: Vec<u64> = ["min", "p50", "p90", "p99", "max"]
             .iter()
             .map(|k| u(&lat[*k]))
             .collect();
         assert!(q.windows(2).all(|w| w[0] <= w[1]), "{lat}");
-        assert!((q[1] as f64) <= budget_us, "latency p50 {} us: {lat}", q[1]);
+        check(
+            (q[1] as f64) <= budget_us,
+            &format!("latency p50 {} us over the budget", q[1]),
+        );
         assert!(s["uart_time_per_period_s"].as_f64().unwrap() <= 0.001);
     }
     for (r, key) in ratios.iter_mut().zip(keys) {
         r.sort_by(f64::total_cmp);
         let median = r[RUNS / 2];
         println!("{key}: realtime / lockstep, median of {RUNS} = {median:.3} ({r:.3?})");
-        assert!((median - 1.0).abs() <= 0.10, "{key}: ratios {r:.3?}");
+        if (median - 1.0).abs() > 0.10 {
+            let blame = machines.iter().filter(|s| machine_to_blame(s)).count();
+            let steal: Vec<_> = machines.iter().map(machine_line).collect();
+            if blame * 2 > RUNS {
+                panic!(
+                    "{key}: ratios {r:.3?}\nRETRY ALLOWED: the machine, not the loop: steal above \
+                     the limit in {blame} of {RUNS} runs with their CPUs busy: {steal:#?}"
+                );
+            }
+            panic!("{key}: ratios {r:.3?}: the loop's (the machine: {steal:#?})");
+        }
     }
 }
