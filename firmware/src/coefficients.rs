@@ -6,7 +6,7 @@
 
 use crate::accel_loop::AccelCoeffs;
 use crate::adaptation::AdaptationCoeffs;
-use crate::controller::Coefficients;
+use crate::design::Coefficients;
 use crate::error_observer::ObserverCoeffs;
 use crate::integral::IntegralCoeffs;
 use crate::linalg::{mat, row};

@@ -4,111 +4,29 @@
 //!
 //! Per period k: the sample k (y3 sensed with the input of period k-1 still held) goes in, the
 //! command for [t_k, t_k + d] comes out. The designed coefficients (immutable, generated) are
-//! kept apart from the mutable [`State`]; the runtime [`Config`] holds limits and switches.
+//! kept apart from the mutable [`State`] (their shape is [`crate::design`]); the runtime
+//! [`Config`] ([`crate::config`]) holds limits and switches.
 //!
 //! The sample's cart set-point r (`cart_setpoint_m`, 0 for regulation) shifts the LQG and the
 //! reference model to x_r = [r, 0, 0, 0] and the network's y1 to y1 - r: the controller is
 //! translation-invariant in x, and at r = 0 bit-identical to the regulator.
 
-use crate::accel_loop::{AccelCoeffs, AccelState};
-use crate::adaptation::{self, AdaptationCoeffs};
+use crate::accel_loop::AccelState;
+use crate::adaptation;
 use crate::coefficients::COEFFICIENTS;
+pub use crate::config::{AntiWindup, Config};
 use crate::delay_line::DelayLine;
-use crate::error_observer::{
-    input_difference, training_signal, ObserverCoeffs, ObserverState, ObserverVariant,
-};
-use crate::input_guard::{GuardConfig, InputGuard};
-use crate::integral::{IntegralCoeffs, IntegralState};
+pub use crate::design::Coefficients;
+use crate::error_observer::{input_difference, training_signal, ObserverState};
+use crate::input_guard::InputGuard;
+use crate::integral::IntegralState;
 use crate::linalg::Vector;
-use crate::lqg::{LqgCoeffs, LqgState};
-use crate::reference_model::{ReferenceCoeffs, ReferenceState};
+use crate::lqg::LqgState;
+use crate::reference_model::ReferenceState;
 use crate::settings::{self, SettingsError};
 use crate::shlnn::{self, Weights};
 use fip_shared::frame::ControllerSettings;
 use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample, Telemetry};
-
-/// Every designed coefficient (immutable; the nominal set is [`COEFFICIENTS`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Coefficients {
-    /// Sample period d (s).
-    pub period_s: f32,
-    /// Sample period d (us).
-    pub period_us: u64,
-    /// LQG for u1.
-    pub lqg: LqgCoeffs,
-    /// Reference model (7).
-    pub reference: ReferenceCoeffs,
-    /// Acceleration loop for u2.
-    pub accel: AccelCoeffs,
-    /// Error observer and training matrix.
-    pub observer: ObserverCoeffs,
-    /// Adaptation law (21).
-    pub adaptation: AdaptationCoeffs,
-    /// Integral baseline.
-    pub integral: IntegralCoeffs,
-}
-
-/// Runtime configuration. A controller only ever runs a configuration that passed
-/// [`settings::validate`]: positive finite limits, a bounded hold.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Config {
-    /// |u1| limit (V). The default (1000 V) does not bind; 10 V is the amplifier's.
-    pub u1_max_v: f32,
-    /// |u2| limit (N). The default (1000 N) does not bind.
-    pub u2_max_n: f32,
-    /// Which error observer drives the training signal.
-    pub observer: ObserverVariant,
-    /// Input guard limits.
-    pub guard: GuardConfig,
-    /// What the adaptation does in a period whose command saturates (default: adapt, see
-    /// [`AntiWindup`] for why). No effect while no limit binds.
-    pub anti_windup: AntiWindup,
-    /// Observer-based anti-windup of the LQG: its Kalman filter is propagated with
-    /// u_c1 + (sat(u1) - u1) instead of u_c1 alone (identical while no limit binds). With
-    /// u1 = u_c1 - u_ad1 that is sat(u1) + u_ad1: the u1 the plant really receives only while
-    /// u_ad1 = 0; otherwise the filter keeps treating the network's share as a disturbance, as
-    /// it does without saturation.
-    pub lqg_sees_applied_u1: bool,
-    /// Over periods that had no accepted sample (lost frames, refused samples; up to the hold
-    /// limit), advance the model-based parts by their time update (the default), or leave
-    /// them where they were.
-    pub coast_unmeasured: bool,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            u1_max_v: 1000.0,
-            u2_max_n: 1000.0,
-            observer: ObserverVariant::Fixed,
-            guard: GuardConfig::default(),
-            anti_windup: AntiWindup::Off,
-            lqg_sees_applied_u1: true,
-            coast_unmeasured: true,
-        }
-    }
-}
-
-/// How the adaptation treats periods in which an output limit binds.
-///
-/// Measured with the IP02's 10 V limit on u1 (`host-sim paper`, 10 degrees; x / theta cut of
-/// coordinated against decentralized, both with [`Config::lqg_sees_applied_u1`]): adapting
-/// always gives 47 / 1.8 %, freezing 43 / 1.5 % (5 deg: 36 vs 22 % x cut). The saturation
-/// lasts under 0.1 s; the windup that made coordinated 3.5x worse than decentralized was the
-/// LQG's Kalman filter predicting with 33 V the plant never received, not the adaptation. An
-/// augmented error (Karason and Annaswamy 1994: the training signal minus the deficit's
-/// response through the rigid LQG loop) was worse still (x cut -99 %): that rigid model
-/// predicted half of the flexible loop's deviation after the 23 V deficit and a much slower
-/// decay, so the correction itself became an error for the adaptation to integrate.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum AntiWindup {
-    /// Adapt on every period (the default).
-    #[default]
-    Off,
-    /// Conditional integration: no weight (integrator) update in a period whose command
-    /// saturates (the sigma-modification leak is frozen too).
-    Freeze,
-}
 
 /// The mutable state of every block.
 #[derive(Clone, Debug)]

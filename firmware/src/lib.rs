@@ -10,8 +10,10 @@
 pub mod accel_loop;
 pub mod adaptation;
 pub mod coefficients;
+pub mod config;
 pub mod controller;
 pub mod delay_line;
+pub mod design;
 pub mod error_observer;
 pub mod input_guard;
 pub mod integral;
@@ -22,7 +24,9 @@ pub mod service;
 pub mod settings;
 pub mod shlnn;
 
-pub use controller::{AntiWindup, Coefficients, Config, Controller, State};
+pub use config::{AntiWindup, Config};
+pub use controller::{Controller, State};
+pub use design::Coefficients;
 pub use error_observer::ObserverVariant;
 pub use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 pub use input_guard::GuardConfig;

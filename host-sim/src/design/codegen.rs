@@ -62,7 +62,7 @@ pub fn emit(design: &Design) -> String {
          \n\
          use crate::accel_loop::AccelCoeffs;\n\
          use crate::adaptation::AdaptationCoeffs;\n\
-         use crate::controller::Coefficients;\n\
+         use crate::design::Coefficients;\n\
          use crate::error_observer::ObserverCoeffs;\n\
          use crate::integral::IntegralCoeffs;\n\
          use crate::linalg::{{mat, row}};\n\
