@@ -39,7 +39,18 @@ fn the_realtime_coordinated_run_stays_bounded_within_10_percent_of_lockstep() {
             .output()
             .unwrap()
     };
-    let args = ["--controller", "coordinated", "--duration", "10", "--out"];
+    // The rig the board drives: its 10 V / 1 N full scale for `run` as for the board.
+    let params = firmware_image::workspace_root().join("host-sim/params/stm32f405.toml");
+    let params = params.to_str().unwrap();
+    let args = [
+        "--params",
+        params,
+        "--controller",
+        "coordinated",
+        "--duration",
+        "10",
+        "--out",
+    ];
     let o = run(&[&["run"][..], &args, &[b.to_str().unwrap()]].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let l = summary(&b);

@@ -1,15 +1,17 @@
 //! The STM32F405 image (QEMU netduinoplus2, RTIC, TIM2 at 500 Hz): the paper's coordinated
-//! run's run.csv byte-identical to in-process in lockstep; the timer task 500 times per virtual
-//! second against TIM5; instructions per step identical run to run; a panic or a HardFault
-//! leaves both outputs at zero (read through the QEMU monitor, not from the firmware).
+//! run's run.csv byte-identical to in-process in lockstep (at the board's 10 V / 1 N full
+//! scale); the timer task 500 times per virtual second against TIM5; instructions per step
+//! identical run to run; a panic or a HardFault leaves both outputs at zero, and so does a host
+//! that stops sending (read through the QEMU monitor, not from the firmware); limits above the
+//! board's full scale are refused, on the host before the run and on the board over the link.
 
 use fip_host_sim::cli::common::{PlantArg, ScenarioArgs};
 use fip_host_sim::firmware_image::{self, STM32_PACKAGE, STM32_PIL_FEATURES};
 use fip_host_sim::pil::qemu::{Machine, Qemu};
-use fip_host_sim::pil::{default_settings, settings_of, PilOptions, PilSession};
+use fip_host_sim::pil::{default_settings, settings_of, LimitPolicy, PilOptions, PilSession};
 use fip_host_sim::sim::closed_loop::{self, Scenario};
 use fip_host_sim::sim::link::{ControllerLink, InProcess};
-use fip_shared::frame::LinkMode;
+use fip_shared::frame::{ControllerSettings, LinkMode};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use fip_tests::pil::{bits, samples, scratch, Recording};
 use std::io::{BufRead, BufReader, Read, Write};
@@ -27,6 +29,24 @@ fn stm32_elf() -> PathBuf {
     .unwrap_or_else(|e| panic!("building the STM32 image: {e}"))
 }
 
+/// The board's output full scale (its Hello says so; checked in `hello_names_the_full_scale`).
+const U1_FULL_SCALE_V: f32 = 10.0;
+const U2_FULL_SCALE_N: f32 = 1.0;
+
+/// The params file of the rig the board drives (limits at the board's full scale).
+fn board_params() -> PathBuf {
+    fip_host_sim::firmware_image::workspace_root().join("host-sim/params/stm32f405.toml")
+}
+
+/// The controller's defaults at the board's full scale.
+fn board_config() -> fip_firmware::Config {
+    fip_firmware::Config {
+        u1_max_v: U1_FULL_SCALE_V,
+        u2_max_n: U2_FULL_SCALE_N,
+        ..Default::default()
+    }
+}
+
 fn on_target(
     name: &str,
     mode: ControllerMode,
@@ -37,7 +57,7 @@ fn on_target(
         &stm32_elf(),
         &scratch(name),
         mode,
-        default_settings(),
+        settings_of(&board_config()),
         samples.len(),
     )
     .unwrap();
@@ -52,7 +72,7 @@ fn on_target(
 fn the_coordinated_4s_run_on_the_stm32_matches_in_process_byte_for_byte() {
     let args = ScenarioArgs {
         plant: PlantArg::Flexible,
-        params: None,
+        params: Some(board_params()),
         theta0_deg: 10.0,
         duration: 4.0,
         seed: None,
@@ -117,7 +137,7 @@ fn the_coordinated_4s_run_on_the_stm32_matches_in_process_byte_for_byte() {
 fn instructions_per_step_repeat_run_to_run_and_commands_are_bit_identical() {
     let samples = samples(800);
     let mode = ControllerMode::Coordinated;
-    let mut host = InProcess::new(mode);
+    let mut host = InProcess::with_config(mode, board_config());
     let expect: Vec<ActuatorCommand> = samples.iter().map(|s| host.exchange(s).unwrap()).collect();
     let (first, a) = on_target("stm32-ident-a", mode, &samples);
     let (second, b) = on_target("stm32-ident-b", mode, &samples);
@@ -143,6 +163,9 @@ fn instructions_per_step_repeat_run_to_run_and_commands_are_bit_identical() {
 fn the_timer_task_runs_500_times_per_virtual_second() {
     let mut opts = PilOptions::lockstep(Machine::Stm32f405);
     opts.link_mode = LinkMode::FreeRunning;
+    // sleep=off: idle time skips to the next tick, so seconds of virtual time pass quickly.
+    opts.clock = fip_host_sim::pil::qemu::Clock::Icount;
+    opts.limits = LimitPolicy::AtMostFullScale;
     let pil = PilSession::start_with(
         &opts,
         &stm32_elf(),
@@ -194,9 +217,14 @@ fn fault_image(name: &str) -> (Qemu, std::net::TcpStream, BufReader<UnixStream>)
     let mut ready = [0u8; 6];
     link.read_exact(&mut ready).unwrap();
     assert_eq!(&ready, b"ready\n");
+    (qemu, link, connect_monitor(&mon))
+}
+
+/// The QEMU monitor on its unix socket (QEMU creates it at start).
+fn connect_monitor(path: &std::path::Path) -> BufReader<UnixStream> {
     let deadline = Instant::now() + Duration::from_secs(10);
     let sock = loop {
-        match UnixStream::connect(&mon) {
+        match UnixStream::connect(path) {
             Ok(s) => break s,
             Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
             Err(e) => panic!("monitor: {e}"),
@@ -204,7 +232,7 @@ fn fault_image(name: &str) -> (Qemu, std::net::TcpStream, BufReader<UnixStream>)
     };
     sock.set_read_timeout(Some(Duration::from_secs(10)))
         .unwrap();
-    (qemu, link, BufReader::new(sock))
+    BufReader::new(sock)
 }
 
 /// One word of physical memory through the monitor (`xp /1wx ADDR`).
@@ -225,8 +253,14 @@ fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
     use fip_board_stm32f405_addrs::*;
     let (mut qemu, mut link, mut mon) = fault_image(name);
     let before = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
-    // u1 = 5 V of 10 V full scale, u2 = 0.5 N of 1 N: half of the 4200-clock PWM period.
-    assert_eq!(before, (2100, 2100), "outputs before the {what}");
+    // u1 = 5 V of 10 V full scale, u2 = 0.5 N of 1 N: half of each PWM period (full duty is
+    // a compare value of ARR, 4200 counts).
+    let half = (
+        read_word(&mut mon, U1_ARR) / 2,
+        read_word(&mut mon, U2_ARR) / 2,
+    );
+    assert!(half.0 > 100, "PWM period {half:?}");
+    assert_eq!(before, half, "outputs before the {what}");
     link.write_all(&[trigger]).unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
     while !qemu.console().contains(what) {
@@ -242,10 +276,13 @@ fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
     qemu.kill();
 }
 
-/// The output registers (fip_board_stm32f405::outputs, which builds only for the target).
+/// The output registers (fip_board_stm32f405::outputs, which builds only for the target): the
+/// compare registers TIM3.CCR1 (u1) and TIM4.CCR1 (u2), and their timers' reload registers.
 mod fip_board_stm32f405_addrs {
     pub const U1_CCR: u32 = 0x4000_0434;
     pub const U2_CCR: u32 = 0x4000_0834;
+    pub const U1_ARR: u32 = 0x4000_042C;
+    pub const U2_ARR: u32 = 0x4000_082C;
 }
 
 #[test]
@@ -260,6 +297,11 @@ fn a_hardfault_leaves_both_outputs_at_zero() {
 
 /// The issue's commands as written: `host-sim pil --board stm32f405 ... --out A` and
 /// `host-sim run ... --out B` write byte-identical run.csv files.
+#[test]
+fn an_interrupt_without_a_handler_leaves_both_outputs_at_zero() {
+    outputs_are_zeroed_by(b'i', "stm32-fault-i", "unexpected exception");
+}
+
 #[test]
 fn the_cli_commands_as_written_give_byte_identical_run_csv() {
     let bin = fip_tests::host_sim_bin();
@@ -277,10 +319,13 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
         );
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
+    let params = board_params();
     let pil = run(&[
         "pil",
         "--board",
         "stm32f405",
+        "--params",
+        params.to_str().unwrap(),
         "--controller",
         "coordinated",
         "--duration",
@@ -290,6 +335,8 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
     ]);
     run(&[
         "run",
+        "--params",
+        params.to_str().unwrap(),
         "--controller",
         "coordinated",
         "--duration",
@@ -315,4 +362,207 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
     assert!(s["uart_time_per_period_s"].as_f64().unwrap() <= 0.001);
     assert_eq!(s["stale_samples"], 0, "lockstep has no stale samples");
     assert_eq!(s["overruns"], 0);
+}
+
+/// Samples of a pendulum held at 0.1 rad, t = seq x 2 ms: the LQG asks for more than 10 V.
+fn tilted(n: u32) -> Vec<SensorSample> {
+    (0..n)
+        .map(|k| SensorSample {
+            seq: k,
+            t_us: u64::from(k) * fip_shared::SAMPLE_PERIOD_US,
+            y2_rad: 0.1,
+            ..Default::default()
+        })
+        .collect()
+}
+
+/// The host-silence rule on the board, lockstep: the host answers every command up to the
+/// sample at t = 1 s, then sends nothing. Both compare registers, read through the QEMU monitor
+/// (the hardware's word, not the firmware's), go from driven to 0; the board counts one
+/// `host_lost`, zeroed at the (hold limit + 1)-th control tick after the last step. The
+/// controller's commands up to then are the host build's.
+#[test]
+fn a_host_that_stops_at_1_s_leaves_both_outputs_at_zero_within_the_hold() {
+    use fip_board_stm32f405_addrs::*;
+    let dir = scratch("stm32-silent");
+    let mon_path = dir.join("monitor.sock");
+    let mut opts = PilOptions::lockstep(Machine::Stm32f405);
+    opts.qemu_args = vec![
+        "-monitor".into(),
+        format!("unix:{},server,nowait", mon_path.display()),
+    ];
+    // 100 periods (0.2 s): QEMU's idle time passes at the host's pace in lockstep
+    // (icount sleep=on), so the monitor reads the driven outputs well inside the hold.
+    let hold = 100;
+    let mut config = board_config();
+    config.guard.hold_limit = hold;
+    let mode = ControllerMode::Coordinated;
+    let samples = tilted(501);
+    let mut pil = PilSession::start_with(
+        &opts,
+        &stm32_elf(),
+        &dir,
+        mode,
+        settings_of(&config),
+        samples.len(),
+    )
+    .unwrap();
+    assert_eq!(pil.settings.hold_limit, hold);
+    let mut mon = connect_monitor(&mon_path);
+    let mut host = InProcess::with_config(mode, config);
+    let mut last = ActuatorCommand::default();
+    for s in &samples {
+        last = pil.link.exchange(s).unwrap();
+        assert_eq!(
+            bits(&last),
+            bits(&host.exchange(s).unwrap()),
+            "seq {}",
+            s.seq
+        );
+    }
+    assert_eq!(last.t_us, 1_000_000);
+    let driven = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
+    // u1 = 10 V of 10 V full scale (saturated): full duty, a compare value of ARR.
+    assert!(last.u1_v.abs() == U1_FULL_SCALE_V, "{last:?}");
+    assert_eq!(
+        driven.0,
+        read_word(&mut mon, U1_ARR),
+        "u1 driven at t = 1 s"
+    );
+    // The host is silent now; the board's ticks go on.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let zeroed = loop {
+        let now = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
+        if now == (0, 0) {
+            break now;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "outputs still {now:?} after 10 s"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let st = pil.link.stats().unwrap();
+    println!(
+        "host silent after t = 1 s: CCR1 of TIM3/TIM4 {driven:?} -> {zeroed:?}; host_lost {}, \
+         zeroed {} ns after the last step (hold {hold} periods = {} ns)",
+        st.host_lost,
+        st.host_lost_after_ns,
+        hold * 2_000_000
+    );
+    assert_eq!(st.host_lost, 1);
+    // The rule counts control ticks: the (hold + 1)-th tick after the last step zeroes.
+    assert_eq!(st.host_lost_after_ticks, hold + 1);
+    // On the board's own clock (TIM5) that is at least hold periods of 2 ms. No upper bound is
+    // asserted on it: under `icount sleep=on` the idle time between ticks is the host's, and
+    // QEMU re-arms each tick when its event ran, late by the host's wake-up (measured: 2.05 ms
+    // mean tick while samples flowed, 2.12 ms while idle, on a loaded 2-core VM). The tick
+    // count above is the rule; the time is printed.
+    let period_ns = st.tick_span_ns as f64 / f64::from(st.ticks - 1);
+    println!(
+        "mean tick period {period_ns:.0} ns on TIM5; zeroed {:.3} mean periods after",
+        f64::from(st.host_lost_after_ns) / period_ns
+    );
+    assert!(st.host_lost_after_ns > hold * 2_000_000);
+    assert_eq!(st.steps, 501);
+    pil.finish().unwrap();
+}
+
+/// The board's Hello names its output full scale, and nothing under QEMU claims a reset cause
+/// or a clock the emulator does not model.
+#[test]
+fn hello_names_the_full_scale_and_the_qemu_clock() {
+    let pil = PilSession::start_with(
+        &PilOptions::lockstep(Machine::Stm32f405),
+        &stm32_elf(),
+        &scratch("stm32-hello"),
+        ControllerMode::Lqg,
+        settings_of(&board_config()),
+        0,
+    )
+    .unwrap();
+    let h = pil.hello;
+    assert_eq!(
+        (h.full_scale.u1_v, h.full_scale.u2_n),
+        (U1_FULL_SCALE_V, U2_FULL_SCALE_N)
+    );
+    assert_eq!(h.reset_cause, 0, "QEMU models no reset flags");
+    assert_eq!(h.clock, fip_shared::frame::clock_source::RESET_CLOCK);
+    pil.finish().unwrap();
+}
+
+/// A configuration above the board's full scale: the host refuses to send it, naming the
+/// board's figure; sent anyway (bypassing the host's check), the board refuses it with the code
+/// naming the limit, counts it, and keeps the limit in force: the next step saturates at 10 V.
+#[test]
+fn a_config_above_the_full_scale_is_refused_by_the_host_and_by_the_board() {
+    let mut pil = PilSession::start_with(
+        &PilOptions::lockstep(Machine::Stm32f405),
+        &stm32_elf(),
+        &scratch("stm32-limit"),
+        ControllerMode::Coordinated,
+        settings_of(&board_config()),
+        4,
+    )
+    .unwrap();
+    let too_much = ControllerSettings {
+        u1_max_v: 1e30,
+        ..settings_of(&board_config())
+    };
+    let host = pil
+        .link
+        .configure(ControllerMode::Coordinated, too_much, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(host.contains("full scale of 10 V"), "{host}");
+    let board = pil
+        .link
+        .send_config(ControllerMode::Coordinated, too_much, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        board.contains("code 10") && board.contains("above the board's full scale"),
+        "{board}"
+    );
+    let tilt = tilted(2);
+    let c = pil.link.exchange(&tilt[0]).unwrap();
+    assert_eq!(c.u1_v.abs(), U1_FULL_SCALE_V, "{c:?}");
+    let st = pil.link.stats().unwrap();
+    assert_eq!(st.config_refused, 1);
+    // The exact full scale is accepted.
+    let at = settings_of(&board_config());
+    pil.link
+        .send_config(ControllerMode::Coordinated, at, 0)
+        .unwrap();
+    pil.finish().unwrap();
+}
+
+/// `host-sim pil --board stm32f405 --u1-max-v 1e30 ...` fails before the run, naming the
+/// board's 10 V: no run.csv.
+#[test]
+fn the_cli_refuses_a_limit_above_the_full_scale_before_the_run() {
+    let d = scratch("stm32-cli-1e30");
+    let _ = std::fs::remove_dir_all(&d);
+    let out = std::process::Command::new(fip_tests::host_sim_bin())
+        .args([
+            "pil",
+            "--board",
+            "stm32f405",
+            "--u1-max-v",
+            "1e30",
+            "--controller",
+            "coordinated",
+            "--duration",
+            "1",
+            "--out",
+            d.to_str().unwrap(),
+        ])
+        .env(firmware_image::STM32_ELF_ENV, stm32_elf())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    println!("{err}");
+    assert!(!out.status.success());
+    assert!(err.contains("full scale of 10 V"), "{err}");
+    assert!(!d.join("run.csv").exists(), "a run.csv was written");
 }

@@ -466,13 +466,18 @@ fn a_sweep_runs_every_point_with_the_scenario() {
 
 /// PIL (lockstep, under QEMU, on both boards: the MPS2-AN386 image and the STM32F405 RTIC
 /// image) runs a scenario as `run` does, to the byte: the set-point crosses the UART in every
-/// Sample frame.
+/// Sample frame. All three on the STM32 board's rig (`params/stm32f405.toml`: limits at its
+/// 10 V / 1 N full scale, which the board refuses to exceed).
 #[test]
 fn pil_gives_the_runs_run_csv_with_a_setpoint_and_an_impulse() {
     use fip_host_sim::firmware_image::locate_for;
     use fip_host_sim::pil::qemu::Machine;
     let d = out_dir("scenarios_pil");
+    let params =
+        fip_host_sim::firmware_image::workspace_root().join("host-sim/params/stm32f405.toml");
     let common = [
+        "--params",
+        s(&params),
         "--controller",
         "coordinated",
         "--theta0-deg",

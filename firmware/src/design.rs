@@ -9,7 +9,7 @@ use crate::integral::IntegralCoeffs;
 use crate::lqg::LqgCoeffs;
 use crate::reference_model::ReferenceCoeffs;
 
-/// Every designed coefficient (immutable; the nominal set is [`COEFFICIENTS`]).
+/// Every designed coefficient (immutable; the nominal set is [`crate::coefficients::COEFFICIENTS`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Coefficients {
     /// Sample period d (s).

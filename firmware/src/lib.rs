@@ -20,6 +20,7 @@ pub mod integral;
 pub mod linalg;
 pub mod lqg;
 pub mod reference_model;
+pub mod sensors;
 pub mod service;
 pub mod settings;
 pub mod shlnn;

@@ -8,9 +8,9 @@
 //! `Sample`, `StatsRequest`, `Stop`. Target to host: `Hello` (the board sends it at start),
 //! `ConfigAck`, the compact `Command` every period, `Status` at a low rate, `Nack`.
 //!
-//! - **Lockstep**: a tick that finds a new sample steps on it and answers; a tick without one
-//!   does nothing. Command k is computed only after sample k arrived, whatever the timing: the
-//!   run is deterministic and bit-identical to the host build.
+//! - **Lockstep**: a new sample is stepped on at once and answered (at the next tick on a board
+//!   that does not call [`Service::on_frames`]). Command k is computed only after sample k
+//!   arrived, whatever the timing: the run is deterministic and bit-identical to the host build.
 //! - **Free-running**: every tick steps. It takes the newest sample (older unprocessed ones are
 //!   dropped); a tick without a new one is counted stale and the controller holds
 //!   (`Controller::missing_sample`: the last good output for `hold_limit` periods, then zero),
@@ -22,6 +22,17 @@
 //!   finds its previous request unanswered is counted stale and steps on the last sample again
 //!   (the guard holds, then zeroes), as free-running does.
 //!
+//! **The host-silence rule, in every mode**: a run of control ticks without a new sample, longer
+//! than the hold limit, puts both outputs to zero and counts `host_lost` (once per silence; the
+//! outputs stay at zero until a sample is stepped on again). In lockstep it does not touch the
+//! controller, so the host's commands stay bit-identical whatever its pauses. A board that
+//! starts, or takes a `Config`, starts with both outputs at zero.
+//!
+//! **Limits**: the board's output full scale comes with its `Hello`; a `Config` whose limit
+//! exceeds it is refused (the code in `ConfigAck` names the limit, `config_refused` counts it)
+//! and the configuration in force stays. The default configuration limits each output to the
+//! full scale.
+//!
 //! In all, a sample whose seq equals the last one answered is answered again (status, then the
 //! stored command) without a new step: the host resends when an answer was lost, so a step
 //! never runs twice for one sample. An overrun is a step over the instruction budget, or (told
@@ -30,9 +41,11 @@
 //! `status_every` periods, in the period where the fault counters changed (before the command,
 //! so the host can rebuild each full command exactly), after a repeat and on request.
 
-use crate::{ActuatorCommand, Config, Controller, ControllerMode, SensorSample};
-use fip_shared::frame::{CommandFrame, FirmwareStats, FrameError, LinkMode, Message};
-use fip_shared::FaultCounters;
+use crate::sensors::{LinkSamples, SensorSource};
+use crate::settings;
+use crate::{ActuatorCommand, Controller, ControllerMode, SensorSample};
+use fip_shared::frame::{CommandFrame, FirmwareStats, FrameError, Hello, LinkMode, Message};
+use fip_shared::{status, FaultCounters};
 
 /// What a board gives the service.
 pub trait Board {
@@ -53,16 +66,20 @@ pub enum Event {
     None,
     /// The host ended the run: outputs to zero, no more steps.
     Stop,
+    /// A new run was configured: outputs to zero until its first command.
+    Configured,
 }
 
 /// The link service of one board.
 pub struct Service {
+    hello: Hello,
     controller: Controller,
     link: LinkMode,
     status_every: u32,
     budget: u32,
     default_budget: u32,
-    newest: Option<SensorSample>,
+    /// The samples from the host (or offered by the board from its own sensors).
+    samples: LinkSamples,
     last_input: Option<SensorSample>,
     last: Option<CommandFrame>,
     status_faults: FaultCounters,
@@ -71,26 +88,38 @@ pub struct Service {
     stopped: bool,
     /// Target-paced: a request went out and its sample has not been stepped yet.
     requested: bool,
+    /// A `Config` started a run.
+    configured: bool,
+    /// A step on a new sample since the last tick.
+    fresh: bool,
+    /// Ticks since the last step on a new sample.
+    silent_ticks: u32,
+    /// The host is lost (outputs at zero) until the next new sample.
+    lost: bool,
+    /// The board's clock at the last step on a new sample (ns).
+    last_step_ns: u64,
     stats: FirmwareStats,
 }
 
 impl Service {
-    /// A service with a controller in `mode` with `config` (the board's safe defaults until the
-    /// host configures it), lockstep, a step budget of `default_budget` instructions, and a
-    /// stack window of `stack_painted_bytes`.
+    /// A service for the board `hello` describes, with a controller in `mode` limited to the
+    /// board's full scale until the host configures it ([`settings::default_for`]), lockstep,
+    /// a step budget of `default_budget` instructions, and a stack window of
+    /// `stack_painted_bytes`.
     pub fn new(
         mode: ControllerMode,
-        config: Config,
+        hello: Hello,
         default_budget: u32,
         stack_painted_bytes: u32,
     ) -> Self {
         Self {
-            controller: Controller::with_config(mode, config),
+            hello,
+            controller: Controller::with_config(mode, settings::default_for(&hello.full_scale)),
             link: LinkMode::Lockstep,
             status_every: 0,
             budget: default_budget,
             default_budget,
-            newest: None,
+            samples: LinkSamples::default(),
             last_input: None,
             last: None,
             status_faults: FaultCounters::default(),
@@ -98,11 +127,27 @@ impl Service {
             first_tick_ns: None,
             stopped: false,
             requested: false,
+            configured: false,
+            fresh: false,
+            silent_ticks: 0,
+            lost: false,
+            last_step_ns: 0,
             stats: FirmwareStats {
                 stack_painted_bytes,
                 ..FirmwareStats::default()
             },
         }
+    }
+
+    /// Says `Hello` (the board, its line rate, full scale, reset cause and clock): once at
+    /// start, before anything else.
+    pub fn say_hello(&self, board: &mut dyn Board) {
+        board.send(&Message::Hello(self.hello));
+    }
+
+    /// What the board said in its `Hello`.
+    pub fn hello(&self) -> &Hello {
+        &self.hello
     }
 
     /// The figures so far.
@@ -120,9 +165,20 @@ impl Service {
         self.link
     }
 
+    /// A sample the board read from its own sensors ([`crate::sensors::HardwareSamples`]),
+    /// in the place of one received: it is stepped on as a received one would be.
+    pub fn offer(&mut self, sample: SensorSample) {
+        self.samples.offer(sample);
+    }
+
     /// Whether a sample waits for the next period.
     pub fn has_sample(&self) -> bool {
-        self.newest.is_some()
+        self.samples.is_waiting()
+    }
+
+    /// Whether a `Config` started a run (a rig board reads its sensors only then).
+    pub fn configured(&self) -> bool {
+        self.configured
     }
 
     /// Whether the host ended the run.
@@ -166,13 +222,19 @@ impl Service {
                 budget_instructions,
                 settings,
             } => {
-                // A fresh controller; settings that fail validation are refused (the code goes
-                // back in the ack) and the configuration in force so far stays.
-                let mut controller = Controller::with_config(mode, *self.controller.config());
-                let refused = controller
-                    .configure(&settings)
-                    .err()
-                    .map_or(0, |e| e.code());
+                // A fresh controller; settings that fail validation, or ask for more than the
+                // output stage delivers, are refused (the code goes back in the ack, the
+                // refusal is counted) and the configuration in force so far stays.
+                let checked = settings::config_from_settings(&settings).and_then(|c| {
+                    settings::within_full_scale(&c, &self.hello.full_scale).map(|()| c)
+                });
+                let (controller, refused) = match checked {
+                    Ok(c) => (Controller::with_config(mode, c), 0),
+                    Err(e) => (
+                        Controller::with_config(mode, *self.controller.config()),
+                        e.code(),
+                    ),
+                };
                 self.controller = controller;
                 self.link = link;
                 self.status_every = status_every;
@@ -181,13 +243,19 @@ impl Service {
                 } else {
                     budget_instructions
                 };
-                self.newest = None;
+                self.samples.clear();
                 self.last_input = None;
                 self.last = None;
                 self.stopped = false;
-                // A fresh run: its own figures (refused frames stay a whole-link count).
+                // A fresh run: its own figures (refused frames and configurations stay
+                // whole-link counts).
+                let config_refused = self
+                    .stats
+                    .config_refused
+                    .wrapping_add(u32::from(refused != 0));
                 self.stats = FirmwareStats {
                     bad_frames: self.stats.bad_frames,
+                    config_refused,
                     stack_painted_bytes: self.stats.stack_painted_bytes,
                     ..FirmwareStats::default()
                 };
@@ -195,14 +263,19 @@ impl Service {
                 self.since_status = 0;
                 self.first_tick_ns = None;
                 self.requested = false;
+                self.configured = true;
+                self.fresh = false;
+                self.silent_ticks = 0;
+                self.lost = false;
                 board.send(&Message::ConfigAck {
                     mode,
                     link,
                     budget_instructions: self.budget,
                     refused,
                 });
+                return Event::Configured;
             }
-            Message::Sample(s) | Message::SampleCompact(s) => self.newest = Some(s),
+            Message::Sample(s) | Message::SampleCompact(s) => self.samples.offer(s),
             Message::StatsRequest => self.send_status(board),
             Message::Stop => {
                 self.stopped = true;
@@ -238,31 +311,74 @@ impl Service {
         if overran {
             self.stats.overruns = self.stats.overruns.wrapping_add(1);
         }
-        if self.link != LinkMode::TargetPaced {
-            return self.run_period(board);
-        }
-        // Target-paced: a sample that came since the last call is stepped now; the previous
-        // request still unanswered is a stale period; then this tick's request.
-        let out = if self.newest.is_some() || self.requested {
-            self.run_period(board)
-        } else {
-            None
+        let out = match self.link {
+            LinkMode::FreeRunning => self.run_period(board),
+            LinkMode::Lockstep if self.samples.is_waiting() => self.run_period(board),
+            LinkMode::Lockstep => None,
+            LinkMode::TargetPaced => {
+                // A sample that came since the last call is stepped now; the previous request
+                // still unanswered is a stale period; then this tick's request.
+                let out = if self.samples.is_waiting() || self.requested {
+                    self.run_period(board)
+                } else {
+                    None
+                };
+                self.requested = true;
+                board.send(&Message::SampleRequest {
+                    tick: self.stats.ticks,
+                });
+                out
+            }
         };
-        self.requested = true;
-        board.send(&Message::SampleRequest {
-            tick: self.stats.ticks,
-        });
-        out
+        if self.fresh {
+            self.last_step_ns = now_ns;
+        }
+        self.watch_host(now_ns).or(out)
     }
 
-    /// Target-paced: after frames arrived outside a tick, steps on a new sample at once and
-    /// answers it; returns the output to apply. Does nothing in the other modes (they step at
-    /// the tick) or without a new sample.
-    pub fn on_frames(&mut self, board: &mut dyn Board) -> Option<ActuatorCommand> {
-        if self.link != LinkMode::TargetPaced || self.newest.is_none() {
+    /// The host-silence rule (module comment), once per tick: after more than `hold_limit`
+    /// ticks without a step on a new sample, the zero output (and `host_lost` counted once).
+    fn watch_host(&mut self, now_ns: u64) -> Option<ActuatorCommand> {
+        if core::mem::take(&mut self.fresh) {
+            self.silent_ticks = 0;
+            self.lost = false;
             return None;
         }
-        self.run_period(board)
+        // No sample since the start: the outputs are at zero already.
+        self.last_input?;
+        self.silent_ticks = self.silent_ticks.saturating_add(1);
+        if self.silent_ticks <= self.controller.config().guard.hold_limit {
+            return None;
+        }
+        if !self.lost {
+            self.lost = true;
+            self.stats.host_lost = self.stats.host_lost.wrapping_add(1);
+            let after = now_ns.saturating_sub(self.last_step_ns);
+            self.stats.host_lost_after_ns = u32::try_from(after).unwrap_or(u32::MAX);
+            self.stats.host_lost_after_ticks = self.silent_ticks;
+        }
+        Some(ActuatorCommand {
+            seq: self.stats.last_seq,
+            status: status::SAFE_HOLD,
+            ..ActuatorCommand::default()
+        })
+    }
+
+    /// Lockstep and target-paced: after frames arrived outside a tick (at `now_ns` on the
+    /// board's clock), steps on a new sample at once and answers it; returns the output to
+    /// apply. Does nothing free-running (it steps at the tick) or without a new sample.
+    pub fn on_frames(&mut self, now_ns: u64, board: &mut dyn Board) -> Option<ActuatorCommand> {
+        if self.link == LinkMode::FreeRunning || !self.samples.is_waiting() {
+            return None;
+        }
+        let out = self.run_period(board);
+        if core::mem::take(&mut self.fresh) {
+            // The host-silence count starts at the step: the next tick is the first without.
+            self.last_step_ns = now_ns;
+            self.silent_ticks = 0;
+            self.lost = false;
+        }
+        out
     }
 
     /// One control period: steps on the new sample if there is one (or, free-running, on the
@@ -271,7 +387,7 @@ impl Service {
         if self.stopped {
             return None;
         }
-        let sample = match self.newest.take() {
+        let sample = match self.samples.sample(0, 0) {
             Some(s) => Some(s),
             None if self.link != LinkMode::Lockstep && self.last_input.is_some() => {
                 self.stats.stale = self.stats.stale.wrapping_add(1);
@@ -281,6 +397,7 @@ impl Service {
         };
         let fresh = sample.is_some();
         self.requested = false;
+        self.fresh |= fresh;
         if let Some(s) = sample {
             if let Some(last) = self.last.filter(|c| c.seq == s.seq) {
                 self.stats.repeats = self.stats.repeats.wrapping_add(1);
@@ -326,8 +443,36 @@ impl Service {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fip_shared::frame::ControllerSettings;
+    use crate::Config;
+    use fip_shared::frame::{board, ControllerSettings, OutputFullScale};
     use fip_shared::SAMPLE_PERIOD_US;
+
+    /// A board like the STM32's: 10 V and 1 N full scale.
+    fn hello() -> Hello {
+        Hello {
+            board: board::STM32F405,
+            uart_baud: 2_000_000,
+            full_scale: OutputFullScale {
+                u1_v: 10.0,
+                u2_n: 1.0,
+            },
+            reset_cause: 0,
+            clock: 0,
+        }
+    }
+
+    /// The settings of `config` on the STM32-like board: the controller's defaults within its
+    /// full scale.
+    fn board_settings() -> ControllerSettings {
+        crate::settings::settings_of(&settings::default_for(&hello().full_scale))
+    }
+
+    fn board_controller() -> Controller {
+        Controller::with_config(
+            ControllerMode::Coordinated,
+            settings::default_for(&hello().full_scale),
+        )
+    }
 
     #[derive(Default)]
     struct Mock {
@@ -357,15 +502,10 @@ mod tests {
     }
 
     fn configured(link: LinkMode, status_every: u32) -> (Service, Mock) {
-        let mut svc = Service::new(
-            ControllerMode::Coordinated,
-            Config::default(),
-            336_000,
-            1024,
-        );
+        let mut svc = Service::new(ControllerMode::Coordinated, hello(), 336_000, 1024);
         let mut b = Mock::default();
-        let settings: ControllerSettings = crate::settings::settings_of(&Config::default());
-        svc.handle(
+        let settings = board_settings();
+        let event = svc.handle(
             Ok(Message::Config {
                 mode: ControllerMode::Coordinated,
                 link,
@@ -375,6 +515,7 @@ mod tests {
             }),
             &mut b,
         );
+        assert_eq!(event, Event::Configured);
         assert!(matches!(
             b.sent.pop(),
             Some(Message::ConfigAck {
@@ -389,7 +530,7 @@ mod tests {
     #[test]
     fn lockstep_answers_each_sample_once_and_as_the_host_build_computes_it() {
         let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
-        let mut host = Controller::new(ControllerMode::Coordinated);
+        let mut host = board_controller();
         for k in 0..20 {
             // Idle ticks do nothing in lockstep.
             assert_eq!(svc.tick(k as u64 * 2_000_000, false, &mut b), None);
@@ -447,7 +588,7 @@ mod tests {
     #[test]
     fn free_running_counts_stale_ticks_and_the_guard_zeroes_a_silent_link() {
         let (mut svc, mut b) = configured(LinkMode::FreeRunning, 50);
-        let hold = Config::default().guard.hold_limit;
+        let hold = svc.controller().config().guard.hold_limit;
         // Before the first sample there is nothing to hold: no step, nothing stale.
         assert_eq!(svc.tick(0, false, &mut b), None);
         svc.handle(Ok(Message::Sample(sample(0))), &mut b);
@@ -482,12 +623,12 @@ mod tests {
     #[test]
     fn target_paced_asks_at_each_tick_steps_on_arrival_and_counts_unanswered_ticks_stale() {
         let (mut svc, mut b) = configured(LinkMode::TargetPaced, 0);
-        let mut host = Controller::new(ControllerMode::Coordinated);
+        let mut host = board_controller();
         assert_eq!(svc.tick(0, false, &mut b), None);
         assert_eq!(b.sent.pop(), Some(Message::SampleRequest { tick: 1 }));
-        assert_eq!(svc.on_frames(&mut b), None, "nothing arrived yet");
+        assert_eq!(svc.on_frames(0, &mut b), None, "nothing arrived yet");
         svc.handle(Ok(Message::Sample(sample(0))), &mut b);
-        let out = svc.on_frames(&mut b).unwrap();
+        let out = svc.on_frames(0, &mut b).unwrap();
         assert_eq!(out, host.step(&sample(0)));
         assert!(matches!(b.sent.pop(), Some(Message::Command(c)) if c.seq == 0));
         // Answered in time: the next tick only asks.
@@ -502,7 +643,7 @@ mod tests {
         // Other modes ignore on_frames (they step at the tick).
         let (mut svc, mut b) = configured(LinkMode::FreeRunning, 0);
         svc.handle(Ok(Message::Sample(sample(0))), &mut b);
-        assert_eq!(svc.on_frames(&mut b), None);
+        assert_eq!(svc.on_frames(0, &mut b), None);
         assert!(b.sent.is_empty());
     }
 
@@ -547,10 +688,169 @@ mod tests {
 
     #[test]
     fn a_step_over_the_budget_is_an_overrun() {
-        let mut svc = Service::new(ControllerMode::Lqg, Config::default(), 99, 0);
+        let mut svc = Service::new(ControllerMode::Lqg, hello(), 99, 0);
         let mut b = Mock::default();
         svc.handle(Ok(Message::Sample(sample(0))), &mut b);
         svc.run_period(&mut b);
         assert_eq!(svc.stats().overruns, 1);
+    }
+
+    fn step_on(svc: &mut Service, b: &mut Mock, k: u32, now_ns: u64) -> ActuatorCommand {
+        svc.handle(Ok(Message::Sample(sample(k))), b);
+        svc.on_frames(now_ns, b).unwrap()
+    }
+
+    #[test]
+    fn lockstep_steps_on_arrival_and_a_silent_host_zeroes_the_outputs_after_the_hold() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        let hold = svc.controller().config().guard.hold_limit;
+        // Before the first sample: nothing to lose, the outputs are at zero from the start.
+        for t in 0..2 * hold {
+            assert_eq!(svc.tick(u64::from(t), false, &mut b), None);
+        }
+        let first = step_on(&mut svc, &mut b, 0, 1_000);
+        assert!(first.u1_v != 0.0);
+        // The host goes silent: the tick after the hold puts both outputs to zero, once counted.
+        let mut zeroed_at = None;
+        for t in 1..=3 * hold {
+            let now = 1_000 + u64::from(t) * 2_000_000;
+            match svc.tick(now, false, &mut b) {
+                None => assert!(t <= hold, "tick {t}: outputs still driven"),
+                Some(c) => {
+                    assert_eq!((c.u1_v, c.u2_n), (0.0, 0.0));
+                    assert_eq!(c.status, status::SAFE_HOLD);
+                    zeroed_at.get_or_insert(t);
+                }
+            }
+        }
+        assert_eq!(zeroed_at, Some(hold + 1));
+        let st = *svc.stats();
+        assert_eq!(st.host_lost, 1);
+        assert_eq!(st.host_lost_after_ns, (hold + 1) * 2_000_000);
+        assert_eq!(st.host_lost_after_ticks, hold + 1);
+        // The host comes back: its command is applied, and a second silence counts again.
+        let back = step_on(&mut svc, &mut b, 1, 500_000_000);
+        assert!(back.u1_v != 0.0);
+        assert_eq!(svc.tick(500_000_001, false, &mut b), None);
+        for t in 0..=hold {
+            svc.tick(600_000_000 + u64::from(t), false, &mut b);
+        }
+        assert_eq!(svc.stats().host_lost, 2);
+    }
+
+    #[test]
+    fn lockstep_pauses_beyond_the_hold_do_not_change_the_commands() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        let hold = svc.controller().config().guard.hold_limit;
+        let mut host = board_controller();
+        for k in 0..40 {
+            // A pause of 0 to 2.5 holds between samples: the host-silence rule zeroes the
+            // outputs now and then, the controller never sees it.
+            for t in 0..(k % 6) * hold / 2 {
+                svc.tick(u64::from(t), false, &mut b);
+            }
+            assert_eq!(
+                step_on(&mut svc, &mut b, k, 0),
+                host.step(&sample(k)),
+                "seq {k}"
+            );
+        }
+        assert!(svc.stats().host_lost > 0);
+    }
+
+    #[test]
+    fn every_mode_counts_a_lost_host_and_a_new_config_forgets_it() {
+        for link in [LinkMode::FreeRunning, LinkMode::TargetPaced] {
+            let (mut svc, mut b) = configured(link, 0);
+            let hold = svc.controller().config().guard.hold_limit;
+            svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+            svc.tick(0, false, &mut b);
+            svc.on_frames(1, &mut b);
+            let outs: Vec<_> = (1..=hold + 3)
+                .map(|t| svc.tick(u64::from(t) * 2_000_000, false, &mut b))
+                .collect();
+            let last = outs.last().unwrap().unwrap();
+            assert_eq!((last.u1_v, last.u2_n), (0.0, 0.0), "{link:?}");
+            assert_eq!(svc.stats().host_lost, 1, "{link:?}");
+            let settings = board_settings();
+            svc.handle(
+                Ok(Message::Config {
+                    mode: ControllerMode::Lqg,
+                    link,
+                    status_every: 0,
+                    budget_instructions: 0,
+                    settings,
+                }),
+                &mut b,
+            );
+            assert_eq!(svc.stats().host_lost, 0, "a fresh run's own count");
+        }
+    }
+
+    #[test]
+    fn a_config_above_the_full_scale_is_refused_counted_and_the_limit_in_force_stays() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        let settings = ControllerSettings {
+            u1_max_v: 1e30,
+            ..board_settings()
+        };
+        svc.handle(
+            Ok(Message::Config {
+                mode: ControllerMode::Coordinated,
+                link: LinkMode::Lockstep,
+                status_every: 0,
+                budget_instructions: 0,
+                settings,
+            }),
+            &mut b,
+        );
+        assert!(matches!(
+            b.sent.pop(),
+            Some(Message::ConfigAck { refused: 10, .. })
+        ));
+        assert_eq!(svc.stats().config_refused, 1);
+        assert_eq!(svc.controller().config().u1_max_v, 10.0);
+        // The limit binds at the board's full scale: a 10 degree tilt asks for more than 10 V.
+        let c = step_on(&mut svc, &mut b, 0, 0);
+        let tilt = SensorSample {
+            y2_rad: 0.17,
+            ..sample(1)
+        };
+        svc.handle(Ok(Message::Sample(tilt)), &mut b);
+        let c2 = svc.on_frames(0, &mut b).unwrap();
+        assert!(c.u1_v.abs() <= 10.0 && c2.u1_v.abs() == 10.0, "{c2:?}");
+        assert_ne!(c2.status & status::SATURATED, 0);
+        // Exactly the full scale is accepted.
+        let at = ControllerSettings {
+            u1_max_v: 10.0,
+            u2_max_n: 1.0,
+            ..settings
+        };
+        svc.handle(
+            Ok(Message::Config {
+                mode: ControllerMode::Coordinated,
+                link: LinkMode::Lockstep,
+                status_every: 0,
+                budget_instructions: 0,
+                settings: at,
+            }),
+            &mut b,
+        );
+        assert!(matches!(
+            b.sent.pop(),
+            Some(Message::ConfigAck { refused: 0, .. })
+        ));
+        assert_eq!(svc.stats().config_refused, 1, "a whole-link count");
+    }
+
+    #[test]
+    fn hello_carries_the_full_scale_and_the_default_config_stays_within_it() {
+        let svc = Service::new(ControllerMode::Coordinated, hello(), 1, 0);
+        let mut b = Mock::default();
+        svc.say_hello(&mut b);
+        assert_eq!(b.sent, [Message::Hello(hello())]);
+        let c = svc.controller().config();
+        assert_eq!((c.u1_max_v, c.u2_max_n), (10.0, 1.0));
+        assert_eq!(Config::default().u1_max_v, 1000.0);
     }
 }

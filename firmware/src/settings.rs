@@ -5,12 +5,15 @@
 //! A limit must be a positive finite number: `clamp(v, NaN)` would pass `v` unclamped and a
 //! negative limit would flip the output's sign. The hold limit is bounded, so that a refused
 //! stream can never hold a stale command for longer than [`MAX_HOLD_LIMIT`] periods, and the
-//! time tolerance is below half a period, so that the period grid stays unambiguous.
+//! time tolerance is below half a period, so that the period grid stays unambiguous. On a board,
+//! no output limit may exceed what its output stage delivers ([`within_full_scale`]): a limit
+//! above it would clip in the hardware while the controller, and the estimator it feeds with
+//! the applied u1, believe in a command the board never delivered.
 
-use crate::controller::{AntiWindup, Config};
+use crate::config::{AntiWindup, Config};
 use crate::error_observer::ObserverVariant;
 use crate::input_guard::GuardConfig;
-use fip_shared::frame::{settings_flags, ControllerSettings};
+use fip_shared::frame::{settings_flags, ControllerSettings, OutputFullScale};
 use fip_shared::SAMPLE_PERIOD_US;
 
 /// The longest hold a configuration may ask for: 250 periods (0.5 s at 500 Hz).
@@ -36,6 +39,9 @@ pub enum SettingsError {
     UnknownObserver(u32),
     /// Flag bits no setting has.
     UnknownFlags(u32),
+    /// An output limit above the board's full scale (the limit; the full scale is the board's
+    /// `Hello`).
+    AboveFullScale(Limit),
 }
 
 /// The limits a configuration sets.
@@ -56,7 +62,7 @@ pub enum Limit {
 impl SettingsError {
     /// The refusal's code on the wire (`ConfigAck::refused`; 0 means accepted): 1-5 a bad limit
     /// (u1, u2, y1, y2, y3), 6 the time tolerance, 7 the hold limit, 8 the observer code, 9 the
-    /// flags.
+    /// flags, 10 the u1 limit above the board's full scale, 11 the u2 limit above it.
     pub const fn code(&self) -> u32 {
         match self {
             SettingsError::BadLimit(Limit::U1) => 1,
@@ -68,7 +74,28 @@ impl SettingsError {
             SettingsError::HoldLimit(_) => 7,
             SettingsError::UnknownObserver(_) => 8,
             SettingsError::UnknownFlags(_) => 9,
+            SettingsError::AboveFullScale(Limit::U1) => 10,
+            SettingsError::AboveFullScale(_) => 11,
         }
+    }
+
+    /// What the code of [`SettingsError::code`] means, for the host's messages (`None` for 0
+    /// and for a code no refusal has).
+    pub const fn describe(code: u32) -> Option<&'static str> {
+        Some(match code {
+            1 => "the u1 limit is not a positive finite number",
+            2 => "the u2 limit is not a positive finite number",
+            3 => "the y1 limit is not a positive finite number",
+            4 => "the y2 limit is not a positive finite number",
+            5 => "the y3 limit is not a positive finite number",
+            6 => "the time tolerance is half a period or more",
+            7 => "the hold limit is above 250 periods",
+            8 => "the observer code is unknown",
+            9 => "unknown settings flags",
+            10 => "the u1 limit is above the board's full scale",
+            11 => "the u2 limit is above the board's full scale",
+            _ => return None,
+        })
     }
 }
 
@@ -91,6 +118,9 @@ impl core::fmt::Display for SettingsError {
             }
             SettingsError::UnknownObserver(c) => write!(f, "unknown observer code {c}"),
             SettingsError::UnknownFlags(b) => write!(f, "unknown settings flags {b:#x}"),
+            SettingsError::AboveFullScale(l) => {
+                write!(f, "{l:?} limit is above the board's full scale")
+            }
         }
     }
 }
@@ -127,6 +157,32 @@ pub fn validate(config: &Config) -> Result<(), SettingsError> {
         return Err(SettingsError::HoldLimit(g.hold_limit));
     }
     Ok(())
+}
+
+/// Checks `config`'s output limits against the board's full scale `fs` (see the module
+/// comment): a limit equal to it is accepted, one above it refused.
+pub fn within_full_scale(config: &Config, fs: &OutputFullScale) -> Result<(), SettingsError> {
+    // Anything but "at most the full scale" is refused: a NaN too (validate refuses it first
+    // anyway).
+    let within = |limit: f32, full: f32| matches!(limit.partial_cmp(&full), Some(o) if o.is_le());
+    if !within(config.u1_max_v, fs.u1_v) {
+        return Err(SettingsError::AboveFullScale(Limit::U1));
+    }
+    if !within(config.u2_max_n, fs.u2_n) {
+        return Err(SettingsError::AboveFullScale(Limit::U2));
+    }
+    Ok(())
+}
+
+/// The default configuration of a board whose output stage delivers `fs`: the controller's
+/// defaults with each output limit no higher than the full scale.
+pub fn default_for(fs: &OutputFullScale) -> Config {
+    let d = Config::default();
+    Config {
+        u1_max_v: d.u1_max_v.min(fs.u1_v),
+        u2_max_n: d.u2_max_n.min(fs.u2_n),
+        ..d
+    }
 }
 
 /// The observer's wire code.
@@ -314,5 +370,45 @@ mod tests {
             ..ok
         };
         assert!(config_from_settings(&edge).is_ok());
+    }
+
+    #[test]
+    fn a_limit_above_the_full_scale_is_refused_naming_it_and_the_full_scale_itself_passes() {
+        let fs = OutputFullScale {
+            u1_v: 10.0,
+            u2_n: 1.0,
+        };
+        let at = default_for(&fs);
+        assert_eq!((at.u1_max_v, at.u2_max_n), (10.0, 1.0));
+        assert_eq!(within_full_scale(&at, &fs), Ok(()));
+        let e = within_full_scale(
+            &Config {
+                u1_max_v: 1e30,
+                ..at
+            },
+            &fs,
+        )
+        .unwrap_err();
+        assert_eq!(e, SettingsError::AboveFullScale(Limit::U1));
+        assert_eq!(e.code(), 10);
+        assert_eq!(
+            SettingsError::describe(e.code()),
+            Some("the u1 limit is above the board's full scale")
+        );
+        let just_above = Config {
+            u2_max_n: f32::from_bits(1.0f32.to_bits() + 1),
+            ..at
+        };
+        assert_eq!(
+            within_full_scale(&just_above, &fs).map_err(|e| e.code()),
+            Err(11)
+        );
+        // No output stage: nothing is above it.
+        let none = OutputFullScale::NONE;
+        assert_eq!(default_for(&none), Config::default());
+        assert_eq!(within_full_scale(&Config::default(), &none), Ok(()));
+        // Every refusal has a description, and 0 (accepted) has none.
+        assert_eq!(SettingsError::describe(0), None);
+        assert!((1..=11).all(|c| SettingsError::describe(c).is_some()));
     }
 }

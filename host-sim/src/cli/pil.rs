@@ -14,7 +14,7 @@ use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
 use crate::pil::calibrate::Calibration;
 use crate::pil::qemu::{Clock, Machine};
-use crate::pil::{PilOptions, PilReport, PilSession};
+use crate::pil::{LimitPolicy, PilOptions, PilReport, PilSession};
 use crate::realtime::EXIT_CANNOT_MEET_BUDGET;
 use crate::sim::closed_loop::Scenario;
 use crate::sim::link::{ControllerLink, LinkError};
@@ -97,6 +97,15 @@ pub struct Args {
     /// as in HIL; QEMU's threads and this one preempt it at once). For comparison runs.
     #[arg(long)]
     pub no_keep_cpus: bool,
+    /// The controller's |u1| limit on the target (V). Default: the params' `limits.u1_max_v`,
+    /// lowered to the board's full scale (its `Hello`: 10 V on the STM32F405); a value above
+    /// the full scale fails before the run, naming it.
+    #[arg(long = "u1-max-v")]
+    pub u1_max_v: Option<f32>,
+    /// The controller's |u2| limit on the target (N). Default: the params' `limits.u2_max_n`,
+    /// lowered to the board's full scale (1 N on the STM32F405); above it, the run fails.
+    #[arg(long = "u2-max-n")]
+    pub u2_max_n: Option<f32>,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -383,6 +392,26 @@ pub fn extras(
         Value::Object(per_mode),
     );
     m.insert("board".into(), json!(report.machine.name()));
+    let h = &report.hello;
+    m.insert(
+        "board_hello".into(),
+        json!({
+            "u1_full_scale_v": h.full_scale.u1_v,
+            "u2_full_scale_n": h.full_scale.u2_n,
+            "reset_cause_bits": h.reset_cause,
+            "clock_source": h.clock,
+            "text": hello_line(h),
+        }),
+    );
+    m.insert(
+        "target_limits".into(),
+        json!({ "u1_max_v": report.settings.u1_max_v, "u2_max_n": report.settings.u2_max_n }),
+    );
+    m.insert("host_lost".into(), json!(report.firmware.host_lost));
+    m.insert(
+        "config_refused".into(),
+        json!(report.firmware.config_refused),
+    );
     m.insert("target_ticks".into(), json!(report.firmware.ticks));
     m.insert(
         "target_tick_span_s".into(),
@@ -453,7 +482,18 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         } else {
             LinkMode::Lockstep
         },
-        clock: if realtime { Clock::Host } else { Clock::Icount },
+        clock: if realtime {
+            Clock::Host
+        } else {
+            PilOptions::lockstep(args.board).clock
+        },
+        // Limits asked for explicitly are sent as they are (one above the board's full scale
+        // fails before the run); the params' defaults are lowered to the full scale.
+        limits: if args.u1_max_v.is_some() || args.u2_max_n.is_some() {
+            LimitPolicy::Exactly
+        } else {
+            LimitPolicy::AtMostFullScale
+        },
         ..PilOptions::lockstep(args.board)
     };
 
@@ -461,15 +501,32 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let files = args.scenario.out.join("pil");
     // The target's controller is configured like the in-process one of this scenario.
     let scenario = Scenario::from_args(mode, &args.scenario)?;
-    let config = scenario.controller_config();
-    let session = RefCell::new(Some(PilSession::start_with(
-        &opts,
-        &elf,
-        &files,
-        mode,
-        crate::pil::settings_of(&config),
-        steps,
-    )?));
+    let mut config = scenario.controller_config();
+    if let Some(v) = args.u1_max_v {
+        config.u1_max_v = v;
+    }
+    if let Some(v) = args.u2_max_n {
+        config.u2_max_n = v;
+    }
+    let asked = crate::pil::settings_of(&config);
+    let pil = PilSession::start_with(&opts, &elf, &files, mode, asked, steps)?;
+    let fs = pil.hello.full_scale;
+    let settings = pil.settings;
+    println!(
+        "board: {}; controller limits on the target: u1 {} V, u2 {} N{}",
+        hello_line(&pil.hello),
+        settings.u1_max_v,
+        settings.u2_max_n,
+        if settings != asked {
+            format!(
+                " (the params' {} V / {} N lowered to the board's full scale {} V / {} N)",
+                asked.u1_max_v, asked.u2_max_n, fs.u1_v, fs.u2_n
+            )
+        } else {
+            String::new()
+        }
+    );
+    let session = RefCell::new(Some(pil));
     // Realtime, as in HIL: every CPU of this process kept busy and the machine's wake-up
     // lateness probed over the calibration and the run (the CPUs taken before the pinning
     // narrows the mask; a refused run drops them on return).
@@ -483,13 +540,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     });
     let scheduling = realtime.then(|| schedule_realtime(&session, args.rt_priority, args.rt_cpu));
     let calibration = if realtime {
-        warm_up(
-            &session,
-            mode,
-            crate::pil::settings_of(&config),
-            paced,
-            scenario.theta0_rad as f32,
-        )?
+        warm_up(&session, mode, settings, paced, scenario.theta0_rad as f32)?
     } else {
         None
     };
@@ -664,6 +715,31 @@ fn refuse(
     eprintln!("host-sim: {why}");
     eprintln!("wrote {}", out.join("summary.json").display());
     Ok(ExitCode::from(EXIT_CANNOT_MEET_BUDGET))
+}
+
+/// The board's `Hello` in words: its full scale, why it started, its clock.
+pub fn hello_line(h: &fip_shared::frame::Hello) -> String {
+    use fip_shared::frame::{clock_source, reset_cause};
+    let causes: Vec<&str> = reset_cause::NAMES
+        .iter()
+        .filter(|(bit, _)| h.reset_cause & bit != 0)
+        .map(|(_, name)| *name)
+        .collect();
+    format!(
+        "full scale u1 {} V, u2 {} N; reset cause {}; clock {}",
+        h.full_scale.u1_v,
+        h.full_scale.u2_n,
+        if causes.is_empty() {
+            "not known (no reset flags: QEMU)".to_string()
+        } else {
+            causes.join(" + ")
+        },
+        match h.clock {
+            clock_source::HSE_PLL => "HSE through the PLL",
+            clock_source::HSI_PLL_FALLBACK => "HSI through the PLL (the crystal did not start)",
+            _ => "the reset clock (QEMU does not model RCC)",
+        }
+    )
 }
 
 /// Passes exchanges through and publishes the real-time counters for the end-of-run closure.

@@ -17,7 +17,8 @@
 
 use crate::sim::link::{ControllerLink, LinkError};
 use fip_shared::frame::{
-    self, ControllerSettings, Deframer, FirmwareStats, LinkMode, Message, MAX_FRAME,
+    self, ControllerSettings, Deframer, FirmwareStats, Hello, LinkMode, Message, OutputFullScale,
+    MAX_FRAME,
 };
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use std::io::{ErrorKind, Read, Write};
@@ -67,8 +68,8 @@ pub struct PilLink<S: Read + Write> {
     pub counters: LinkCounters,
     /// The latest status from the target (its fault counters complete the commands).
     pub status: FirmwareStats,
-    /// What the target said at start: (board code, line rate in baud).
-    pub hello: Option<(u32, u32)>,
+    /// What the target said at start (board, line rate, full scale, reset cause, clock).
+    pub hello: Option<Hello>,
     /// The pace asked for at the next `configure`.
     pub link_mode: LinkMode,
     injection: Option<Injection>,
@@ -79,6 +80,29 @@ pub struct PilLink<S: Read + Write> {
     /// Host-paced real time: when the command [`PilLink::exchange_until`] returned arrived,
     /// in seconds after its sample went out (one period when none came in the period).
     pub arrival_s: f64,
+}
+
+/// Checks the output limits of `settings` against the board's full scale `fs` (its `Hello`)
+/// before anything runs; the error names the limit asked for and the board's figure. The board
+/// refuses such a configuration anyway; this says why in the host's words.
+pub fn within_full_scale(
+    settings: &ControllerSettings,
+    fs: &OutputFullScale,
+) -> Result<(), String> {
+    for (name, option, unit, asked, full) in [
+        ("u1", "--u1-max-v", "V", settings.u1_max_v, fs.u1_v),
+        ("u2", "--u2-max-n", "N", settings.u2_max_n, fs.u2_n),
+    ] {
+        // Anything but "at most the full scale": a NaN limit is refused too.
+        if !matches!(asked.partial_cmp(&full), Some(o) if o.is_le()) {
+            return Err(format!(
+                "the {name} limit {asked} {unit} is above the board's full scale of {full} {unit} \
+                 (from its Hello): its output stage cannot deliver more, so the controller would \
+                 saturate where the board does not; ask for at most {full} {unit} ({option})"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Maps an I/O failure to the link's error.
@@ -170,16 +194,16 @@ impl<S: Read + Write> PilLink<S> {
         }
     }
 
-    /// Waits for the target's `Hello` (once per link); returns (board code, baud).
-    pub fn wait_hello(&mut self) -> Result<(u32, u32), LinkError> {
+    /// Waits for the target's `Hello` (once per link).
+    pub fn wait_hello(&mut self) -> Result<Hello, LinkError> {
         if let Some(h) = self.hello {
             return Ok(h);
         }
         loop {
             match self.recv(0)? {
-                Ok(Message::Hello { board, uart_baud }) => {
-                    self.hello = Some((board, uart_baud));
-                    return Ok((board, uart_baud));
+                Ok(Message::Hello(h)) => {
+                    self.hello = Some(h);
+                    return Ok(h);
                 }
                 Ok(_) => self.counters.skipped += 1,
                 Err(()) => {}
@@ -191,6 +215,20 @@ impl<S: Read + Write> PilLink<S> {
     /// [`PilLink::link_mode`] says, with the budget `budget_instructions` per step (0: the
     /// target's own); returns the budget in force.
     pub fn configure(
+        &mut self,
+        mode: ControllerMode,
+        settings: ControllerSettings,
+        budget_instructions: u32,
+    ) -> Result<u32, LinkError> {
+        let hello = self.wait_hello()?;
+        within_full_scale(&settings, &hello.full_scale).map_err(LinkError::Protocol)?;
+        self.send_config(mode, settings, budget_instructions)
+    }
+
+    /// [`PilLink::configure`] without the host's own check of the limits against the board's
+    /// full scale: the settings go to the target as they are (a test shows that the board
+    /// refuses what the host would have refused).
+    pub fn send_config(
         &mut self,
         mode: ControllerMode,
         settings: ControllerSettings,
@@ -214,8 +252,11 @@ impl<S: Read + Write> PilLink<S> {
                         refused,
                     }) if m == mode && link == self.link_mode => {
                         if refused != 0 {
+                            let why = fip_firmware::SettingsError::describe(refused)
+                                .unwrap_or("a refusal code this host does not know");
                             return Err(LinkError::Protocol(format!(
-                                "the target refused the settings (code {refused}): {settings:?}"
+                                "the target refused the settings (code {refused}: {why}): \
+                                 {settings:?}"
                             )));
                         }
                         self.status = FirmwareStats::default();

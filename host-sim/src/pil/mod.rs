@@ -10,7 +10,7 @@ pub mod link;
 pub mod qemu;
 
 use anyhow::{bail, Context};
-use fip_shared::frame::{ControllerSettings, FirmwareStats, LinkMode};
+use fip_shared::frame::{ControllerSettings, FirmwareStats, Hello, LinkMode, OutputFullScale};
 use fip_shared::ControllerMode;
 use link::{LinkCounters, PilLink};
 use qemu::{Clock, Machine, Qemu};
@@ -42,6 +42,27 @@ pub fn default_settings() -> ControllerSettings {
     settings_of(&fip_firmware::Config::default())
 }
 
+/// What a PIL session does with output limits above the board's full scale (its `Hello`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LimitPolicy {
+    /// Send the limits as they are: one above the full scale fails before the run, naming the
+    /// board's figure (the board would refuse it too).
+    #[default]
+    Exactly,
+    /// Lower each limit above the full scale to it (the run's limits were not asked for
+    /// explicitly: the params' "does not bind" 1000 V cannot be delivered by a board).
+    AtMostFullScale,
+}
+
+/// `settings` with each output limit no higher than `fs`.
+pub fn fit_to_full_scale(settings: ControllerSettings, fs: &OutputFullScale) -> ControllerSettings {
+    ControllerSettings {
+        u1_max_v: settings.u1_max_v.min(fs.u1_v),
+        u2_max_n: settings.u2_max_n.min(fs.u2_n),
+        ..settings
+    }
+}
+
 /// One PIL run in progress: QEMU and the link to its firmware.
 pub struct PilSession {
     /// The emulator (killed on drop).
@@ -54,6 +75,10 @@ pub struct PilSession {
     pub budget_instructions: u32,
     /// The board.
     pub machine: Machine,
+    /// What the board said at start.
+    pub hello: Hello,
+    /// The settings the target was configured with (after [`PilOptions::limits`]).
+    pub settings: ControllerSettings,
 }
 
 /// How to start a PIL session.
@@ -69,17 +94,26 @@ pub struct PilOptions {
     pub budget_instructions: u32,
     /// Extra QEMU arguments (e.g. a monitor socket).
     pub qemu_args: Vec<String>,
+    /// Output limits above the board's full scale: refused, or lowered to it.
+    pub limits: LimitPolicy,
 }
 
 impl PilOptions {
-    /// Lockstep on `machine` under icount, the target's own budget.
+    /// Lockstep on `machine` under icount, the target's own budget, limits sent as they are.
+    /// A board with a control timer runs with `sleep=on` ([`Clock::IcountSleep`]): its idle
+    /// time follows the host's clock, so the host-silence rule counts the host's real pauses
+    /// (with `sleep=off` every idle moment would skip whole periods ahead).
     pub fn lockstep(machine: Machine) -> Self {
         Self {
             machine,
             link_mode: LinkMode::Lockstep,
-            clock: Clock::Icount,
+            clock: match machine {
+                Machine::Mps2An386 => Clock::Icount,
+                Machine::Stm32f405 => Clock::IcountSleep,
+            },
             budget_instructions: 0,
             qemu_args: Vec::new(),
+            limits: LimitPolicy::Exactly,
         }
     }
 }
@@ -109,6 +143,10 @@ pub struct PilReport {
     pub uart_baud: u32,
     /// The board.
     pub machine: Machine,
+    /// What the board said at start (full scale, reset cause, clock).
+    pub hello: Hello,
+    /// The settings the target ran with.
+    pub settings: ControllerSettings,
 }
 
 /// Mean and largest of `v` (0 when empty).
@@ -184,15 +222,27 @@ impl PilSession {
         stream.set_read_timeout(Some(REPLY_TIMEOUT))?;
         let mut link = PilLink::new(stream, expected_steps);
         link.link_mode = opts.link_mode;
-        let budget_instructions = link
-            .configure(mode, settings, opts.budget_instructions)
+        let hello = link
+            .wait_hello()
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
+        let settings = match opts.limits {
+            LimitPolicy::Exactly => settings,
+            LimitPolicy::AtMostFullScale => fit_to_full_scale(settings, &hello.full_scale),
+        };
+        // A limit above the full scale is refused here, before QEMU's console matters.
+        let budget_instructions = match link.configure(mode, settings, opts.budget_instructions) {
+            Ok(b) => b,
+            Err(e @ crate::sim::link::LinkError::Protocol(_)) => anyhow::bail!("{e}"),
+            Err(e) => anyhow::bail!("{e}; QEMU console:\n{}", qemu.console()),
+        };
         Ok(Self {
             qemu,
             link,
             elf: elf.to_path_buf(),
             budget_instructions,
             machine: opts.machine,
+            hello,
+            settings,
         })
     }
 
@@ -226,8 +276,10 @@ impl PilSession {
             log,
             log_malformed,
             period_bytes: std::mem::take(&mut self.link.period_bytes),
-            uart_baud: self.link.hello.map_or(0, |(_, baud)| baud),
+            uart_baud: self.hello.uart_baud,
             machine: self.machine,
+            hello: self.hello,
+            settings: self.settings,
         })
     }
 }

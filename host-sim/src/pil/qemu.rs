@@ -46,6 +46,10 @@ pub enum Clock {
     /// `-icount shift=0,sleep=off`: one instruction is 1 ns, idle time is skipped
     /// (deterministic).
     Icount,
+    /// `-icount shift=0,sleep=on`: one instruction is 1 ns while the guest runs, and its idle
+    /// time passes at the host's pace (instruction counts stay deterministic; the number of
+    /// idle timer ticks between two host frames does not).
+    IcountSleep,
     /// No icount: virtual time follows the host's clock (real-time runs).
     Host,
 }
@@ -67,8 +71,10 @@ pub fn machine_args_for(machine: Machine, clock: Clock) -> Vec<String> {
         ]
         .map(String::from),
     );
-    if clock == Clock::Icount {
-        a.extend(["-icount".into(), "shift=0,sleep=off".into()]);
+    match clock {
+        Clock::Icount => a.extend(["-icount".into(), "shift=0,sleep=off".into()]),
+        Clock::IcountSleep => a.extend(["-icount".into(), "shift=0,sleep=on".into()]),
+        Clock::Host => {}
     }
     a
 }

@@ -4,9 +4,11 @@
 //!   each decoded frame (a heapless `spsc::Queue`) for the control task and pends it.
 //! - `tick` (hardware task, TIM2 update, priority 1): drains the queue into the link service;
 //!   at a timer update (a tick) it runs the period (`fip_firmware::service`: lockstep,
-//!   free-running or target-paced), drives the outputs, feeds the watchdog, and notes an
-//!   overrun when the next update arrived meanwhile; pended by a frame, it lets the service step
-//!   at once on a sample it asked for (target-paced; nothing in the other modes).
+//!   free-running or target-paced, the host-silence rule in all), drives the outputs, notes an
+//!   overrun when the next update arrived meanwhile, and feeds the watchdog last: only a tick
+//!   that completed its period feeds it, so a tick task that stops, or an interrupt that spins
+//!   above it, ends in a watchdog reset. Pended by a frame, it lets the service step at once
+//!   on a new sample (lockstep and target-paced; nothing free-running).
 //! - `idle`: WFI.
 //!
 //! The service (with the controller, its state and its coefficients) is the timer task's local
@@ -20,8 +22,9 @@
 mod app {
     use fip_board_stm32f405::{clocks, link, outputs, stack, timers, watchdog};
     use fip_firmware::service::{Board, Event, Service};
-    use fip_firmware::{Config, ControllerMode};
-    use fip_shared::frame::{self, board, Deframer, FrameError, Message, MAX_FRAME};
+    use fip_firmware::ControllerMode;
+    use fip_shared::frame::{self, board, Deframer, FrameError, Hello, LinkMode, Message};
+    use fip_shared::frame::{OutputFullScale, MAX_FRAME};
     use heapless::spsc::{Consumer, Producer, Queue};
 
     /// Frames between the receive interrupt and the control task.
@@ -73,7 +76,10 @@ mod app {
     fn init(cx: init::Context) -> (Shared, Local) {
         stack::paint();
         let dp = cx.device;
-        clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
+        let reset_cause = clocks::take_reset_cause(&dp.RCC);
+        // The watchdog first: it guards the clock set-up's waits too.
+        let watchdog = watchdog::Watchdog::arm(dp.IWDG, &dp.DBGMCU);
+        let clock_source = clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
         let outputs = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
         let rx = link::Link::new(dp.USART1, &dp.GPIOA);
         let clock = timers::Clock::start(dp.TIM5);
@@ -86,25 +92,27 @@ mod app {
             clock,
             meter,
         };
-        // The amplifier's 10 V until the host configures the controller.
-        let safe = Config {
-            u1_max_v: 10.0,
-            ..Config::default()
+        let hello = Hello {
+            board: board::STM32F405,
+            uart_baud: link::BAUD,
+            full_scale: OutputFullScale {
+                u1_v: outputs::U1_FULL_SCALE_V,
+                u2_n: outputs::U2_FULL_SCALE_N,
+            },
+            reset_cause,
+            clock: clock_source,
         };
+        // The controller limited to the output stage's full scale until the host configures it.
         let service = Service::new(
             ControllerMode::default(),
-            safe,
+            hello,
             BUDGET,
             stack::PAINTED_BYTES,
         );
         let (producer, consumer) = cx.local.queue.split();
         #[cfg(feature = "semihosting")]
         cortex_m_semihosting::hprintln!("fip-stm32f405: start; link on USART1");
-        board.send(&Message::Hello {
-            board: board::STM32F405,
-            uart_baud: link::BAUD,
-        });
-        let watchdog = watchdog::Watchdog::arm(dp.IWDG);
+        service.say_hello(&mut board);
         let tick = timers::Tick::start(dp.TIM2);
         (
             Shared {},
@@ -162,12 +170,15 @@ mod app {
         let is_tick = l.tick.update_pending();
         if is_tick {
             l.tick.acknowledge();
-            l.watchdog.feed();
         }
         let now = l.board.clock.now_ns();
         while let Some(item) = l.consumer.dequeue() {
-            if l.service.handle(item, l.board) == Event::Stop {
+            let event = l.service.handle(item, l.board);
+            if event != Event::None {
+                // A new run, or the end of one: both outputs at zero.
                 l.outputs.set(0.0, 0.0);
+            }
+            if event == Event::Stop {
                 #[cfg(feature = "semihosting")]
                 {
                     let st = l.service.stats();
@@ -185,10 +196,13 @@ mod app {
             }
         }
         if !is_tick {
-            if let Some(cmd) = l.service.on_frames(l.board) {
+            if let Some(cmd) = l.service.on_frames(now, l.board) {
                 l.outputs.set(cmd.u1_v, cmd.u2_n);
-                // A step that ran into the next tick.
-                *l.overran |= l.tick.overran();
+                // Target-paced: a step that ran into the next tick (in lockstep a step may
+                // straddle a tick by design: the host sets the pace).
+                if l.service.link_mode() == LinkMode::TargetPaced {
+                    *l.overran |= l.tick.overran();
+                }
             }
             return;
         }
@@ -196,6 +210,8 @@ mod app {
             l.outputs.set(cmd.u1_v, cmd.u2_n);
         }
         *l.overran = l.tick.overran();
+        // Last: the period is complete.
+        l.watchdog.feed();
     }
 }
 

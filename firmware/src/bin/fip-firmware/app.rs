@@ -9,8 +9,10 @@ use super::stack;
 use super::uart::Uart;
 use cortex_m_semihosting::{debug, hprintln};
 use fip_firmware::service::{Board, Event, Service};
-use fip_firmware::{Config, ControllerMode};
-use fip_shared::frame::{self, board, Deframer, Message, MAX_FRAME};
+use fip_firmware::ControllerMode;
+use fip_shared::frame::{
+    self, board, clock_source, Deframer, Hello, Message, OutputFullScale, MAX_FRAME,
+};
 
 /// Clock the budget is stated at (Hz): an STM32F4-class Cortex-M4F.
 const CLOCK_HZ: u32 = 168_000_000;
@@ -59,21 +61,22 @@ pub fn run() -> ! {
         Meter::KNOWN_BLOCK
     );
     let mut board = Mps2 { link, meter };
-    // The amplifier's 10 V until the host configures the controller.
-    let safe = Config {
-        u1_max_v: 10.0,
-        ..Config::default()
+    // No output stage on this board: nothing clips, so no full scale to respect; no reset
+    // flags to read.
+    let hello = Hello {
+        board: board::MPS2_AN386,
+        uart_baud: super::uart::BAUD,
+        full_scale: OutputFullScale::NONE,
+        reset_cause: 0,
+        clock: clock_source::RESET_CLOCK,
     };
     let mut service = Service::new(
         ControllerMode::default(),
-        safe,
+        hello,
         BUDGET_INSTRUCTIONS,
         stack::PAINTED_BYTES,
     );
-    board.send(&Message::Hello {
-        board: board::MPS2_AN386,
-        uart_baud: super::uart::BAUD,
-    });
+    service.say_hello(&mut board);
     let mut deframer = Deframer::new();
     loop {
         let Some(frame) = deframer.push(board.link.get()) else {

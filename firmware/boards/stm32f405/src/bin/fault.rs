@@ -1,5 +1,6 @@
 //! Test image (STM32F405): drives both outputs, then waits for one byte on USART1: 'p' panics,
-//! 'f' executes an undefined instruction (HardFault). The board's handlers must leave both
+//! 'f' executes an undefined instruction (HardFault), 'i' raises an interrupt that has no handler
+//! (`DefaultHandler`). The board's handlers must leave both
 //! outputs at zero; the test reads them back through the QEMU monitor.
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
@@ -30,6 +31,12 @@ mod rt {
                     panic!("division by zero did not trap");
                 }
                 Some(Ok(b'f')) => cortex_m::asm::udf(),
+                Some(Ok(b'i')) => {
+                    // An interrupt nothing binds: it lands in DefaultHandler.
+                    // SAFETY: unmasking an interrupt whose handler is DefaultHandler.
+                    unsafe { cortex_m::peripheral::NVIC::unmask(pac::Interrupt::EXTI0) };
+                    cortex_m::peripheral::NVIC::pend(pac::Interrupt::EXTI0);
+                }
                 _ => {}
             }
         }

@@ -16,12 +16,21 @@ pub const TIMER_HZ: u32 = 84_000_000;
 #[cfg(feature = "qemu")]
 pub const TIMER_HZ: u32 = 1_000_000_000;
 
+/// Polls of HSERDY before falling back to HSI: at 3 to 6 cycles a poll on the 16 MHz HSI the
+/// core starts on, 7.5 to 15 ms, past the crystal's start-up time (2 ms typical on an F405)
+/// and inside the watchdog's 50 ms.
+pub const HSE_READY_POLLS: u32 = 40_000;
+
 /// Enables the peripheral clocks used here (harmless in QEMU) and, on silicon, sets the PLL.
-pub fn setup(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
+/// Returns the clock source (a code of `fip_shared::frame::clock_source`) for the `Hello`.
+pub fn setup(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) -> u32 {
     #[cfg(not(feature = "qemu"))]
-    pll_168mhz(rcc, flash, pwr);
+    let source = pll_168mhz(rcc, flash, pwr);
     #[cfg(feature = "qemu")]
-    let _ = (flash, pwr);
+    let source = {
+        let _ = (flash, pwr);
+        fip_shared::frame::clock_source::RESET_CLOCK
+    };
     rcc.apb1enr().modify(|_, w| {
         w.tim2en().set_bit();
         w.tim3en().set_bit();
@@ -31,20 +40,35 @@ pub fn setup(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
     rcc.apb2enr().modify(|_, w| w.usart1en().set_bit());
     rcc.ahb1enr()
         .modify(|_, w| w.gpioaen().set_bit().gpioben().set_bit());
+    source
 }
 
-/// HSE and the PLL: 8 MHz / M 8 x N 336 / P 2 = 168 MHz (Q 7: 48 MHz).
+/// HSE and the PLL: 8 MHz / M 8 x N 336 / P 2 = 168 MHz (Q 7: 48 MHz). A crystal that is not
+/// ready after [`HSE_READY_POLLS`] polls is switched off again and the PLL runs from HSI
+/// (16 MHz / M 16: the same 168 MHz, about 1 % accurate instead of 50 ppm); the `Hello` says
+/// which. The PLL-lock, wait-state and switch waits that follow have no bound of their own:
+/// the watchdog is armed before this runs, so a PLL that never locks ends in its reset.
 #[cfg(not(feature = "qemu"))]
-fn pll_168mhz(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
+fn pll_168mhz(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) -> u32 {
+    use fip_shared::frame::clock_source;
     rcc.apb1enr().modify(|_, w| w.pwren().set_bit());
     // Voltage scale 1 (needed above 144 MHz).
     pwr.cr().modify(|_, w| w.vos().set_bit());
     rcc.cr().modify(|_, w| w.hseon().set_bit());
-    while rcc.cr().read().hserdy().bit_is_clear() {}
+    let hse_ok = (0..HSE_READY_POLLS).any(|_| rcc.cr().read().hserdy().bit_is_set());
+    if !hse_ok {
+        rcc.cr().modify(|_, w| w.hseon().clear_bit());
+    }
+    // The PLL input divided down to 1 MHz: HSE / 8, or HSI / 16.
+    let (pllm, source) = if hse_ok {
+        ((HSE_HZ / 1_000_000) as u8, clock_source::HSE_PLL)
+    } else {
+        (16, clock_source::HSI_PLL_FALLBACK)
+    };
     // SAFETY (bits): values inside each field's documented range (RM0090 6.3.2).
     rcc.pllcfgr().write(|w| unsafe {
         w.pllm()
-            .bits((HSE_HZ / 1_000_000) as u8)
+            .bits(pllm)
             .plln()
             .bits(336)
             .pllp()
@@ -52,7 +76,7 @@ fn pll_168mhz(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
             .pllq()
             .bits(7)
             .pllsrc()
-            .set_bit() // HSE
+            .bit(hse_ok) // HSE, else HSI
     });
     rcc.cr().modify(|_, w| w.pllon().set_bit());
     while rcc.cr().read().pllrdy().bit_is_clear() {}
@@ -73,4 +97,29 @@ fn pll_168mhz(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) {
         .modify(|_, w| unsafe { w.hpre().bits(0).ppre1().bits(0b101).ppre2().bits(0b100) });
     rcc.cfgr().modify(|_, w| unsafe { w.sw().bits(0b10) });
     while rcc.cfgr().read().sws().bits() != 0b10 {}
+    source
+}
+
+/// Why the board started (bits of `fip_shared::frame::reset_cause`), from RCC_CSR's flags,
+/// which are then cleared (RMVF) so that the next start reports its own cause. QEMU does not
+/// model them: 0 there.
+pub fn take_reset_cause(rcc: &pac::RCC) -> u32 {
+    use fip_shared::frame::reset_cause as rc;
+    let csr = rcc.csr().read();
+    let mut bits = 0;
+    for (set, bit) in [
+        (csr.porrstf().bit_is_set(), rc::POWER_ON),
+        (csr.padrstf().bit_is_set(), rc::PIN),
+        (csr.sftrstf().bit_is_set(), rc::SOFTWARE),
+        (csr.wdgrstf().bit_is_set(), rc::WATCHDOG),
+        (csr.wwdgrstf().bit_is_set(), rc::WINDOW_WATCHDOG),
+        (csr.lpwrrstf().bit_is_set(), rc::LOW_POWER),
+        (csr.borrstf().bit_is_set(), rc::BROWN_OUT),
+    ] {
+        if set {
+            bits |= bit;
+        }
+    }
+    rcc.csr().modify(|_, w| w.rmvf().set_bit());
+    bits
 }

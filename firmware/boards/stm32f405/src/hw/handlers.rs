@@ -1,4 +1,5 @@
-//! Fatal events: the panic handler and HardFault put both outputs to zero first, then (test
+//! Fatal events: the panic handler, HardFault and `DefaultHandler` (every exception and
+//! interrupt without its own handler) put both outputs to zero first, then (test
 //! feature `semihosting`) say what happened, then wait for the watchdog's reset. They never
 //! exit: on a board a reset is the way out, and under QEMU a test reads the outputs back
 //! through the monitor while the core waits here.
@@ -33,6 +34,17 @@ unsafe fn HardFault(_ef: &ExceptionFrame) -> ! {
     cortex_m_semihosting::hprintln!(
         "fip-stm32f405: HardFault at pc={:#010x}; outputs at zero",
         _ef.pc()
+    );
+    halt()
+}
+
+#[exception]
+unsafe fn DefaultHandler(_irqn: i16) {
+    super::outputs::force_zero();
+    #[cfg(feature = "semihosting")]
+    cortex_m_semihosting::hprintln!(
+        "fip-stm32f405: unexpected exception {}; outputs at zero",
+        _irqn
     );
     halt()
 }
