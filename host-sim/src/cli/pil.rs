@@ -725,10 +725,14 @@ pub fn hello_line(h: &fip_shared::frame::Hello) -> String {
         .filter(|(bit, _)| h.reset_cause & bit != 0)
         .map(|(_, name)| *name)
         .collect();
+    let fs = &h.full_scale;
     format!(
-        "full scale u1 {} V, u2 {} N; reset cause {}; clock {}",
-        h.full_scale.u1_v,
-        h.full_scale.u2_n,
+        "{}; reset cause {}; clock {}",
+        if fs.u1_v.is_finite() && fs.u2_n.is_finite() {
+            format!("full scale u1 {} V, u2 {} N", fs.u1_v, fs.u2_n)
+        } else {
+            "no output stage (nothing clips)".to_string()
+        },
         if causes.is_empty() {
             "not known (no reset flags: QEMU)".to_string()
         } else {
