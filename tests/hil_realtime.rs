@@ -311,11 +311,18 @@ fn a_stalled_controller_fails_the_deadline_verdict() {
         stderr(&o)
     );
     // Samples 200..499 unanswered: charged to the controller (or, for a late release, apart);
-    // a few before 200 may have missed too on a loaded machine.
+    // at most 10 before 200 may have missed too (a real-time criterion: whose it is, the
+    // machine's or the loop's, the run's own measurement says).
     let missed = u(&s, "controller_misses") + u(&s, "misses_on_overrun");
-    assert!((300..=310).contains(&missed), "{s}");
+    assert!(missed >= 300, "{s}");
     assert!(u(&s, "controller_misses") >= 300, "{s}");
     assert_eq!(u(&s, "link_answered") + missed, 500, "{s}");
+    if missed > 310 {
+        fail(
+            &format!("{missed} misses: {} before the stall", missed - 300),
+            &s,
+        );
+    }
     drop(node); // SIGKILL: the stalled node cannot clean up after itself
     let config = fip_host_sim::hil::services::iox_config(&prefix).unwrap();
     assert!(fip_host_sim::hil::services::cleanup_dead_nodes(&config) >= 1);
