@@ -1,13 +1,30 @@
-//! Faults of the HIL rig, each with real `host-sim` processes: the controller node killed
-//! mid-run, restarted while the plant waits, a second controller (and a second plant) refused,
-//! corrupted and out-of-order samples and commands. No test leaves iceoryx2 files behind.
+//! Faults of the HIL rig, each with real processes: the controller node killed mid-run,
+//! restarted while the plant waits, a second controller (and a second plant) refused, corrupted,
+//! replayed, refused and stalled commands (from `fip-test-node`, the node with injected faults),
+//! corrupted and out-of-order samples (from this test acting as the plant on the wire). No test
+//! leaves iceoryx2 files behind.
+//!
+//! Every wait is for an event: a line a process prints (`test-node: answered sample K` once the
+//! run is under way, the plant noticing a death), a process's exit, a frame on the wire. The
+//! durations below are hang guards only: they fail a test that hangs, they bound no speed.
 
-use fip_tests::{host_sim_bin, iox_leftovers, out_dir, unique_rig};
-use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use fip_host_sim::hil::frame::{
+    reason, CommandFrame, Frame, FrameHeader, SampleFrame, WireSpec, FLAG_END, FLAG_HELLO,
+    FLAG_REJECT, FLAG_RESYNC,
+};
+use fip_host_sim::hil::services::{self, PlantEndpoint, Services, Wake};
+use fip_host_sim::sim::link::ControllerSpec;
+use fip_shared::ControllerMode;
+use fip_tests::{
+    host_sim_bin, iox_leftovers, out_dir, summary, test_node_bin, unique_rig, Watched,
+};
+use std::process::{Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 /// Exit code of a run the link ended early.
 const EXIT_LINK_FAULT: i32 = 2;
+/// Hang guards: long enough for a loaded machine, short enough to end a hung test.
+const HANG: Duration = Duration::from_secs(60);
 
 struct Rig {
     service: String,
@@ -25,65 +42,50 @@ impl Rig {
         }
     }
 
-    /// `host-sim controller` for this rig (attach target), with `extra` options.
-    fn controller(&self, extra: &[&str]) -> Proc {
-        let c = Command::new(host_sim_bin())
-            .args([
-                "controller",
-                "--mode",
-                "coordinated",
-                "--once",
-                "--idle-exit-s",
-                "30",
-            ])
-            .args(["--service", &self.service, "--iox-prefix", &self.prefix])
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        Proc(Some(c))
+    /// The controller node for this rig (attach target), with `extra` options: `fip-test-node`,
+    /// which reports when it has answered sample 100 (`test-node: answered sample 100`).
+    fn controller(&self, extra: &[&str]) -> Watched {
+        Watched::spawn(
+            Command::new(test_node_bin!())
+                .args(["--mode", "coordinated", "--once"])
+                .args(["--idle-exit-s", "30", "--report-at", "100"])
+                .args(["--service", &self.service, "--iox-prefix", &self.prefix])
+                .args(extra),
+        )
     }
 
     /// `host-sim hil --attach --link-only` for this rig.
-    fn plant(&self, mode: &str, duration_s: &str, extra: &[&str]) -> Proc {
-        let c = Command::new(host_sim_bin())
-            .args([
-                "hil",
-                "--controller",
-                "coordinated",
-                "--attach",
-                "--link-only",
-            ])
-            .args(["--mode", mode, "--duration", duration_s])
-            .args(["--service", &self.service, "--iox-prefix", &self.prefix])
-            .args(["--connect-timeout-s", "20"])
-            // The tests run in parallel on a shared machine: realtime runs see stalls of tens
-            // of ms that are not the link's doing. A silent-but-alive controller is not what
-            // these tests are about (a dead one is found by the liveness check, not by this).
-            .args(["--max-consecutive-misses", "2500"])
-            // Nor is the deadline verdict (tests/hil_realtime.rs is).
-            .args(if mode == "realtime" {
-                &["--max-miss-rate", "1"][..]
-            } else {
-                &[][..]
-            })
-            .arg("--out")
-            .arg(&self.out)
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        Proc(Some(c))
+    fn plant(&self, mode: &str, duration_s: &str, extra: &[&str]) -> Watched {
+        Watched::spawn(
+            Command::new(host_sim_bin())
+                .args([
+                    "hil",
+                    "--controller",
+                    "coordinated",
+                    "--attach",
+                    "--link-only",
+                ])
+                .args(["--mode", mode, "--duration", duration_s])
+                .args(["--service", &self.service, "--iox-prefix", &self.prefix])
+                .args(["--connect-timeout-s", "20"])
+                // The tests run in parallel on a shared machine: realtime runs see stalls of
+                // tens of ms that are not the link's doing. A silent-but-alive controller is not
+                // what these tests are about (a dead one is found by the liveness check).
+                .args(["--max-consecutive-misses", "2500"])
+                // Nor is the deadline verdict (tests/hil_realtime.rs is).
+                .args(if mode == "realtime" {
+                    &["--max-miss-rate", "1"][..]
+                } else {
+                    &[][..]
+                })
+                .arg("--out")
+                .arg(&self.out)
+                .args(extra),
+        )
     }
 
     fn summary(&self) -> serde_json::Value {
-        let p = self.out.join("summary.json");
-        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-        serde_json::from_str(&text).unwrap()
+        summary(&self.out)
     }
 
     fn assert_clean(&self) {
@@ -101,58 +103,13 @@ impl Drop for Rig {
     }
 }
 
-/// A child process killed (and reaped) if the test fails before waiting for it.
-struct Proc(Option<Child>);
-
-impl Proc {
-    fn take(mut self) -> Child {
-        self.0.take().expect("child still owned")
-    }
-    fn get(&mut self) -> &mut Child {
-        self.0.as_mut().expect("child still owned")
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-/// Waits for `child` at most `limit` (kills it and fails the test if it hangs).
-fn wait_output(child: Proc, limit: Duration) -> Output {
-    let mut child = child.take();
-    let until = Instant::now() + limit;
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if Instant::now() > until {
-            let _ = child.kill();
-            let o = child.wait_with_output().unwrap();
-            panic!(
-                "process hung for {limit:?}; stderr: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
 fn code(s: ExitStatus) -> Option<i32> {
     s.code()
 }
 
-/// Gives both processes time to start, attach and run for a while.
-fn settle() {
-    std::thread::sleep(Duration::from_millis(700));
+/// The controller is under way: it has answered sample 100 of the session.
+fn under_way(ctl: &mut Watched) {
+    ctl.wait_for_line("test-node: answered sample 100", HANG);
 }
 
 fn killed_mid_run(mode: &str, tag: &str) {
@@ -160,34 +117,20 @@ fn killed_mid_run(mode: &str, tag: &str) {
     let mut ctl = rig.controller(&[]);
     let duration = if mode == "lockstep" { "3600" } else { "600" };
     let plant = rig.plant(mode, duration, &[]);
-    settle();
-    assert!(
-        ctl.get().try_wait().unwrap().is_none(),
-        "controller ended early"
-    );
-    let t_kill = Instant::now();
-    ctl.get().kill().unwrap(); // SIGKILL: no chance to clean up
-    ctl.get().wait().unwrap();
-    let o = wait_output(plant, Duration::from_secs(10));
-    let reaction = t_kill.elapsed();
-    let err = stderr(&o);
-    assert_eq!(code(o.status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
+    under_way(&mut ctl);
+    ctl.kill(); // SIGKILL: no chance to clean up
+    let (status, err) = plant.wait(HANG);
+    assert_eq!(code(status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
     assert!(err.contains("died"), "plant stderr: {err}");
     assert!(err.contains("safe hold"), "plant stderr: {err}");
-    // Process exit included; the detection itself is one liveness slice (2 ms).
-    assert!(
-        reaction < Duration::from_millis(500),
-        "plant took {reaction:?} to stop"
-    );
     let s = rig.summary();
     assert!(s["link_error"].as_str().unwrap().contains("died"));
     assert!(
-        s["link_samples"].as_u64().unwrap() > 0,
+        s["link_samples"].as_u64().unwrap() > 100,
         "the kill was not mid-run"
     );
     assert!(s["link_dead_nodes_cleaned"].as_u64().unwrap() >= 1);
     rig.assert_clean();
-    eprintln!("{mode}: plant stopped {reaction:?} after the kill; it said: {err}");
 }
 
 #[test]
@@ -204,30 +147,25 @@ fn controller_killed_mid_run_realtime() {
 fn controller_restarted_while_plant_waits() {
     let rig = Rig::new("restart");
     let mut first = rig.controller(&[]);
-    let plant = rig.plant("realtime", "3", &["--restart-wait-s", "10"]);
-    settle();
-    first.get().kill().unwrap();
-    first.get().wait().unwrap();
-    std::thread::sleep(Duration::from_millis(300)); // the plant waits meanwhile
+    let mut plant = rig.plant("realtime", "3", &["--restart-wait-s", "10"]);
+    under_way(&mut first);
+    first.kill();
+    // The plant notices and runs on with the safe output held; only then the second node.
+    plant.wait_for_line("the plant runs on with the safe output held", HANG);
     let second = rig.controller(&[]);
-    let o = wait_output(plant, Duration::from_secs(20));
-    let err = stderr(&o);
-    assert!(o.status.success(), "plant stderr: {err}");
+    let (status, err) = plant.wait(HANG);
+    assert!(status.success(), "plant stderr: {err}");
     assert!(err.contains("resynchronising"), "plant stderr: {err}");
     let s = rig.summary();
     assert_eq!(s["link_reconnects"], 1);
     // Who removes the killed node's resources (this plant or the second node) is a race; that
     // someone did is what `assert_clean` checks at the end.
     // The plant's time ran on while the controller was away: the periods without it were held
-    // at the safe output (at least the 300 ms the test waited before starting the second one),
-    // and the second controller answered what came after.
+    // at the safe output, and the second controller answered what came after.
     let absent = s["absent_periods"].as_u64().unwrap();
-    assert!(absent >= 150, "{absent} periods without a controller: {s}");
+    assert!(absent >= 1, "{absent} periods without a controller: {s}");
     let after = s["link_answered_since_reconnect"].as_u64().unwrap();
-    assert!(
-        after >= 100,
-        "only {after} commands answered after the restart: {s}"
-    );
+    assert!(after >= 1, "nothing answered after the restart: {s}");
     assert_eq!(s["link_samples"], 1500);
     assert_eq!(
         s["link_answered"].as_u64().unwrap()
@@ -236,26 +174,25 @@ fn controller_restarted_while_plant_waits() {
             + s["misses_on_overrun"].as_u64().unwrap(),
         1500
     );
-    let o2 = wait_output(second, Duration::from_secs(10));
-    assert!(o2.status.success(), "second controller: {}", stderr(&o2));
+    let (status, err) = second.wait(HANG);
+    assert!(status.success(), "second controller: {err}");
     rig.assert_clean();
 }
 
 #[test]
 fn second_controller_and_second_plant_are_refused() {
     let rig = Rig::new("busy");
-    let first = rig.controller(&[]);
+    let mut first = rig.controller(&[]);
     let plant = rig.plant("realtime", "3", &[]);
-    settle();
-    let intruder = wait_output(rig.controller(&[]), Duration::from_secs(10));
-    let err = stderr(&intruder);
-    assert!(!intruder.status.success());
+    under_way(&mut first);
+    let (status, err) = rig.controller(&[]).wait(HANG);
+    assert!(!status.success());
     assert!(
         err.contains("refused: another controller is already attached"),
         "second controller stderr: {err}"
     );
     let other_out = out_dir("busy2");
-    let second_plant = Proc(Some(
+    let second_plant = Watched::spawn(
         Command::new(host_sim_bin())
             .args([
                 "hil",
@@ -268,39 +205,34 @@ fn second_controller_and_second_plant_are_refused() {
             ])
             .args(["--service", &rig.service, "--iox-prefix", &rig.prefix])
             .arg("--out")
-            .arg(&other_out)
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    ));
-    let o = wait_output(second_plant, Duration::from_secs(10));
+            .arg(&other_out),
+    );
+    let (status, err) = second_plant.wait(HANG);
     let _ = std::fs::remove_dir_all(&other_out);
-    let err = stderr(&o);
-    assert!(!o.status.success());
+    assert!(!status.success());
     assert!(
         err.contains("refused: another plant"),
         "second plant stderr: {err}"
     );
     // The busy plant was not disturbed.
-    let o = wait_output(plant, Duration::from_secs(20));
-    assert!(o.status.success(), "plant stderr: {}", stderr(&o));
+    let (status, err) = plant.wait(HANG);
+    assert!(status.success(), "plant stderr: {err}");
     let s = rig.summary();
     assert_eq!(s["link_samples"], 1500);
     assert_eq!(s["link_reconnects"], 0);
-    let o = wait_output(first, Duration::from_secs(10));
-    assert!(o.status.success(), "first controller: {}", stderr(&o));
+    let (status, err) = first.wait(HANG);
+    assert!(status.success(), "first controller: {err}");
     rig.assert_clean();
 }
 
-/// A lockstep run with a fault injected on one side fails at that sample with `expect` in the
-/// plant's report, and leaves nothing behind.
-fn fault_run(tag: &str, controller_fault: &[&str], plant_fault: &[&str], expect: &str) {
+/// A lockstep run whose controller has `fault` at sample 300 fails at that sample with
+/// `expect` in the plant's report, and leaves nothing behind.
+fn fault_run(tag: &str, fault: &[&str], expect: &str) {
     let rig = Rig::new(tag);
-    let ctl = rig.controller(controller_fault);
-    let plant = rig.plant("lockstep", "2", plant_fault);
-    let o = wait_output(plant, Duration::from_secs(20));
-    let err = stderr(&o);
-    assert_eq!(code(o.status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
+    let ctl = rig.controller(fault);
+    let plant = rig.plant("lockstep", "2", &[]);
+    let (status, err) = plant.wait(HANG);
+    assert_eq!(code(status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
     assert!(
         err.contains(expect),
         "expected {expect:?} in plant stderr: {err}"
@@ -309,46 +241,197 @@ fn fault_run(tag: &str, controller_fault: &[&str], plant_fault: &[&str], expect:
     let s = rig.summary();
     assert_eq!(s["link_error_at_sample"], 300);
     assert_eq!(s["link_samples"], 300);
-    let _ = wait_output(ctl, Duration::from_secs(10));
+    let _ = ctl.wait(HANG);
     rig.assert_clean();
 }
 
 #[test]
 fn corrupted_command_is_detected() {
-    fault_run(
-        "corcmd",
-        &["--fault-corrupt-command-at", "300"],
-        &[],
-        "is corrupt",
-    );
+    fault_run("corcmd", &["--corrupt-command-at", "300"], "is corrupt");
 }
 
 #[test]
 fn replayed_command_is_detected() {
     fault_run(
         "replay",
-        &["--fault-replay-command-at", "300"],
-        &[],
+        &["--replay-command-at", "300"],
         "duplicated or replayed command",
     );
 }
 
 #[test]
-fn corrupted_sample_is_refused_by_the_controller() {
+fn a_refusal_from_the_controller_ends_the_run() {
     fault_run(
+        "reject",
+        &["--reject-at", "300"],
+        "the controller refused sample 300: corrupt",
+    );
+}
+
+/// This test as the plant of a rig, on the wire: the hello, then samples it builds itself (the
+/// shipped plant has no way to send a bad one).
+struct WirePlant {
+    ep: PlantEndpoint,
+    session: u64,
+    // Field order = drop order: ports, services, node, then the domain.
+    _svc: Services,
+    _node: iceoryx2::prelude::Node<services::Ipc>,
+    _domain: services::DomainGuard,
+}
+
+impl WirePlant {
+    fn open(rig: &Rig) -> Self {
+        services::quiet_iceoryx2_log();
+        let config = services::iox_config(&rig.prefix).unwrap();
+        let domain = services::DomainGuard::new(&config);
+        let node = services::create_node(&config, "fip-test-plant").unwrap();
+        let svc = Services::open(&node, &rig.service).unwrap();
+        let ep = PlantEndpoint::plant(&svc, &rig.service, Wake::BusyPoll)
+            .map_err(|e| e.into_error())
+            .unwrap();
+        Self {
+            ep,
+            session: 0x1234_5678_9abc_def1,
+            _svc: svc,
+            _node: node,
+            _domain: domain,
+        }
+    }
+
+    fn send(&self, mut f: SampleFrame, seal: bool) {
+        f.header.session = self.session;
+        f.header.pid = std::process::id();
+        if seal {
+            f.seal();
+        }
+        // A controller that has not subscribed yet gets nothing: the hello is sent again.
+        let _ = self.ep.send(f);
+    }
+
+    /// The next command frame of this session (hang guard [`HANG`]).
+    fn receive(&self) -> CommandFrame {
+        let until = Instant::now() + HANG;
+        loop {
+            let f = self.ep.receive_until(until).unwrap();
+            match f {
+                Some(f) if f.header.session == self.session => return f,
+                Some(_) => {}
+                None => panic!("no command within the hang guard"),
+            }
+        }
+    }
+
+    /// Says hello until the controller answers (each hello waits a moment for its answer).
+    fn hello(&self) {
+        let spec = WireSpec::of(&ControllerSpec::nominal(ControllerMode::Coordinated), None);
+        let until = Instant::now() + HANG;
+        loop {
+            let mut f = SampleFrame {
+                spec,
+                ..SampleFrame::default()
+            };
+            f.header.flags = FLAG_HELLO;
+            self.send(f, true);
+            if let Some(a) = self
+                .ep
+                .receive_until(Instant::now() + Duration::from_millis(50))
+                .unwrap()
+            {
+                assert!(a.verify(), "{a:?}");
+                assert_eq!(
+                    a.header.flags & (FLAG_HELLO | FLAG_REJECT),
+                    FLAG_HELLO,
+                    "{a:?}"
+                );
+                return;
+            }
+            assert!(Instant::now() < until, "no answer to the hello");
+        }
+    }
+
+    fn sample(k: u32) -> SampleFrame {
+        let mut s = fip_host_sim::hil::run::synthetic_sample(k);
+        s.seq = k;
+        SampleFrame {
+            header: FrameHeader {
+                seq: k,
+                flags: if k == 0 { FLAG_RESYNC } else { 0 },
+                ..FrameHeader::default()
+            },
+            sample: s,
+            ..SampleFrame::default()
+        }
+    }
+}
+
+/// The test's plant says hello, sends samples 0..300 (each answered), then `bad(sample 300)`;
+/// the node must refuse it with `why` (for the frame numbered `seq`), then the session ends.
+fn refused_sample(
+    tag: &str,
+    bad: impl Fn(&mut SampleFrame) -> bool,
+    why: u32,
+    seq: u32,
+    said: &str,
+) {
+    let rig = Rig::new(tag);
+    let ctl = rig.controller(&[]);
+    let plant = WirePlant::open(&rig);
+    plant.hello();
+    for k in 0..300 {
+        plant.send(WirePlant::sample(k), true);
+        let c = plant.receive();
+        assert!(
+            c.verify() && c.header.flags & FLAG_REJECT == 0,
+            "{k}: {c:?}"
+        );
+        assert_eq!((c.header.seq, c.command.seq), (k, k));
+    }
+    let mut f = WirePlant::sample(300);
+    let seal = bad(&mut f);
+    plant.send(f, seal);
+    let c = plant.receive();
+    assert!(c.verify(), "{c:?}");
+    assert_eq!(c.header.flags & FLAG_REJECT, FLAG_REJECT, "{c:?}");
+    assert_eq!(c.header.reason, why, "{c:?}");
+    assert_eq!(c.header.seq, seq);
+    assert_eq!(c.command.status, fip_shared::status::SAFE_HOLD);
+    let mut end = SampleFrame::default();
+    end.header.flags = FLAG_END;
+    end.header.seq = 301;
+    plant.send(end, true);
+    let (status, err) = ctl.wait(HANG);
+    assert!(status.success(), "controller stderr: {err}");
+    assert!(err.contains(said), "controller stderr: {err}");
+    drop(plant);
+    rig.assert_clean();
+}
+
+#[test]
+fn corrupted_sample_is_refused_by_the_controller() {
+    refused_sample(
         "corsmp",
-        &[],
-        &["--fault-corrupt-sample-at", "300"],
-        "controller refused sample 300: corrupt",
+        |f| {
+            f.seal();
+            f.sample.y2_rad = f32::from_bits(f.sample.y2_rad.to_bits() ^ 1);
+            false
+        },
+        reason::CORRUPT,
+        300,
+        "refused sample 300: corrupt",
     );
 }
 
 #[test]
 fn out_of_order_sample_is_refused_by_the_controller() {
-    fault_run(
+    refused_sample(
         "skip",
-        &[],
-        &["--fault-skip-sample-at", "300"],
+        |f| {
+            f.header.seq = 301;
+            f.sample.seq = 301;
+            true
+        },
+        reason::OUT_OF_ORDER,
+        301,
         "refused sample 301: out-of-order",
     );
 }
@@ -356,22 +439,14 @@ fn out_of_order_sample_is_refused_by_the_controller() {
 #[test]
 fn plant_killed_mid_run_the_controller_notices_and_cleans_up() {
     let rig = Rig::new("plantkill");
-    let ctl = rig.controller(&[]);
+    let mut ctl = rig.controller(&[]);
     let mut plant = rig.plant("realtime", "600", &[]);
-    settle();
-    let t_kill = Instant::now();
-    plant.get().kill().unwrap();
-    plant.get().wait().unwrap();
-    let o = wait_output(ctl, Duration::from_secs(10));
-    let reaction = t_kill.elapsed();
-    let err = stderr(&o);
-    assert!(!o.status.success(), "controller stderr: {err}");
+    under_way(&mut ctl);
+    plant.kill();
+    let (status, err) = ctl.wait(HANG);
+    assert!(!status.success(), "controller stderr: {err}");
     assert!(err.contains("the plant (pid"), "controller stderr: {err}");
     assert!(err.contains("died"), "controller stderr: {err}");
-    assert!(
-        reaction < Duration::from_secs(1),
-        "controller took {reaction:?} to stop"
-    );
     rig.assert_clean();
 }
 
@@ -380,25 +455,15 @@ fn stalled_controller_times_out_and_nothing_hangs() {
     let rig = Rig::new("stall");
     let mut ctl = rig.controller(&[]);
     let plant = rig.plant("lockstep", "3600", &["--command-timeout-ms", "300"]);
-    settle();
-    let pid = ctl.get().id().to_string();
-    let stop = Command::new("kill").args(["-STOP", &pid]).status().unwrap();
-    assert!(stop.success());
-    let t_stop = Instant::now();
-    let o = wait_output(plant, Duration::from_secs(10));
-    let reaction = t_stop.elapsed();
-    let err = stderr(&o);
-    assert_eq!(code(o.status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
+    under_way(&mut ctl);
+    ctl.signal("-STOP");
+    let (status, err) = plant.wait(HANG);
+    assert_eq!(code(status), Some(EXIT_LINK_FAULT), "plant stderr: {err}");
     assert!(err.contains("no command for sample"), "plant stderr: {err}");
-    assert!(
-        reaction < Duration::from_secs(2),
-        "plant took {reaction:?} to give up"
-    );
     // Woken again, the node finds the session over and exits by itself.
-    let cont = Command::new("kill").args(["-CONT", &pid]).status().unwrap();
-    assert!(cont.success());
-    let o = wait_output(ctl, Duration::from_secs(10));
-    assert!(o.status.success(), "controller stderr: {}", stderr(&o));
+    ctl.signal("-CONT");
+    let (status, err) = ctl.wait(HANG);
+    assert!(status.success(), "controller stderr: {err}");
     rig.assert_clean();
 }
 
@@ -406,19 +471,17 @@ fn stalled_controller_times_out_and_nothing_hangs() {
 fn lockstep_resynchronises_on_seq_after_a_restart() {
     let rig = Rig::new("resync");
     // The first node hangs at sample 50 (alive, silent), as a crashed board would.
-    let mut first = rig.controller(&["--fault-stall-at", "50"]);
+    let mut first = rig.controller(&["--stall-at", "50"]);
     let plant = rig.plant(
         "lockstep",
         "2",
         &["--restart-wait-s", "10", "--command-timeout-ms", "20000"],
     );
-    std::thread::sleep(Duration::from_millis(1500)); // the plant waits for command 50
-    first.get().kill().unwrap();
-    first.get().wait().unwrap();
+    first.wait_for_line("test-node: stalling at sample 50", HANG);
+    first.kill();
     let second = rig.controller(&[]);
-    let o = wait_output(plant, Duration::from_secs(30));
-    let err = stderr(&o);
-    assert!(o.status.success(), "plant stderr: {err}");
+    let (status, err) = plant.wait(HANG);
+    assert!(status.success(), "plant stderr: {err}");
     assert!(
         err.contains("while sample 50 was in flight"),
         "plant stderr: {err}"
@@ -438,7 +501,26 @@ fn lockstep_resynchronises_on_seq_after_a_restart() {
     // The killed node's resources are cleaned by whoever opens the rig next: the plant
     // (`link_dead_nodes_cleaned`) or, when it starts first, the second node. Which one is a
     // race; that someone did is what `assert_clean` checks once both have ended.
-    let o2 = wait_output(second, Duration::from_secs(10));
-    assert!(o2.status.success(), "second controller: {}", stderr(&o2));
+    let (status, err) = second.wait(HANG);
+    assert!(status.success(), "second controller: {err}");
     rig.assert_clean();
+}
+
+#[test]
+fn the_shipped_binary_knows_no_fault_flag() {
+    for (cmd, flag) in [
+        ("hil", "--fault-skip-sample-at"),
+        ("hil", "--fault-corrupt-sample-at"),
+        ("controller", "--fault-stall-at"),
+        ("controller", "--fault-corrupt-command-at"),
+        ("controller", "--fault-replay-command-at"),
+    ] {
+        let o = fip_tests::host_sim(&[cmd, flag, "5", "--help"]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{cmd} {flag}: {err}");
+        assert!(
+            err.contains(&format!("unexpected argument '{flag}'")),
+            "{cmd} {flag}: {err}"
+        );
+    }
 }

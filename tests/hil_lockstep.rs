@@ -6,7 +6,7 @@ use fip_host_sim::hil::spawn::NodeCommand;
 use fip_host_sim::hil::{HilLink, LinkOptions, Wake};
 use fip_host_sim::sim::link::{ControllerLink, ControllerSpec, InProcess};
 use fip_shared::ControllerMode;
-use fip_tests::{command_bits, host_sim_bin, iox_leftovers, out_dir, unique_rig};
+use fip_tests::{command_bits, host_sim_bin, iox_leftovers, out_dir, summary, unique_rig};
 use std::process::Command;
 
 fn node(service: &str, prefix: &str, mode: ControllerMode) -> NodeCommand {
@@ -62,11 +62,6 @@ fn lockstep_busy_poll_is_bit_identical_coordinated() {
 #[test]
 fn lockstep_event_is_bit_identical_lqg() {
     compare(ControllerMode::Lqg, Wake::Event, "bitevent");
-}
-
-fn summary(dir: &std::path::Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).expect("summary.json is JSON")
 }
 
 #[test]

@@ -273,10 +273,11 @@ fn a_controller_late_by_design_fails_the_deadlines_whatever_the_machine() {
 fn a_stalled_controller_fails_the_deadline_verdict() {
     let (service, prefix) = unique_rig("rtstall");
     let out = out_dir("rtstall");
-    let mut node = Command::new(host_sim_bin());
-    node.args(["controller", "--mode", "coordinated", "--once"])
+    // The node with a stall injected (tests/bin/test_node.rs).
+    let mut node = Command::new(fip_tests::test_node_bin!());
+    node.args(["--mode", "coordinated", "--once"])
         .args(["--service", &service, "--iox-prefix", &prefix])
-        .args(["--fault-stall-at", "200"])
+        .args(["--stall-at", "200"])
         .stderr(Stdio::null());
     let node = Proc(Some(node.spawn().unwrap()));
     let o = Proc(Some(

@@ -2,7 +2,8 @@
 
 use fip_shared::ActuatorCommand;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
@@ -126,6 +127,11 @@ pub fn out_dir(tag: &str) -> PathBuf {
 pub struct Proc(pub Option<Child>);
 
 impl Proc {
+    /// The child, still owned.
+    pub fn get(&mut self) -> &mut Child {
+        self.0.as_mut().expect("child still owned")
+    }
+
     /// Waits up to `limit` for the child to end (killed, and the test failed, past it).
     pub fn wait(mut self, limit: Duration) -> Output {
         let mut child = self.0.take().unwrap();
@@ -156,6 +162,201 @@ impl Drop for Proc {
         if let Some(mut c) = self.0.take() {
             let _ = c.kill();
             let _ = c.wait();
+        }
+    }
+}
+
+/// The path of the test binary `fip-test-node`: `host-sim controller` with injected faults
+/// (`tests/bin/test_node.rs`). A macro, so that cargo's `CARGO_BIN_EXE_` of the calling test
+/// is read (cargo builds the binary for the tests of this package).
+#[macro_export]
+macro_rules! test_node_bin {
+    () => {
+        std::path::PathBuf::from(env!("CARGO_BIN_EXE_fip-test-node"))
+    };
+}
+
+/// A child whose standard error is read line by line as it comes, so a test can wait for what
+/// the process says (that it attached, stalled, noticed a death) instead of sleeping.
+pub struct Watched {
+    proc: Proc,
+    lines: Receiver<String>,
+    /// Standard error so far, one line each.
+    pub seen: Vec<String>,
+}
+
+impl Watched {
+    /// Starts `cmd` with stdin and stdout closed and stderr read here.
+    pub fn spawn(cmd: &mut Command) -> Self {
+        let mut child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let err = child.stderr.take().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            proc: Proc(Some(child)),
+            lines: rx,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Waits for a line of standard error containing `needle` and returns it. `hang_guard`
+    /// only catches a hang (the test fails past it, with what was said); it is not a bound on
+    /// how fast the process is.
+    pub fn wait_for_line(&mut self, needle: &str, hang_guard: Duration) -> String {
+        if let Some(l) = self.seen.iter().find(|l| l.contains(needle)) {
+            return l.clone();
+        }
+        let until = Instant::now() + hang_guard;
+        loop {
+            let left = until.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    let hit = line.contains(needle);
+                    self.seen.push(line.clone());
+                    if hit {
+                        return line;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => panic!(
+                    "no line with {needle:?} within the hang guard {hang_guard:?}; stderr:\n{}",
+                    self.seen.join("\n")
+                ),
+                Err(RecvTimeoutError::Disconnected) => panic!(
+                    "the process ended without a line with {needle:?}; stderr:\n{}",
+                    self.seen.join("\n")
+                ),
+            }
+        }
+    }
+
+    /// The child.
+    pub fn child(&mut self) -> &mut Child {
+        self.proc.get()
+    }
+
+    /// Sends `sig` (e.g. `-STOP`) with kill(1).
+    pub fn signal(&self, sig: &str) {
+        self.proc.signal(sig)
+    }
+
+    /// Kills the child (SIGKILL: no chance to clean up) and reaps it.
+    pub fn kill(&mut self) {
+        let c = self.proc.get();
+        c.kill().unwrap();
+        c.wait().unwrap();
+    }
+
+    /// Waits for the child to end (killed, and the test failed, past `hang_guard`: a hang, not
+    /// a speed bound); returns its status and its whole standard error.
+    pub fn wait(mut self, hang_guard: Duration) -> (ExitStatus, String) {
+        let mut child = self.proc.0.take().unwrap();
+        let until = Instant::now() + hang_guard;
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if Instant::now() > until {
+                let _ = child.kill();
+                let _ = child.wait();
+                self.drain();
+                panic!(
+                    "hung past {hang_guard:?}; stderr:\n{}",
+                    self.seen.join("\n")
+                );
+            }
+            // Lines as they come (this is the wait itself, not a pause).
+            if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(5)) {
+                self.seen.push(line);
+            }
+        };
+        self.drain();
+        (status, self.seen.join("\n"))
+    }
+
+    /// Reads what is left of standard error (the reader ends with the pipe).
+    fn drain(&mut self) {
+        while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(5)) {
+            self.seen.push(line);
+        }
+    }
+}
+
+pub mod faults {
+    //! A fault-injecting [`ControllerLink`] decorator: the commands of chosen samples are made
+    //! non-finite or pushed beyond the rig's limits, or the exchange fails, between the runner
+    //! and a real link. Test code only: the runner and the links have no fault branch.
+
+    use fip_host_sim::sim::link::{ControllerLink, ControllerSpec, LinkError, LiveCounters};
+    use fip_shared::{ActuatorCommand, SensorSample};
+    use serde_json::{Map, Value};
+
+    /// What happens to the command of one sample.
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub enum Fault {
+        /// u1 becomes this value (NaN, infinite, 5000 V, ...).
+        U1(f32),
+        /// u2 becomes this value.
+        U2(f32),
+        /// The exchange fails with a protocol error (the far side said something wrong).
+        Fail,
+    }
+
+    /// `inner` with `faults` at their samples (seq, fault).
+    pub struct Faulty<L: ControllerLink> {
+        /// The link decorated.
+        pub inner: L,
+        /// (sample number, fault), any order.
+        pub faults: Vec<(u32, Fault)>,
+    }
+
+    impl<L: ControllerLink> ControllerLink for Faulty<L> {
+        fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
+            self.inner.configure(spec)
+        }
+
+        fn name(&self) -> String {
+            self.inner.name()
+        }
+
+        fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
+            let mut cmd = self.inner.exchange(sample)?;
+            for (_, f) in self.faults.iter().filter(|(k, _)| *k == sample.seq) {
+                match *f {
+                    Fault::U1(v) => cmd.u1_v = v,
+                    Fault::U2(v) => cmd.u2_n = v,
+                    Fault::Fail => {
+                        return Err(LinkError::Protocol(format!(
+                            "injected fault at sample {}",
+                            sample.seq
+                        )))
+                    }
+                }
+            }
+            Ok(cmd)
+        }
+
+        fn live_counters(&self) -> LiveCounters {
+            self.inner.live_counters()
+        }
+
+        fn command_arrival_s(&self) -> f64 {
+            self.inner.command_arrival_s()
+        }
+
+        fn finish(&mut self) -> Map<String, Value> {
+            self.inner.finish()
         }
     }
 }

@@ -1,6 +1,6 @@
 //! `host-sim pil`: the image's and the run's figures end up in summary.json next to the
 //! runner's own keys. The scenario runner here drives generated samples (the closed loop's
-//! runner is `sim::closed_loop::run_with_link`).
+//! runner is `cli::runner::run_with_link`).
 
 use clap::Parser;
 use fip_host_sim::cli::common::ScenarioArgs;

@@ -3,10 +3,10 @@
 //! corrupted frames counted and survived, the defmt log decoded.
 
 use fip_host_sim::firmware_image::Sizes;
-use fip_host_sim::pil::link::{Injection, PilLink};
+use fip_host_sim::pil::link::PilLink;
 use fip_host_sim::pil::qemu::Qemu;
 use fip_host_sim::pil::{default_settings, PilReport, PilSession, CONNECT_TIMEOUT, REPLY_TIMEOUT};
-use fip_host_sim::sim::link::{ControllerLink, InProcess};
+use fip_host_sim::sim::link::{ControllerLink, ControllerSpec, InProcess, LinkError};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
 use fip_tests::pil::{bits, firmware_elf, samples, scratch};
 use std::io::{Read, Write};
@@ -163,6 +163,41 @@ impl<S: Read> Read for CorruptReads<S> {
     }
 }
 
+/// Corrupts every `every`-th `Sample` frame the host writes (one payload byte flipped, never
+/// into a zero): line noise on the host-to-target direction. The link writes each frame whole;
+/// a COBS frame's second byte is its kind (3, `Sample`).
+struct CorruptWrites<S> {
+    inner: S,
+    every: u32,
+    samples: u32,
+    injected: u32,
+}
+
+impl<S: Read> Read for CorruptWrites<S> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.inner.read(buf)
+    }
+}
+
+impl<S: Write> Write for CorruptWrites<S> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if buf.len() > 3 && buf[1] == 3 {
+            self.samples += 1;
+            if self.samples.is_multiple_of(self.every) {
+                let mut bad = buf.to_vec();
+                bad[2] = if bad[2] == 0x80 { 0x81 } else { bad[2] ^ 0x80 };
+                self.injected += 1;
+                self.inner.write_all(&bad)?;
+                return Ok(buf.len());
+            }
+        }
+        self.inner.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
 impl<S: Write> Write for CorruptReads<S> {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         self.inner.write(buf)
@@ -182,7 +217,12 @@ fn corrupted_frames_both_ways_are_counted_and_survived() {
         Qemu::start_with_link(&firmware_elf(), &scratch("corrupt"), CONNECT_TIMEOUT).unwrap();
     stream.set_read_timeout(Some(REPLY_TIMEOUT)).unwrap();
     let stream = CorruptReads {
-        inner: stream,
+        inner: CorruptWrites {
+            inner: stream,
+            every: 7,
+            samples: 0,
+            injected: 0,
+        },
         every: 11,
         frames: 0,
         flipped: 0,
@@ -190,7 +230,6 @@ fn corrupted_frames_both_ways_are_counted_and_survived() {
     };
     let mut link = PilLink::new(stream, samples.len());
     link.configure(mode, default_settings(), 0).unwrap();
-    link.inject(Injection { every: 7 });
     // Line noise with no frame in it, and an overlong run, before the first sample.
     link.send_raw(&[0x00, 0x13, 0x37, 0x00]).unwrap();
     let target: Vec<ActuatorCommand> = samples.iter().map(|s| link.exchange(s).unwrap()).collect();
@@ -203,10 +242,17 @@ fn corrupted_frames_both_ways_are_counted_and_survived() {
 
     let c = link.counters;
     let flipped = link.stream().flipped;
-    println!("host {c:?}, {flipped} answers corrupted; target {fw:?}");
-    assert_eq!(c.injected, 400 / 7);
-    // The noise frame and every injected frame were refused by the target...
-    assert_eq!(fw.bad_frames, 1 + c.injected, "{fw:?} {c:?}");
+    let injected = link.stream().inner.injected;
+    println!(
+        "host {c:?}, {flipped} answers corrupted, {injected} samples corrupted; target {fw:?}"
+    );
+    assert!(injected >= 400 / 7, "{injected}");
+    // The noise frame and every corrupted sample were refused by the target (and resent)...
+    assert_eq!(fw.bad_frames, 1 + injected, "{fw:?} {c:?}");
+    // Each refusal the host saw (a Nack, or a frame it could not read: a corrupted Nack or
+    // command) made it send the sample again, once.
+    assert_eq!(c.resends, c.nacks + c.host_bad_frames, "{c:?}");
+    assert!(c.nacks + c.host_bad_frames >= injected, "{c:?}");
     // ...and every corrupted answer by the host, which resent the sample; the target then
     // answered from its last command without stepping again.
     assert!(flipped > 10, "{flipped}");
@@ -216,4 +262,38 @@ fn corrupted_frames_both_ways_are_counted_and_survived() {
         "{fw:?} {c:?}"
     );
     assert_eq!(fw.steps, 400, "a resend ran a step twice: {fw:?}");
+}
+
+/// `configure` keeps its word over PIL: the settings of a spec reach the target (every field of
+/// the controller's configuration travels), another design than the image's is refused.
+#[test]
+fn the_link_configures_the_spec_and_refuses_a_design_the_image_does_not_have() {
+    let mode = ControllerMode::Coordinated;
+    let samples = samples(50);
+    let mut pil = PilSession::start(
+        &firmware_elf(),
+        &scratch("configure"),
+        ControllerMode::Lqg,
+        default_settings(),
+        samples.len(),
+    )
+    .unwrap();
+    let mut spec = ControllerSpec::nominal(mode);
+    spec.config.anti_windup = fip_firmware::AntiWindup::Freeze;
+    spec.config.u1_max_v = 10.0;
+    ControllerLink::configure(&mut pil.link, &spec).unwrap();
+    let target: Vec<ActuatorCommand> = samples
+        .iter()
+        .map(|s| pil.link.exchange(s).unwrap())
+        .collect();
+    let mut host = InProcess::of(&spec);
+    let host: Vec<ActuatorCommand> = samples.iter().map(|s| host.exchange(s).unwrap()).collect();
+    assert_bit_identical(mode, &host, &target);
+    let mut other = spec;
+    other.coefficients.lqg.k[(0, 0)] += 1.0;
+    match ControllerLink::configure(&mut pil.link, &other) {
+        Err(LinkError::Refused(why)) => assert!(why.contains("compiled into it"), "{why}"),
+        r => panic!("another design was not refused: {r:?}"),
+    }
+    pil.finish().unwrap();
 }

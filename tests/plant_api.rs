@@ -128,7 +128,7 @@ fn open_loop_cli_writes_run_csv() {
         out: dir.clone(),
         ..Default::default()
     };
-    fip_host_sim::sim::open_loop::run_cli(&args).unwrap();
+    fip_host_sim::cli::run::run_open_loop(&args).unwrap();
     let text = std::fs::read_to_string(dir.join("run.csv")).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();

@@ -370,3 +370,37 @@ fn the_documented_nominal_coefficient_hash_is_the_firmwares() {
     let s = format!("The nominal design's hash is `{h:016x}`.");
     assert!(DOC.contains(&s), "docs/protocol.md lacks: {s}");
 }
+
+/// The rows of the table of "What the plant checks": the field paths it names.
+fn checked_fields() -> Vec<String> {
+    let (_, rest) = DOC
+        .split_once("## What the plant checks")
+        .expect("the section What the plant checks");
+    let section = rest.split("\n## ").next().unwrap_or("");
+    section
+        .lines()
+        .filter(|l| l.starts_with("| `"))
+        .map(|l| cells(l)[0].trim_matches('`').to_string())
+        .collect()
+}
+
+#[test]
+fn the_document_says_how_every_field_of_a_command_is_checked() {
+    let rust = rust_layouts();
+    let fields = |t: &str| rust[t].2.iter().map(|f| f.name.clone()).collect::<Vec<_>>();
+    let mut expected = Vec::new();
+    for f in fields("CommandFrame") {
+        let nested = match f.as_str() {
+            "header" => fields("FrameHeader"),
+            "spec" => fields("WireSpec"),
+            "command" => fields("ActuatorCommand"),
+            other => panic!("a new field {other} of CommandFrame"),
+        };
+        expected.extend(nested.into_iter().map(|n| format!("{f}.{n}")));
+    }
+    assert_eq!(
+        checked_fields(),
+        expected,
+        "the rows of What the plant checks"
+    );
+}

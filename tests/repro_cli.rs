@@ -4,8 +4,7 @@
 //! HIL, where the node's design is proven by the handshake), and bad input is refused before
 //! anything runs, naming what is wrong.
 
-use fip_tests::{host_sim, host_sim_bin, host_sim_ok, out_dir};
-use serde_json::Value;
+use fip_tests::{host_sim, host_sim_bin, host_sim_ok, out_dir, summary};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -28,10 +27,6 @@ fn refused(args: &[&str], words: &[&str]) -> String {
         "host-sim {args:?} ran"
     );
     err
-}
-
-fn summary(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
 fn s(p: &Path) -> &str {

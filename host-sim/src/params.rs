@@ -148,6 +148,10 @@ pub struct RigidBody {
     pub inertia_kgm2: f64,
 }
 
+/// Most sub-steps per period, automatic or given (`integrator.substeps_per_period`): what the
+/// parameters may ask for and what the integrator refuses past (`plant::integrator`).
+pub const MAX_SUBSTEPS: usize = 100_000;
+
 impl Params {
     /// The rigid-body constants of beam plus tip about the pivot.
     pub fn rigid_body(&self) -> RigidBody {
@@ -184,7 +188,7 @@ impl Params {
         check_regular_file(path)?;
         let bytes = std::fs::read(path)
             .with_context(|| format!("cannot read parameter file {}", path.display()))?;
-        let sha = crate::sim::link::hex(&Sha256::digest(&bytes));
+        let sha = crate::provenance::hex(&Sha256::digest(&bytes));
         let text = String::from_utf8(bytes)
             .map_err(|_| anyhow::anyhow!("parameter file {} is not UTF-8 text", path.display()))?;
         let params = Self::from_toml_str(&text)
@@ -261,7 +265,7 @@ impl Params {
                 self.beam.damping_ratio
             );
         }
-        let max = crate::plant::integrator::MAX_SUBSTEPS;
+        let max = MAX_SUBSTEPS;
         if self.integrator.substeps_per_period > max {
             bail!(
                 "integrator.substeps_per_period = {} must be at most {max} (0 = automatic)",

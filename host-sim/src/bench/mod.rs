@@ -10,38 +10,7 @@ pub mod plant;
 /// One benchmark part: adds its figures (`quick`: fewer iterations) to the JSON object.
 pub type Part = fn(bool, &mut serde_json::Map<String, serde_json::Value>) -> anyhow::Result<()>;
 
-/// Percentiles of a set of timings (ns).
-#[derive(Clone, Copy, Debug, serde::Serialize)]
-pub struct Percentiles {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// 99.9th percentile.
-    pub p999: f64,
-    /// Largest.
-    pub max: f64,
-}
-
-impl Percentiles {
-    /// Percentiles of `samples` (sorted here).
-    pub fn of(samples: &mut [f64]) -> Self {
-        samples.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            if samples.is_empty() {
-                return f64::NAN;
-            }
-            let i = ((samples.len() - 1) as f64 * q).round() as usize;
-            samples[i]
-        };
-        Self {
-            p50: at(0.5),
-            p99: at(0.99),
-            p999: at(0.999),
-            max: at(1.0),
-        }
-    }
-}
+pub use crate::sim::stats::Percentiles;
 
 /// Times `f` `n` times, one call each, after `warmup` untimed calls; returns ns per call.
 pub fn time_each(warmup: usize, n: usize, mut f: impl FnMut()) -> Vec<f64> {

@@ -1,5 +1,16 @@
-//! Options shared by the commands that run a scenario (`run`, `hil`, `pil`).
+//! Options shared by the commands that run a scenario (`run`, `hil`, `pil`), and how they
+//! become a [`Scenario`] and its [`RunSetup`] (the parameter file read once and hashed, the
+//! seed and the limits given on the command line, the design `--design-for` asks for).
 
+use crate::params::Params;
+use crate::plant::{Plant, PlantKind};
+pub use crate::sim::scenario::{
+    check_scenario_events, check_setpoint_travel, first_period_at, setpoint_limit_m, DesignFor,
+    Disturbance, SetpointStep, MAX_IMPULSE_NS,
+};
+use crate::sim::scenario::{design_for, Events, RunSetup, Scenario};
+use crate::telemetry::DEFAULT_EVERY;
+use clap::builder::PossibleValue;
 use clap::{Args, ValueEnum};
 use fip_shared::ControllerMode;
 use std::path::PathBuf;
@@ -38,25 +49,30 @@ pub enum PlantArg {
     Rigid,
 }
 
-/// Which plant the controller is designed for.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
-pub enum DesignFor {
-    /// The nominal plant: the coefficients compiled into the firmware (`host-sim design
-    /// --emit`), whatever `--params` says about the plant run.
-    #[default]
-    Nominal,
-    /// The `--params` plant: the controller is redesigned for it at run time
-    /// (`design::codegen::coefficients`).
-    Params,
+impl From<PlantArg> for PlantKind {
+    fn from(p: PlantArg) -> Self {
+        match p {
+            PlantArg::Flexible => PlantKind::Flexible,
+            PlantArg::Rigid => PlantKind::Rigid,
+        }
+    }
 }
 
-impl DesignFor {
-    /// "nominal" or "params", as in summary.json's `designed_for`.
-    pub fn name(self) -> &'static str {
-        match self {
-            DesignFor::Nominal => "nominal",
-            DesignFor::Params => "params",
-        }
+impl ValueEnum for DesignFor {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[DesignFor::Nominal, DesignFor::Params]
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(PossibleValue::new(self.name()).help(match self {
+            DesignFor::Nominal => {
+                "The nominal plant: the coefficients compiled into the firmware (`host-sim \
+                 design --emit`), whatever `--params` says about the plant run"
+            }
+            DesignFor::Params => {
+                "The `--params` plant: the controller is redesigned for it at run time"
+            }
+        }))
     }
 }
 
@@ -91,6 +107,13 @@ pub struct ScenarioArgs {
     /// Seed of the sensor noise generator (overrides sensors.seed).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The rig's |u1| limit (V; overrides limits.u1_max_v): the plant saturates its input
+    /// there and the controller is configured with it.
+    #[arg(long = "u1-max-v")]
+    pub u1_max_v: Option<f64>,
+    /// The rig's |u2| limit (N; overrides limits.u2_max_n), as --u1-max-v.
+    #[arg(long = "u2-max-n")]
+    pub u2_max_n: Option<f64>,
     /// A tip impulse `T_S:IMPULSE_NS`: J N s on the tip, normal to the beam (+ toward +x when
     /// upright), at time T (on the sample grid, the first sample at or after T); delivered as a
     /// force pulse J / d over that 2 ms period, on the plant side (every link sees the same).
@@ -106,25 +129,11 @@ pub struct ScenarioArgs {
     pub out: PathBuf,
     /// The live telemetry stream (`--telemetry SERVICE`, `--telemetry-every N`).
     #[command(flatten)]
-    pub telemetry: crate::telemetry::TelemetryArgs,
-}
-
-/// A tip impulse of `impulse_ns` (N s) at `t_s` (`--disturbance T_S:IMPULSE_NS`).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct Disturbance {
-    /// Time (s).
-    pub t_s: f64,
-    /// Impulse (N s), along the tip normal b2 (+x when upright).
-    pub impulse_ns: f64,
-}
-
-/// A cart set-point step to `x_m` (m) at `t_s` (`--setpoint T_S:X_M`).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct SetpointStep {
-    /// Time (s).
-    pub t_s: f64,
-    /// The set-point from then on (m).
-    pub x_m: f64,
+    pub telemetry: TelemetryArgs,
+    /// The command line to record in summary.json (after the executable); `None`: this
+    /// process's own (`host-sim rerun` sets the command it repeats).
+    #[arg(skip)]
+    pub command_line: Option<Vec<String>>,
 }
 
 fn parse_pair(option: &str, what: &str, s: &str) -> Result<(f64, f64), String> {
@@ -156,24 +165,6 @@ pub fn parse_setpoint(s: &str) -> Result<SetpointStep, String> {
     Ok(SetpointStep { t_s, x_m })
 }
 
-/// The largest |impulse| `--disturbance` takes (N s): 0.5 N s is 5 m/s of tip speed on the
-/// 0.1 kg tip mass, far past anything the loop recovers from (0.01 N s already swings the
-/// nominal loop by about 1 degree and runs the cart 9 to 22 cm out, `tests/scenarios.rs`);
-/// beyond it a value is more likely a unit slip.
-pub const MAX_IMPULSE_NS: f64 = 0.5;
-
-/// The set-point limit: half the track's half-length. The cart's step response goes beyond
-/// the set-point (it swings the pendulum first, opposite to the step), and the divergence
-/// rule ends the run at the track end.
-pub fn setpoint_limit_m(track_half_m: f64) -> f64 {
-    0.5 * track_half_m
-}
-
-/// The first period k with t_k = k d at or after `t_s` (to 1 ns).
-pub fn first_period_at(t_s: f64) -> u32 {
-    ((t_s - 1e-9) / fip_shared::SAMPLE_PERIOD_S).ceil().max(0.0) as u32
-}
-
 impl Default for ScenarioArgs {
     /// The command line's defaults.
     fn default() -> Self {
@@ -185,10 +176,13 @@ impl Default for ScenarioArgs {
             theta0_deg: 10.0,
             duration: 10.0,
             seed: None,
+            u1_max_v: None,
+            u2_max_n: None,
             disturbance: None,
             setpoint: None,
             out: PathBuf::from("out/run"),
             telemetry: Default::default(),
+            command_line: None,
         }
     }
 }
@@ -218,6 +212,13 @@ impl ScenarioArgs {
         if self.csv_every == 0 {
             anyhow::bail!("--csv-every 0: give N >= 1 (1 writes every period)");
         }
+        for (name, v) in [("u1-max-v", self.u1_max_v), ("u2-max-n", self.u2_max_n)] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    anyhow::bail!("--{name} {v} must be a positive finite limit");
+                }
+            }
+        }
         if let Some(p) = &self.params {
             crate::params::check_regular_file(p)?;
         }
@@ -230,72 +231,6 @@ impl ScenarioArgs {
         check_out_dir(&self.out)?;
         Ok(())
     }
-}
-
-/// Refuses a `--disturbance` or `--setpoint` no run of `duration_s` can use, naming the option:
-/// a time outside the run (the impulse needs its whole period before the end), an impulse past
-/// [`MAX_IMPULSE_NS`]. The set-point's bound depends on the track ([`setpoint_limit_m`],
-/// [`check_setpoint_travel`]).
-pub fn check_scenario_events(
-    disturbance: Option<Disturbance>,
-    setpoint: Option<SetpointStep>,
-    duration_s: f64,
-) -> anyhow::Result<()> {
-    let d = fip_shared::SAMPLE_PERIOD_S;
-    if let Some(q) = disturbance {
-        let last = duration_s - d;
-        if !(q.t_s.is_finite() && q.t_s >= 0.0 && q.t_s <= last + 1e-9) {
-            anyhow::bail!(
-                "--disturbance {}:{}: the time must lie in the run, 0 to {last:.3} s (the                  impulse is a {:.0} ms pulse that must end by --duration {duration_s})",
-                q.t_s,
-                q.impulse_ns,
-                d * 1e3
-            );
-        }
-        if !(q.impulse_ns.is_finite() && q.impulse_ns.abs() <= MAX_IMPULSE_NS) {
-            anyhow::bail!(
-                "--disturbance {}:{}: the impulse must be finite and within +-{MAX_IMPULSE_NS} N s",
-                q.t_s,
-                q.impulse_ns
-            );
-        }
-    }
-    if let Some(r) = setpoint {
-        if !(r.t_s.is_finite() && r.t_s >= 0.0 && r.t_s < duration_s) {
-            anyhow::bail!(
-                "--setpoint {}:{}: the time must lie in the run, [0, {duration_s}) s",
-                r.t_s,
-                r.x_m
-            );
-        }
-        if !r.x_m.is_finite() {
-            anyhow::bail!(
-                "--setpoint {}:{}: the set-point must be finite",
-                r.t_s,
-                r.x_m
-            );
-        }
-    }
-    Ok(())
-}
-
-/// Refuses a `--setpoint` beyond the travel limit of a track of half-length `track_half_m`
-/// ([`setpoint_limit_m`]).
-pub fn check_setpoint_travel(
-    setpoint: Option<SetpointStep>,
-    track_half_m: f64,
-) -> anyhow::Result<()> {
-    if let Some(r) = setpoint {
-        let max = setpoint_limit_m(track_half_m);
-        if r.x_m.is_nan() || r.x_m.abs() > max {
-            anyhow::bail!(
-                "--setpoint {}:{}: |X| must be at most {max:.4} m, half the track's half-length                  (limits.track_half_m = {track_half_m} m): the cart travels beyond the set-point                  on its way there",
-                r.t_s,
-                r.x_m
-            );
-        }
-    }
-    Ok(())
 }
 
 /// Creates `dir` (and its parents) and proves it writable by creating and removing a probe
@@ -312,4 +247,122 @@ pub fn check_out_dir(dir: &std::path::Path) -> anyhow::Result<()> {
         .with_context(|| format!("--out {}: the directory is not writable", dir.display()))?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
+}
+
+/// The options of `run`, `hil` and `pil` (flattened into their scenario options).
+#[derive(clap::Args, Clone, Debug)]
+pub struct TelemetryArgs {
+    /// Publish a live telemetry stream on this iceoryx2 service (`host-sim watch SERVICE`);
+    /// `hil` publishes on NAME/telemetry unless told otherwise.
+    #[arg(long, value_name = "SERVICE")]
+    pub telemetry: Option<String>,
+    /// Publish no telemetry (`hil` publishes by default).
+    #[arg(long, conflicts_with = "telemetry")]
+    pub no_telemetry: bool,
+    /// A telemetry record every N periods (default 10: 50 Hz).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_EVERY)]
+    pub telemetry_every: u32,
+    /// The iceoryx2 file prefix of the stream (set by `hil` from its `--iox-prefix`).
+    #[arg(skip)]
+    pub iox_prefix: Option<String>,
+    /// The service when none is given (set by `hil`: NAME/telemetry).
+    #[arg(skip)]
+    pub default_service: Option<String>,
+    /// Whether the loop runs in real time (set by `hil` and `pil`; [`crate::telemetry::FLAG_REALTIME`]).
+    #[arg(skip)]
+    pub realtime: bool,
+}
+
+impl Default for TelemetryArgs {
+    /// No stream, the default decimation.
+    fn default() -> Self {
+        Self {
+            telemetry: None,
+            no_telemetry: false,
+            telemetry_every: DEFAULT_EVERY,
+            iox_prefix: None,
+            default_service: None,
+            realtime: false,
+        }
+    }
+}
+
+impl TelemetryArgs {
+    /// The service to publish on, if any.
+    pub fn service(&self) -> Option<&str> {
+        if self.no_telemetry {
+            return None;
+        }
+        self.telemetry
+            .as_deref()
+            .or(self.default_service.as_deref())
+    }
+}
+
+impl Scenario {
+    /// The scenario the options describe.
+    pub fn from_args(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<Self> {
+        Ok(Self::with_setup(mode, args)?.0)
+    }
+
+    /// The scenario the options describe and how its controller is set up (the design
+    /// `--design-for` asks for, the parameter file's hash, the command line): what the runner
+    /// runs and records. The parameter file is read once. (The command line's reading of a
+    /// scenario, so it lives with the options.)
+    pub fn with_setup(
+        mode: ControllerMode,
+        args: &ScenarioArgs,
+    ) -> anyhow::Result<(Self, RunSetup)> {
+        args.validate()?;
+        let (mut params, params_sha256) = match args.params.as_deref() {
+            Some(p) => {
+                let (params, sha) = Params::load_with_sha256(p)?;
+                (params, Some(sha))
+            }
+            None => (Params::nominal(), None),
+        };
+        if let Some(seed) = args.seed {
+            params.sensors.seed = seed;
+        }
+        if let Some(v) = args.u1_max_v {
+            params.limits.u1_max_v = v;
+        }
+        if let Some(v) = args.u2_max_n {
+            params.limits.u2_max_n = v;
+        }
+        params.validate()?;
+        check_setpoint_travel(args.setpoint, params.limits.track_half_m)?;
+        let kind: PlantKind = args.plant.into();
+        // The plant is built once here so that what it refuses (e.g. a sub-step count past the
+        // limit) is refused before a link is started.
+        Plant::new(&params, kind)?;
+        let coefficients = match args.design_for {
+            DesignFor::Nominal => fip_firmware::coefficients::COEFFICIENTS,
+            DesignFor::Params => design_for(&params)?,
+        };
+        let setup = RunSetup {
+            params_file: args.params.clone(),
+            params_sha256,
+            designed_for: args.design_for,
+            coefficients,
+            csv_every: args.csv_every,
+            command_line: args
+                .command_line
+                .clone()
+                .unwrap_or_else(|| std::env::args().skip(1).collect()),
+        };
+        let scn = Scenario {
+            mode,
+            plant: kind,
+            params,
+            theta0_rad: args.theta0_deg.to_radians(),
+            duration_s: args.duration,
+            stop_on_divergence: true,
+            events: Events {
+                disturbance: args.disturbance,
+                setpoint: args.setpoint,
+            },
+        };
+        Ok((scn, setup))
+    }
 }

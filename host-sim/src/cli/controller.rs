@@ -2,7 +2,8 @@
 //! `hil --attach`).
 
 use super::common::ControllerArg;
-use crate::hil::controller_node::{self, NodeFault, NodeOptions};
+use crate::hil::controller_node::{self, ControllerPort, NodeOptions};
+use crate::hil::services::ControllerEndpoint;
 use crate::hil::{Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -60,19 +61,19 @@ pub struct Args {
     /// The plant the controller is designed for (`nominal`: the compiled-in coefficients).
     #[arg(long = "design-for", value_enum, default_value_t = super::common::DesignFor::Nominal)]
     pub design_for: super::common::DesignFor,
-    /// Test fault: corrupt the command answering sample K.
-    #[arg(long, hide = true)]
-    pub fault_corrupt_command_at: Option<u32>,
-    /// Test fault: answer sample K with the previous command again.
-    #[arg(long, hide = true)]
-    pub fault_replay_command_at: Option<u32>,
-    /// Test fault: hang at sample K without answering.
-    #[arg(long, hide = true)]
-    pub fault_stall_at: Option<u32>,
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    run_with_port(args, |seat| seat)
+}
+
+/// [`run`] with the node's seat wrapped by `port` ([`controller_node::run_with_port`]: a test's
+/// node tampers with its answers there; the shipped binary uses the seat as it is).
+pub fn run_with_port<P: ControllerPort>(
+    args: Args,
+    port: impl FnOnce(ControllerEndpoint) -> P,
+) -> anyhow::Result<ExitCode> {
     if let Some(cpu) = args.cpu {
         crate::hil::affinity::pin_forever(cpu).map_err(|e| anyhow::anyhow!("--cpu {cpu}: {e}"))?;
     }
@@ -106,27 +107,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(s) => Some(Duration::from_secs_f64(s)),
         None => None,
     };
-    let fault = match (
-        args.fault_corrupt_command_at,
-        args.fault_replay_command_at,
-        args.fault_stall_at,
-    ) {
-        (Some(k), None, None) => NodeFault::CorruptCommandAt(k),
-        (None, Some(k), None) => NodeFault::ReplayCommandAt(k),
-        (None, None, Some(k)) => NodeFault::StallAt(k),
-        (None, None, None) => NodeFault::None,
-        _ => anyhow::bail!("one fault at a time"),
-    };
     let coefficients = match (args.design_for, &args.params) {
         (super::common::DesignFor::Nominal, _) => None,
         (super::common::DesignFor::Params, None) => {
             anyhow::bail!("--design-for params needs --params FILE")
         }
-        (super::common::DesignFor::Params, Some(p)) => Some(crate::sim::closed_loop::design_for(
-            &crate::Params::load(p)?,
-        )?),
+        (super::common::DesignFor::Params, Some(p)) => {
+            Some(crate::sim::scenario::design_for(&crate::Params::load(p)?)?)
+        }
     };
-    controller_node::run(&NodeOptions {
+    let opts = NodeOptions {
         coefficients,
         service: args.service,
         iox_prefix: args.iox_prefix,
@@ -137,6 +127,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         echo: args.echo,
         once: args.once,
         idle_exit,
-        fault,
-    })
+    };
+    controller_node::run_with_port(&opts, port)
 }

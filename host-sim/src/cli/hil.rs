@@ -7,13 +7,14 @@
 //! and summary.json written, `"interrupted": true`).
 
 use super::common::{ControllerArg, ScenarioArgs};
+use super::runner::{run_with_link, EXIT_CHECK_FAILED, EXIT_LINK_FAULT};
 use crate::hil::plant_side::{DEFAULT_MAX_MISS_RATE, PLANT_SLACK};
-use crate::hil::run::{run_link_only, run_scenario, EXIT_LINK_FAULT};
+use crate::hil::run::run_link_only;
 use crate::hil::{
-    HilLink, LinkOptions, PlantFault, Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE,
+    HilLink, LinkOptions, Wake, DEFAULT_IOX_PREFIX, DEFAULT_SERVICE, DEFAULT_WAKE,
     DEFAULT_WAKE_REALTIME,
 };
-use crate::sim::closed_loop::{Scenario, EXIT_CHECK_FAILED};
+use crate::sim::closed_loop::Scenario;
 use crate::sim::interrupt;
 use crate::sim::link::{ControllerLink, CHECK_FAILED_KEY};
 use clap::ValueEnum;
@@ -68,12 +69,6 @@ pub struct Args {
     /// File prefix of the iceoryx2 resources.
     #[arg(long, default_value = DEFAULT_IOX_PREFIX)]
     pub iox_prefix: String,
-    /// The controller's |u1| limit (V); default: the params' `limits.u1_max_v`.
-    #[arg(long = "u1-max-v")]
-    pub u1_max_v: Option<f32>,
-    /// The controller's |u2| limit (N); default: the params' `limits.u2_max_n`.
-    #[arg(long = "u2-max-n")]
-    pub u2_max_n: Option<f32>,
     /// Lockstep: longest wait for one command (ms).
     #[arg(long, default_value_t = 1000)]
     pub command_timeout_ms: u64,
@@ -110,12 +105,6 @@ pub struct Args {
     /// No plant: feed synthetic samples through the link (soak and fault runs, benchmarks).
     #[arg(long)]
     pub link_only: bool,
-    /// Test fault: corrupt sample K.
-    #[arg(long, hide = true)]
-    pub fault_corrupt_sample_at: Option<u32>,
-    /// Test fault: send sample K numbered K + 1.
-    #[arg(long, hide = true)]
-    pub fault_skip_sample_at: Option<u32>,
 }
 
 fn secs(name: &str, s: f64) -> anyhow::Result<Duration> {
@@ -144,12 +133,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         DEFAULT_WAKE
     });
     let samples = (sa.duration / SAMPLE_PERIOD_S).round() as u32;
-    let fault = match (args.fault_corrupt_sample_at, args.fault_skip_sample_at) {
-        (Some(k), None) => PlantFault::CorruptSampleAt(k),
-        (None, Some(k)) => PlantFault::SkipSampleAt(k),
-        (None, None) => PlantFault::None,
-        _ => anyhow::bail!("one fault at a time"),
-    };
     if args.command_timeout_ms == 0 {
         anyhow::bail!("--command-timeout-ms must be positive");
     }
@@ -170,16 +153,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if session.is_some() && !args.attach {
         anyhow::bail!("--session is for --attach (a started node gets a fresh token)");
     }
-    // The controller of this run: the scenario's (limits from the params, the design
-    // `--design-for` asks for), as `run` has it.
+    // The controller of this run: the scenario's (the limits of the params or of --u1-max-v
+    // and --u2-max-n, the design `--design-for` asks for), as `run` has it; the runner
+    // configures the link with the same spec again (the hello is said once).
     let (scn, setup) = Scenario::with_setup(mode, sa)?;
-    let mut spec = setup.spec(&scn);
-    if let Some(v) = args.u1_max_v {
-        spec.config.u1_max_v = v;
-    }
-    if let Some(v) = args.u2_max_n {
-        spec.config.u2_max_n = v;
-    }
+    let spec = setup.spec(&scn);
     let opts = LinkOptions {
         service: args.service.clone(),
         iox_prefix: args.iox_prefix.clone(),
@@ -198,7 +176,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         expected_samples: samples as usize + 1,
         pin: !args.no_pin,
         rt_priority: args.rt_priority,
-        fault,
         keep_cpus: !args.no_keep_cpus,
         external: args.external,
     };
@@ -219,7 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         // A node designed for the --params plant designs the same coefficients from the same
         // file; the handshake's coefficient hash proves it.
-        let design_params = (sa.design_for == crate::cli::common::DesignFor::Params)
+        let design_params = (sa.design_for == super::common::DesignFor::Params)
             .then(|| sa.params.clone())
             .flatten();
         HilLink::start_designed(&spec, opts, design_params)
@@ -238,7 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
     if !args.link_only {
-        return run_scenario(mode, sa, &mut link, &mut serde_json::Map::new);
+        return run_with_link(mode, sa, &mut link, &mut serde_json::Map::new);
     }
     let r = run_link_only(&mut link, samples);
     let mut summary = link.finish();

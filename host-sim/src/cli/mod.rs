@@ -13,7 +13,9 @@ pub mod pil;
 pub mod plant_info;
 pub mod rerun;
 pub mod run;
+pub mod runner;
 pub mod sweep;
+mod values;
 pub mod watch;
 
 /// Flexible inverted pendulum rig: plant simulator, controller design, loop runners.

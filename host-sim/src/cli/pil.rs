@@ -122,7 +122,7 @@ pub struct Args {
 }
 
 /// Runs a scenario behind a link and writes its files, merging the keys that the closure
-/// returns after the last period into summary.json: `sim::closed_loop::run_with_link`.
+/// returns after the last period into summary.json: [`super::runner::run_with_link`].
 pub type Runner = fn(
     ControllerMode,
     &ScenarioArgs,
@@ -234,7 +234,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.bridge {
         return run_bridge(args);
     }
-    run_with(args, crate::sim::closed_loop::run_with_link)
+    run_with(args, super::runner::run_with_link)
 }
 
 /// `--bridge`: the firmware behind the HIL services for one plant session.
@@ -314,6 +314,13 @@ struct Realtime {
 }
 
 impl ControllerLink for SharedLink<'_> {
+    fn configure(&mut self, spec: &crate::sim::link::ControllerSpec) -> Result<(), LinkError> {
+        match self.session.borrow_mut().as_mut() {
+            Some(pil) => ControllerLink::configure(&mut pil.link, spec),
+            None => Err(LinkError::Disconnected("the PIL session has ended".into())),
+        }
+    }
+
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         let mut guard = self.session.borrow_mut();
         let Some(pil) = guard.as_mut() else {
@@ -760,6 +767,10 @@ impl ControllerLink for RtLink<'_, '_> {
         self.name.clone()
     }
 
+    fn configure(&mut self, spec: &crate::sim::link::ControllerSpec) -> Result<(), LinkError> {
+        self.inner.configure(spec)
+    }
+
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         let r = self.inner.exchange(sample);
         if let Some(rt) = &self.inner.realtime {
@@ -784,13 +795,7 @@ impl ControllerLink for RtLink<'_, '_> {
 fn percentiles_json(v: &[u32], budget_us: u32) -> Value {
     let mut s = v.to_vec();
     s.sort_unstable();
-    let at = |q: f64| -> Value {
-        if s.is_empty() {
-            return Value::Null;
-        }
-        let i = ((q * (s.len() - 1) as f64).round() as usize).min(s.len() - 1);
-        json!(s[i])
-    };
+    let at = |q: f64| json!(crate::sim::stats::nearest_rank(&s, q));
     json!({
         "n": s.len(),
         "min": s.first(),

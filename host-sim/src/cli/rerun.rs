@@ -44,18 +44,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     super::common::check_out_dir(&out)?;
     let argv = command_of(&summary, &out)?;
     println!("rerun: host-sim {}", argv.join(" "));
-    let cli = Cli::try_parse_from(std::iter::once("host-sim".to_string()).chain(argv.clone()))
+    let mut cli = Cli::try_parse_from(std::iter::once("host-sim".to_string()).chain(argv.clone()))
         .map_err(|e| anyhow::anyhow!("the repeated command does not parse: {e}"))?;
-    if !matches!(
-        cli.command,
-        Command::Run(_) | Command::Hil(_) | Command::Pil(_)
-    ) {
-        anyhow::bail!(
+    // The repeat records the command it repeats (so that it can be repeated in turn), not
+    // this `rerun` one.
+    let scenario = match &mut cli.command {
+        Command::Run(a) => &mut a.scenario_args,
+        Command::Hil(a) => &mut a.scenario_args,
+        Command::Pil(a) => &mut a.scenario,
+        _ => anyhow::bail!(
             "{} records no run, hil or pil command",
             summary_path.display()
-        );
-    }
-    crate::sim::closed_loop::set_command_line(argv);
+        ),
+    };
+    scenario.command_line = Some(argv);
     let code = super::dispatch(cli.command)?;
     let new_text = std::fs::read_to_string(out.join("summary.json"))
         .with_context(|| format!("the repeat wrote no {}/summary.json", out.display()))?;

@@ -182,7 +182,7 @@ pub fn coefficients(design: &Design) -> Coefficients {
 /// The firmware's coefficients as JSON (`host-sim design --json`, key `firmware_coefficients`):
 /// every f32 exactly (written as the f64 of the same value, so a reader that parses f64 and
 /// rounds to f32 gets the same bits), matrices as arrays of rows, and `sha256`, the
-/// [`crate::sim::link::coefficients_sha256`] a foreign controller recomputes from these values
+/// [`super::fingerprint::coefficients_sha256`] a foreign controller recomputes from these values
 /// for the HIL handshake (docs/protocol.md, "Coefficient hash"). The destructuring is
 /// exhaustive: a field added to the set does not compile until it is written here.
 pub fn coefficients_json(c: &Coefficients) -> serde_json::Value {
@@ -243,7 +243,7 @@ pub fn coefficients_json(c: &Coefficients) -> serde_json::Value {
             "dt_s": f(dt_s), "m_max": f(m_max), "n_max": f(n_max),
         },
         "integral": { "gain": f(gain), "leak": f(leak), "dt_s": f(i_dt_s), "u_max": f(u_max) },
-        "sha256": crate::sim::link::coefficients_sha256_hex(c),
+        "sha256": crate::design::fingerprint::coefficients_sha256_hex(c),
         "hash_order": "period_s (f32), period_us (u64), then lqg k, l, acl; reference acl, k, \
                        c3, d3_u1; accel a, b, ka; observer ad, bd, l, training_t; adaptation \
                        gamma_m, gamma_n, sigma_k, dt_s, m_max, n_max; integral gain, leak, \
@@ -264,7 +264,10 @@ mod tests {
         let c = fip_firmware::coefficients::COEFFICIENTS;
         let text = serde_json::to_string(&coefficients_json(&c)).unwrap();
         let j: serde_json::Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(j["sha256"], crate::sim::link::coefficients_sha256_hex(&c));
+        assert_eq!(
+            j["sha256"],
+            crate::design::fingerprint::coefficients_sha256_hex(&c)
+        );
         assert_eq!(j["period_us"], c.period_us);
         let k: Vec<f32> = j["lqg"]["k"][0]
             .as_array()

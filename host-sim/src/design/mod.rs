@@ -8,7 +8,7 @@
 //!   current sample) and the u2 law u_c2 = -Ka L(s)(y_d3 - y3);
 //! - the error observer gain, the Lyapunov matrix P and B-bar H-hat (Assumption 4), whose product
 //!   gives the training signal r = e_hat' P B-bar H-hat of eq. (22);
-//! - [`codegen`]: the firmware's `coefficients.rs`;
+//! - [`codegen`]: the firmware's `coefficients.rs`; [`fingerprint`]: the design's SHA-256;
 //! - [`linear`]: an f64 mirror of the firmware controller as a linear system, for closed-loop
 //!   eigenvalues and the sign of the training signal.
 //!
@@ -38,6 +38,7 @@
 //! paper's continuous P B-bar).
 
 pub mod codegen;
+pub mod fingerprint;
 pub mod linalg;
 pub mod linear;
 pub mod rigid;

@@ -4,15 +4,20 @@
 //! Per sample: check the frame (magic, checksum, session, sequence number: the next one, or any
 //! one when the plant flags a resync), step the controller, publish the command with the same
 //! number. The plant leads the wake-up strategy: the node follows the flag in its samples (and
-//! waits on the event, polling every millisecond, while no session runs). A refused sample is answered with [`FLAG_REJECT`] and a
-//! [`reason`] code (the controller's state is left untouched).
+//! waits on the event, polling every millisecond, while no session runs). A refused sample is
+//! answered with [`FLAG_REJECT`] and a [`reason`] code (the controller's state is left
+//! untouched).
+//!
+//! The serve loop reaches the wire only through a [`ControllerPort`]: the node's seat
+//! ([`ControllerEndpoint`]) in the shipped binary; a test's node wraps the seat in a port that
+//! tampers with what goes out ([`run_with_port`]), so the fault tests need no branch here.
 
 use super::frame::WireSpec;
 use super::handshake::{format_session, session_refusal};
 use super::services::{
     self, reason, CommandFrame, ControllerEndpoint, Endpoint, Frame, FrameHeader, Ipc, Peer,
-    SeatError, Services, Wake, FLAG_END, FLAG_HELLO, FLAG_REALTIME, FLAG_REFUSED, FLAG_REJECT,
-    FLAG_RESYNC, FLAG_WAKE_EVENT,
+    SampleFrame, SeatError, Services, Wake, FLAG_END, FLAG_HELLO, FLAG_REALTIME, FLAG_REFUSED,
+    FLAG_REJECT, FLAG_RESYNC, FLAG_WAKE_EVENT,
 };
 use crate::sim::interrupt;
 use crate::sim::link::ControllerSpec;
@@ -25,18 +30,29 @@ use std::time::{Duration, Instant};
 /// Exit code of a node the plant refused (another run's plant, or a spec it does not run).
 pub const EXIT_REFUSED: u8 = 3;
 
-/// Deliberate faults of the controller side, for the fault tests.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum NodeFault {
-    /// None.
-    #[default]
-    None,
-    /// Flip one bit of command k after sealing it (the plant must refuse it as corrupt).
-    CorruptCommandAt(u32),
-    /// Answer sample k with the command of sample k - 1 again (the plant must refuse it).
-    ReplayCommandAt(u32),
-    /// Hang at sample k without answering, until killed (a crashed-but-alive board).
-    StallAt(u32),
+/// The controller's end of the wire as the serve loop uses it: receive a sample frame, send a
+/// command frame, follow the plant's wake-up strategy.
+pub trait ControllerPort {
+    /// The next sample frame, waiting at most until `until`.
+    fn receive_until(&self, until: Instant) -> Result<Option<SampleFrame>, String>;
+    /// Sends `frame` (sealed) and wakes the plant if it waits on events.
+    fn send(&mut self, frame: CommandFrame) -> Result<(), services::SendFailure>;
+    /// How the plant waits for the answers (and so how this side wakes it).
+    fn set_wake(&mut self, wake: Wake);
+}
+
+impl ControllerPort for ControllerEndpoint {
+    fn receive_until(&self, until: Instant) -> Result<Option<SampleFrame>, String> {
+        Endpoint::receive_until(self, until)
+    }
+
+    fn send(&mut self, frame: CommandFrame) -> Result<(), services::SendFailure> {
+        Endpoint::send(self, frame)
+    }
+
+    fn set_wake(&mut self, wake: Wake) {
+        self.wake = wake;
+    }
 }
 
 /// How the node runs.
@@ -61,8 +77,6 @@ pub struct NodeOptions {
     pub once: bool,
     /// Exit if no sample arrives for this long.
     pub idle_exit: Option<Duration>,
-    /// Fault injection (tests only).
-    pub fault: NodeFault,
     /// The coefficients the controller runs with (`controller --design-for params`); `None`:
     /// the nominal ones compiled into the firmware.
     pub coefficients: Option<fip_firmware::Coefficients>,
@@ -87,11 +101,6 @@ pub(crate) trait Answer {
     fn reset(&mut self) -> anyhow::Result<()>;
     /// The command for `sample`, which came in the frame numbered `seq`.
     fn answer(&mut self, seq: u32, sample: &SensorSample) -> anyhow::Result<ActuatorCommand>;
-    /// Seals the command frame `out` before it is sent; `last` is the previous command of the
-    /// session served before, if any (fault injection hooks in here).
-    fn seal(&mut self, out: &mut CommandFrame, _last: Option<ActuatorCommand>) {
-        out.seal();
-    }
 }
 
 /// How [`serve`] runs: the differences between the node and the PIL bridge, as data.
@@ -134,7 +143,6 @@ struct Session {
     id: u64,
     /// The next seq expected (None: the first sample after the hello, any seq).
     next_seq: Option<u32>,
-    last: Option<ActuatorCommand>,
 }
 
 /// Longest wait for the first sample of a session before polling again.
@@ -162,8 +170,7 @@ pub(crate) enum Stop {
     Refused(String),
 }
 
-/// The node's [`Answer`]: the firmware controller in the node's mode (or the echo), with the
-/// test faults.
+/// The node's [`Answer`]: the firmware controller in the node's mode (or the echo).
 struct Firmware<'a> {
     opts: &'a NodeOptions,
     controller: Controller,
@@ -175,30 +182,8 @@ impl Answer for Firmware<'_> {
         Ok(())
     }
 
-    fn answer(&mut self, seq: u32, sample: &SensorSample) -> anyhow::Result<ActuatorCommand> {
-        if self.opts.fault == NodeFault::StallAt(seq) {
-            eprintln!("controller: stalling at sample {seq} (test fault)");
-            loop {
-                std::thread::sleep(Duration::from_secs(1));
-            }
-        }
+    fn answer(&mut self, _seq: u32, sample: &SensorSample) -> anyhow::Result<ActuatorCommand> {
         Ok(step(self.opts, &mut self.controller, sample))
-    }
-
-    fn seal(&mut self, out: &mut CommandFrame, last: Option<ActuatorCommand>) {
-        let seq = out.header.seq;
-        match (self.opts.fault, last) {
-            (NodeFault::ReplayCommandAt(k), Some(last)) if k == seq => {
-                out.header.seq = last.seq;
-                out.command = last;
-                out.seal();
-            }
-            (NodeFault::CorruptCommandAt(k), _) if k == seq => {
-                out.seal();
-                out.command.u1_v = f32::from_bits(out.command.u1_v.to_bits() ^ 1);
-            }
-            _ => out.seal(),
-        }
     }
 }
 
@@ -229,6 +214,15 @@ pub(crate) fn take_seat(
 
 /// Runs the node until its session ends (with `once`), it is terminated or left idle.
 pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
+    run_with_port(opts, |seat| seat)
+}
+
+/// [`run`], with the node's seat wrapped by `port` before the serve loop uses it (a test's node
+/// tampers with its answers there).
+pub fn run_with_port<P: ControllerPort>(
+    opts: &NodeOptions,
+    port: impl FnOnce(ControllerEndpoint) -> P,
+) -> anyhow::Result<ExitCode> {
     interrupt::install()?;
     services::quiet_iceoryx2_log();
     let config = services::iox_config(&opts.iox_prefix)?;
@@ -236,13 +230,13 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
     let _domain = services::DomainGuard::new(&config);
     let node = services::create_node(&config, "fip-controller")?;
     let svc = Services::open(&node, &opts.service)?;
-    let mut ep = take_seat(
+    let mut ep = port(take_seat(
         &svc,
         &node,
         &opts.service,
         "controller",
         opts.session.is_some(),
-    )?;
+    )?);
     let spec = WireSpec::of(&opts.spec(), opts.session);
     if !opts.once {
         // A node started for one session is the plant's child: the plant reports for it.
@@ -327,11 +321,11 @@ pub fn run(opts: &NodeOptions) -> anyhow::Result<ExitCode> {
 /// (checksum, session, sequence number: the next one, or any one when the plant flags a resync
 /// or a realtime gap), answers it and publishes the command with the same number; a refused
 /// frame is answered by [`reject`]. An accepted hello resets `answer`.
-pub(crate) fn serve<A: Answer>(
+pub(crate) fn serve<A: Answer, P: ControllerPort>(
     policy: &ServePolicy,
     node: &Node<Ipc>,
     svc: &Services,
-    ep: &mut ControllerEndpoint,
+    ep: &mut P,
     answer: &mut A,
 ) -> anyhow::Result<(Stop, ServeStats)> {
     let mut stats = ServeStats::default();
@@ -355,7 +349,7 @@ pub(crate) fn serve<A: Answer>(
         // No session: wait on the event in short slices, polling too, so that the first
         // sample of a busy-polling plant is seen within the idle slice.
         if session.is_none() {
-            ep.wake = Wake::Event;
+            ep.set_wake(Wake::Event);
         }
         let slice = if session.is_none() {
             policy.idle_slice
@@ -388,11 +382,11 @@ pub(crate) fn serve<A: Answer>(
             reject(ep, refusal_log, h.session, h.seq, reason::CORRUPT);
             continue;
         }
-        ep.wake = if h.flags & FLAG_WAKE_EVENT != 0 {
+        ep.set_wake(if h.flags & FLAG_WAKE_EVENT != 0 {
             Wake::Event
         } else {
             Wake::BusyPoll
-        };
+        });
         if h.flags & FLAG_HELLO != 0 {
             if h.flags & FLAG_REFUSED != 0 {
                 // The plant refuses this controller (it compared our answer).
@@ -456,7 +450,6 @@ pub(crate) fn serve<A: Answer>(
                     session = Some(Session {
                         id: h.session,
                         next_seq: None,
-                        last: None,
                     });
                 }
             }
@@ -514,7 +507,7 @@ pub(crate) fn serve<A: Answer>(
             spec: WireSpec::default(),
             command: cmd,
         };
-        answer.seal(&mut out, s.last);
+        out.seal();
         match ep.send(out) {
             Ok(()) => stats.forwarded += 1,
             Err(e) if policy.send_errors_fatal => {
@@ -523,7 +516,6 @@ pub(crate) fn serve<A: Answer>(
             Err(e) => eprintln!("{}: cannot send command {}: {e:?}", policy.who, h.seq),
         }
         s.next_seq = Some(h.seq.wrapping_add(1));
-        s.last = Some(cmd);
     }
 }
 
@@ -561,7 +553,7 @@ fn new_controller(opts: &NodeOptions) -> Controller {
 
 /// Answers sample `seq` with a refusal (a safe command: zero outputs, `SAFE_HOLD`), printed
 /// on stderr under the name `log` if given.
-fn reject(ep: &ControllerEndpoint, log: Option<&str>, session: u64, seq: u32, why: u32) {
+fn reject(ep: &mut impl ControllerPort, log: Option<&str>, session: u64, seq: u32, why: u32) {
     if let Some(who) = log {
         eprintln!("{who}: refused sample {seq}: {}", reason::describe(why));
     }
@@ -601,7 +593,6 @@ mod tests {
             echo: false,
             once: true,
             idle_exit: None,
-            fault: NodeFault::None,
             coefficients: None,
         };
         let mut c = new_controller(&opts);

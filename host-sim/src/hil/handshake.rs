@@ -146,6 +146,54 @@ impl WireSpec {
     }
 }
 
+/// The fields of `config` the hello cannot carry and that differ from the default: the wire
+/// spec has the mode, the two output limits and the coefficients' hash, so a node started for
+/// the run runs every other field at its default. A HIL link refuses a spec that sets any of
+/// them (`ControllerLink::configure` keeps its word), naming them.
+pub fn unsent_config_fields(config: &fip_firmware::Config) -> Vec<&'static str> {
+    let d = fip_firmware::Config::default();
+    let fip_firmware::Config {
+        u1_max_v: _,
+        u2_max_n: _,
+        observer,
+        guard,
+        anti_windup,
+        lqg_sees_applied_u1,
+        coast_unmeasured,
+    } = *config;
+    let g = &d.guard;
+    [
+        ("observer", observer != d.observer),
+        (
+            "guard.y1_max_m",
+            guard.y1_max_m.to_bits() != g.y1_max_m.to_bits(),
+        ),
+        (
+            "guard.y2_max_rad",
+            guard.y2_max_rad.to_bits() != g.y2_max_rad.to_bits(),
+        ),
+        (
+            "guard.y3_max_m_s2",
+            guard.y3_max_m_s2.to_bits() != g.y3_max_m_s2.to_bits(),
+        ),
+        (
+            "guard.time_tolerance_us",
+            guard.time_tolerance_us != g.time_tolerance_us,
+        ),
+        ("guard.hold_limit", guard.hold_limit != g.hold_limit),
+        ("anti_windup", anti_windup != d.anti_windup),
+        (
+            "lqg_sees_applied_u1",
+            lqg_sees_applied_u1 != d.lqg_sees_applied_u1,
+        ),
+        ("coast_unmeasured", coast_unmeasured != d.coast_unmeasured),
+    ]
+    .into_iter()
+    .filter(|(_, differs)| *differs)
+    .map(|(name, _)| name)
+    .collect()
+}
+
 /// Whether a controller started for `bound` may serve the plant of `session`: None if it may,
 /// else why not.
 pub fn session_refusal(bound: u64, session: u64) -> Option<String> {
@@ -281,6 +329,24 @@ mod tests {
         assert_eq!(
             judge_answer(7, &a, FLAG_HELLO, 0, &offered, 1),
             HelloVerdict::Accepted
+        );
+    }
+
+    #[test]
+    fn every_config_field_the_hello_cannot_carry_is_named() {
+        use fip_firmware::{AntiWindup, Config};
+        let mut c = Config {
+            u1_max_v: 10.0,
+            u2_max_n: 0.5,
+            ..Config::default()
+        };
+        assert!(unsent_config_fields(&c).is_empty(), "the limits travel");
+        c.anti_windup = AntiWindup::Freeze;
+        c.guard.hold_limit += 1;
+        c.coast_unmeasured = !c.coast_unmeasured;
+        assert_eq!(
+            unsent_config_fields(&c),
+            ["guard.hold_limit", "anti_windup", "coast_unmeasured"]
         );
     }
 

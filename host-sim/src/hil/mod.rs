@@ -9,7 +9,7 @@
 //! - [`controller_node`]: the controller behind the services (`host-sim controller`).
 //! - [`spawn`]: starting and stopping the node process; [`affinity`]: CPU pinning.
 //! - [`udp`]: the UDP loopback twin, for the benchmark.
-//! - [`run`]: the call into the closed-loop runner and a link-only driver.
+//! - [`run`]: a link-only driver (synthetic samples, no plant) and the safe command.
 //!
 //! # Wake-up strategy, chosen by measurement
 //!
@@ -61,7 +61,7 @@ pub mod stats;
 pub mod udp;
 pub mod wake;
 
-pub use plant_side::{HilLink, LinkOptions, PlantFault};
+pub use plant_side::{HilLink, LinkOptions};
 pub use services::Wake;
 
 /// The wake-up strategy of a lockstep run unless told otherwise (chosen by measurement, see

@@ -67,18 +67,6 @@ const HELLO_RETRY: Duration = Duration::from_millis(50);
 /// At most this many restarts of a controller this link started.
 const MAX_RESPAWNS: u32 = 5;
 
-/// Deliberate faults of the plant side, for the fault tests.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum PlantFault {
-    /// None.
-    #[default]
-    None,
-    /// Flip one bit of sample k after sealing it (the controller must refuse it as corrupt).
-    CorruptSampleAt(u32),
-    /// Send sample k numbered k + 1 (the controller must refuse it as out of order).
-    SkipSampleAt(u32),
-}
-
 /// How the plant side of the link behaves.
 #[derive(Clone, Debug)]
 pub struct LinkOptions {
@@ -112,8 +100,6 @@ pub struct LinkOptions {
     pub pin: bool,
     /// SCHED_FIFO priority of the node this link starts (the plant's own is set by the caller).
     pub rt_priority: Option<i32>,
-    /// Fault injection (tests only).
-    pub fault: PlantFault,
     /// Realtime: keep the machine's CPUs busy over the run with lowest-priority spinning
     /// threads ([`crate::realtime::keeper`]), so that no vCPU halts between periods.
     pub keep_cpus: bool,
@@ -153,7 +139,6 @@ impl LinkOptions {
             expected_samples: 10_000,
             pin: true,
             rt_priority: None,
-            fault: PlantFault::None,
             keep_cpus: true,
             external: false,
         }
@@ -197,6 +182,8 @@ pub struct HilLink {
     absent: Option<Absent>,
     last_refusal: Option<String>,
     answered_by: Option<AnsweredBy>,
+    /// The time of the sample in flight: its command must carry it.
+    in_flight_t_us: u64,
     last_liveness: Instant,
     /// Realtime: from the first release to the end, the CPU keepers, the wake-up probe and
     /// the machine's counters; then what they measured (summary.json's `machine` and
@@ -265,6 +252,7 @@ impl HilLink {
             absent: None,
             last_refusal: None,
             answered_by: None,
+            in_flight_t_us: 0,
             last_liveness: Instant::now(),
             rt_machine: None,
             rt_machine_report: None,
@@ -294,6 +282,7 @@ impl HilLink {
         opts: LinkOptions,
         design_params: Option<std::path::PathBuf>,
     ) -> anyhow::Result<Self> {
+        refuse_unsent(spec).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut cmd = NodeCommand::this_exe(&opts.service, &opts.iox_prefix, spec.mode)?;
         cmd.design = design_params.map(|p| (p, spec.coefficients));
         cmd.u1_max_v = Some(spec.config.u1_max_v);
@@ -470,18 +459,36 @@ impl HilLink {
         let _ = self.endpoint.send(frame);
     }
 
-    /// Reads a hello answer: `Some(verdict)` for an answer to this session's hello.
+    /// Reads a hello answer: `Some(verdict)` for an answer to a hello (of this session or, a
+    /// controller's mistake, of another: refused, as one naming no process, pid 0).
     fn hello_answer(&mut self, frame: &CommandFrame, wanted: &WireSpec) -> Option<HelloVerdict> {
-        if !frame.verify() || frame.header.session != self.session {
+        let h = frame.header;
+        if !frame.verify() || (h.flags & FLAG_HELLO == 0 && h.session != self.session) {
             self.stats.foreign_frames += 1;
             return None;
         }
-        if frame.header.flags & FLAG_HELLO == 0 {
+        if h.flags & FLAG_HELLO == 0 {
             self.stats.late_commands += 1;
             return None;
         }
-        let h = frame.header;
-        let verdict = judge_answer(self.session, wanted, h.flags, h.reason, &frame.spec, h.pid);
+        let verdict = if h.session != self.session {
+            HelloVerdict::Refused(format!(
+                "the controller (pid {}, {}) answered the hello with session {}, this run is \
+                 session {}",
+                h.pid,
+                frame.spec.describe(),
+                handshake::format_session(h.session),
+                handshake::format_session(self.session)
+            ))
+        } else if h.pid == 0 {
+            HelloVerdict::Refused(format!(
+                "the controller ({}) answered the hello with pid 0: a controller names its \
+                 process in every frame",
+                frame.spec.describe()
+            ))
+        } else {
+            judge_answer(self.session, wanted, h.flags, h.reason, &frame.spec, h.pid)
+        };
         if verdict == HelloVerdict::Accepted {
             self.answered_by = Some(AnsweredBy {
                 pid: h.pid,
@@ -492,12 +499,13 @@ impl HilLink {
         if let HelloVerdict::Refused(msg) = &verdict {
             if h.flags & FLAG_REJECT == 0 {
                 // The controller accepted, this side does not: tell it.
-                let why =
-                    if frame.spec.bound_session != 0 && frame.spec.bound_session != self.session {
-                        reason::WRONG_SESSION
-                    } else {
-                        reason::SPEC_MISMATCH
-                    };
+                let wrong_session = h.session != self.session
+                    || (frame.spec.bound_session != 0 && frame.spec.bound_session != self.session);
+                let why = if wrong_session {
+                    reason::WRONG_SESSION
+                } else {
+                    reason::SPEC_MISMATCH
+                };
                 self.send_hello(wanted, REFUSAL_FLAGS, why);
             }
             self.stats.hellos_refused += 1;
@@ -586,18 +594,7 @@ impl HilLink {
             spec: WireSpec::default(),
             sample: *sample,
         };
-        match self.opts.fault {
-            PlantFault::SkipSampleAt(k) if k == sample.seq && !self.resync => {
-                frame.header.seq = k.wrapping_add(1);
-                frame.sample.seq = k.wrapping_add(1);
-                frame.seal();
-            }
-            PlantFault::CorruptSampleAt(k) if k == sample.seq => {
-                frame.seal();
-                frame.sample.y2_rad = f32::from_bits(frame.sample.y2_rad.to_bits() ^ 1);
-            }
-            _ => frame.seal(),
-        }
+        frame.seal();
         frame
     }
 
@@ -629,6 +626,20 @@ impl HilLink {
             )));
         }
         if h.seq == seq {
+            let by = self.answered_by.as_ref().map_or(0, |a| a.pid);
+            if h.pid != by {
+                return Verdict::Fail(LinkError::Protocol(format!(
+                    "the command for sample {seq} comes from pid {}, the controller that answered \
+                     the hello is pid {by}",
+                    h.pid
+                )));
+            }
+            if frame.command.t_us != self.in_flight_t_us {
+                return Verdict::Fail(LinkError::Protocol(format!(
+                    "the command for sample {seq} carries t_us {}, the sample's is {}",
+                    frame.command.t_us, self.in_flight_t_us
+                )));
+            }
             return Verdict::Answer(frame.command);
         }
         if h.seq.wrapping_sub(seq) as i32 > 0 {
@@ -715,6 +726,7 @@ impl HilLink {
 
     fn send(&mut self, sample: &SensorSample) -> Result<Instant, LinkError> {
         let frame = self.frame_for(sample);
+        self.in_flight_t_us = sample.t_us;
         let t = Instant::now();
         match self.endpoint.send(frame) {
             Ok(()) => Ok(t),
@@ -1021,7 +1033,11 @@ impl HilLink {
 
 impl ControllerLink for HilLink {
     /// Says hello with `spec` (once; again only if the spec changes): see [`super::handshake`].
+    /// A spec with a setting the hello cannot carry (anything of `Config` but the two limits,
+    /// away from its default) is refused, naming it: the controller at the far end would run
+    /// without it.
     fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
+        refuse_unsent(spec)?;
         let mut wanted = WireSpec::of(spec, None);
         if self.opts.external {
             wanted = wanted.external();
@@ -1061,9 +1077,9 @@ impl ControllerLink for HilLink {
         self.summary()
     }
 
-    fn live_counters(&self) -> crate::telemetry::LiveCounters {
+    fn live_counters(&self) -> crate::sim::link::LiveCounters {
         let s = &self.stats;
-        crate::telemetry::LiveCounters {
+        crate::sim::link::LiveCounters {
             exchanged: s.exchanged,
             misses: s.controller_misses,
             overruns: s.plant_overruns,
@@ -1086,6 +1102,19 @@ impl Drop for HilLink {
     fn drop(&mut self) {
         self.shut_down();
     }
+}
+
+/// Refuses a spec with settings the hello cannot carry ([`handshake::unsent_config_fields`]).
+fn refuse_unsent(spec: &ControllerSpec) -> Result<(), LinkError> {
+    let unsent = handshake::unsent_config_fields(&spec.config);
+    if unsent.is_empty() {
+        return Ok(());
+    }
+    Err(LinkError::Refused(format!(
+        "HIL carries the controller's mode, output limits and coefficients, not {} (set away \
+         from the default here): run this controller in-process or over PIL",
+        unsent.join(", ")
+    )))
 }
 
 /// The keys a HIL run adds to summary.json: [`LinkStats::summary`] plus mode, wake-up and, in

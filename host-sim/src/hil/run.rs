@@ -1,26 +1,9 @@
-//! Running a scenario over a HIL link: the one call into the closed-loop runner, and a
-//! link-only driver (synthetic samples, no plant) for soak runs, fault tests and benchmarks.
+//! A link-only driver (synthetic samples, no plant) for soak runs, fault tests and benchmarks,
+//! and the safe command the plant applies when the link fails.
 
-use crate::cli::common::ScenarioArgs;
 use crate::sim::link::{ControllerLink, LinkError};
-use fip_shared::{status, ActuatorCommand, ControllerMode, SensorSample, SAMPLE_PERIOD_US};
-use serde_json::{Map, Value};
-use std::process::ExitCode;
+use fip_shared::{status, ActuatorCommand, SensorSample, SAMPLE_PERIOD_US};
 use std::time::{Duration, Instant};
-
-pub use crate::sim::closed_loop::EXIT_LINK_FAULT;
-
-/// The closed-loop scenario over `link` (see [`crate::sim::closed_loop::run_with_link`]):
-/// `extra_summary` is called once after the last period, also after a link failure, and its keys
-/// are merged into summary.json; a link failure exits with [`EXIT_LINK_FAULT`].
-pub fn run_scenario(
-    mode: ControllerMode,
-    args: &ScenarioArgs,
-    link: &mut dyn ControllerLink,
-    extra_summary: &mut dyn FnMut() -> Map<String, Value>,
-) -> anyhow::Result<ExitCode> {
-    crate::sim::closed_loop::run_with_link(mode, args, link, extra_summary)
-}
 
 /// What the plant applies when the link fails: both outputs zero, flagged `SAFE_HOLD`.
 pub fn safe_command(sample: &SensorSample) -> ActuatorCommand {
@@ -99,6 +82,7 @@ pub fn run_link_only(link: &mut dyn ControllerLink, n: u32) -> LinkOnlyRun {
 mod tests {
     use super::*;
     use crate::sim::link::InProcess;
+    use fip_shared::ControllerMode;
 
     #[test]
     fn synthetic_samples_are_the_documented_sequence_and_distinct() {

@@ -32,7 +32,7 @@ pub struct NodeCommand {
     /// params`), with the coefficients that design gives (what the plant's hello asks for);
     /// `None`: the nominal coefficients.
     pub design: Option<(PathBuf, fip_firmware::Coefficients)>,
-    /// Further arguments (e.g. fault injection).
+    /// Further arguments (a test's node takes its faults there).
     pub extra: Vec<String>,
 }
 

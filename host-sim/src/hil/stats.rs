@@ -3,7 +3,7 @@
 //! Storage is allocated once, before the run ([`Recorder::with_capacity`]); the per-period path
 //! only writes into it.
 
-use crate::bench::Percentiles;
+use crate::sim::stats::Percentiles;
 use serde_json::{json, Map, Value};
 
 /// A fixed-capacity list of durations (ns); values beyond the capacity are counted, not kept.

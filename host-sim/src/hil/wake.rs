@@ -4,7 +4,7 @@
 use std::time::{Duration, Instant};
 
 /// How a side waits for the other's frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Wake {
     /// Spin on the subscriber (one core per side stays busy), sleep-polling after
     /// [`SPIN_BUDGET`].

@@ -16,9 +16,9 @@
 //! calibration. A period whose command never came counts as over any budget.
 
 use super::link::{Answer, Paced, PilLink};
-use crate::bench::Percentiles;
 use crate::realtime::machine::{MachineReport, Snapshot};
 use crate::sim::link::LinkError;
+use crate::sim::stats::Percentiles;
 use fip_shared::{SensorSample, SAMPLE_PERIOD_US};
 use serde_json::{json, Value};
 use std::net::TcpStream;

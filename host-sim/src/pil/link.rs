@@ -15,7 +15,7 @@
 //! [`PilLink::exchange_until`] (host-paced: the sample at the host's release, the target on its
 //! own unsynchronised tick).
 
-use crate::sim::link::{ControllerLink, LinkError};
+use crate::sim::link::{ControllerLink, ControllerSpec, LinkError};
 use fip_shared::frame::{
     self, ControllerSettings, Deframer, FirmwareStats, Hello, LinkMode, Message, OutputFullScale,
     MAX_FRAME,
@@ -38,16 +38,6 @@ pub struct LinkCounters {
     pub resends: u32,
     /// Duplicate or unexpected frames skipped.
     pub skipped: u32,
-    /// Corrupted frames sent on purpose (fault injection).
-    pub injected: u32,
-}
-
-/// Corrupts one frame in `every` sample exchanges (host to target): a flipped byte, sent before
-/// the good frame.
-#[derive(Clone, Copy, Debug)]
-pub struct Injection {
-    /// Period in exchanges (>= 1).
-    pub every: u32,
 }
 
 /// Status frames per second of sample time asked from the target (one every 50 periods).
@@ -72,8 +62,8 @@ pub struct PilLink<S: Read + Write> {
     pub hello: Option<Hello>,
     /// The pace asked for at the next `configure`.
     pub link_mode: LinkMode,
-    injection: Option<Injection>,
-    exchanges: u32,
+    /// What the target was last configured with: mode, settings, step budget asked.
+    configured: Option<(ControllerMode, ControllerSettings, u32)>,
     bytes: u32,
     /// Host-paced real time: when the last sample went out.
     sent_at: Option<std::time::Instant>,
@@ -128,8 +118,7 @@ impl<S: Read + Write> PilLink<S> {
             status: FirmwareStats::default(),
             hello: None,
             link_mode: LinkMode::Lockstep,
-            injection: None,
-            exchanges: 0,
+            configured: None,
             bytes: 0,
             sent_at: None,
             arrival_s: 0.0,
@@ -141,13 +130,6 @@ impl<S: Read + Write> PilLink<S> {
         &self.stream
     }
 
-    /// Turns on fault injection towards the target.
-    pub fn inject(&mut self, injection: Injection) {
-        self.injection = Some(Injection {
-            every: injection.every.max(1),
-        });
-    }
-
     /// Sends one message.
     pub fn send(&mut self, msg: &Message) -> Result<(), LinkError> {
         let mut out = [0u8; MAX_FRAME];
@@ -155,7 +137,7 @@ impl<S: Read + Write> PilLink<S> {
         self.send_raw(&out[..n])
     }
 
-    /// Sends bytes as they are (for fault injection).
+    /// Sends bytes as they are (already framed).
     pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.bytes = self.bytes.wrapping_add(bytes.len() as u32);
         self.stream
@@ -234,6 +216,7 @@ impl<S: Read + Write> PilLink<S> {
         settings: ControllerSettings,
         budget_instructions: u32,
     ) -> Result<u32, LinkError> {
+        let budget_instructions_asked = budget_instructions;
         self.wait_hello()?;
         for _ in 0..=MAX_RESENDS {
             self.send(&Message::Config {
@@ -259,6 +242,7 @@ impl<S: Read + Write> PilLink<S> {
                                  {settings:?}"
                             )));
                         }
+                        self.configured = Some((mode, settings, budget_instructions_asked));
                         self.status = FirmwareStats::default();
                         return Ok(budget_instructions);
                     }
@@ -319,38 +303,43 @@ impl<S: Read + Write> PilLink<S> {
     pub fn stop(&mut self) -> Result<(), LinkError> {
         self.send(&Message::Stop)
     }
-
-    fn inject_now(&mut self, sample: &SensorSample) -> Result<(), LinkError> {
-        let mut out = [0u8; MAX_FRAME];
-        let n = frame::encode(&Message::Sample(*sample), &mut out);
-        // Flip a payload byte (never into a zero, which would only split the frame).
-        let i = 1 + (self.counters.injected as usize % (n - 2));
-        out[i] = if out[i] == 0x80 { 0x81 } else { out[i] ^ 0x80 };
-        self.counters.injected += 1;
-        self.send_raw(&out[..n])?;
-        // The target answers the refused frame with a Nack before the good one arrives.
-        match self.recv(sample.seq)? {
-            Ok(Message::Nack { .. }) => {
-                self.counters.nacks += 1;
-                Ok(())
-            }
-            // The answer (the Nack) itself arrived damaged: counted by `recv`.
-            Err(()) => Ok(()),
-            other => Err(LinkError::Protocol(format!(
-                "the corrupted frame was not refused: {other:?}"
-            ))),
-        }
-    }
 }
 
+/// Why PIL refuses a design other than the image's: the target runs the coefficients compiled
+/// into it, and the link carries only the runtime settings, not coefficients.
+pub const REFUSED_DESIGN: &str = "the Cortex-M4F image runs the coefficients compiled into it \
+    (the design of firmware/src/coefficients.rs, the host's own), and the PIL link carries only \
+    the runtime settings, not coefficients. To run a controller designed for your plant on the \
+    target, bake it into the image: `host-sim design --params FILE --emit \
+    firmware/src/coefficients.rs`, rebuild, and pass the image with --firmware ELF (or use \
+    `run`/`hil --design-for params`)";
+
 impl<S: Read + Write> ControllerLink for PilLink<S> {
-    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
-        self.exchanges = self.exchanges.wrapping_add(1);
-        if let Some(inj) = self.injection {
-            if self.exchanges.is_multiple_of(inj.every) {
-                self.inject_now(sample)?;
+    /// Configures the target with `spec`'s mode and settings (every field of the controller's
+    /// `Config` travels in them; nothing is sent when the target already runs them). A spec
+    /// with other coefficients than the image's is refused ([`REFUSED_DESIGN`]), and so are
+    /// settings the target refuses.
+    fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
+        let image = crate::design::fingerprint::coefficients_hash(
+            &fip_firmware::coefficients::COEFFICIENTS,
+        );
+        if spec.coefficients_hash() != image {
+            return Err(LinkError::Refused(format!(
+                "coefficients {:016x} over PIL: {REFUSED_DESIGN}",
+                spec.coefficients_hash()
+            )));
+        }
+        let settings = fip_firmware::settings::settings_of(&spec.config);
+        match self.configured {
+            Some((mode, s, _)) if mode == spec.mode && s == settings => Ok(()),
+            other => {
+                let budget = other.map_or(0, |(_, _, b)| b);
+                PilLink::configure(self, spec.mode, settings, budget).map(|_| ())
             }
         }
+    }
+
+    fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         self.bytes = 0;
         for attempt in 0..=MAX_RESENDS {
             if attempt > 0 {

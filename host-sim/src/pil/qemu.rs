@@ -19,14 +19,12 @@ use std::time::{Duration, Instant};
 pub const QEMU: &str = "qemu-system-arm";
 
 /// The emulated boards.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Machine {
     /// mps2-an386 (Cortex-M4F, CMSDK UART; no control timer): the instruction-metering image.
     #[default]
-    #[value(name = "mps2-an386")]
     Mps2An386,
     /// netduinoplus2 (STM32F405): the RTIC image on its own 500 Hz TIM2.
-    #[value(name = "stm32f405")]
     Stm32f405,
 }
 

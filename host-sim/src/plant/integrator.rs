@@ -274,8 +274,7 @@ impl Dp5 {
     }
 }
 
-/// Most sub-steps per period, automatic or given (`integrator.substeps_per_period`).
-pub const MAX_SUBSTEPS: usize = 100_000;
+pub use crate::params::MAX_SUBSTEPS;
 
 /// Sub-steps per period `period_s` for a system whose fastest pole has magnitude
 /// `fastest_pole_rad_s`: `ceil(|s_max| d / omega_h)` with the method's `omega_h`

@@ -34,15 +34,6 @@ pub enum PlantKind {
     Rigid,
 }
 
-impl From<crate::cli::common::PlantArg> for PlantKind {
-    fn from(p: crate::cli::common::PlantArg) -> Self {
-        match p {
-            crate::cli::common::PlantArg::Flexible => PlantKind::Flexible,
-            crate::cli::common::PlantArg::Rigid => PlantKind::Rigid,
-        }
-    }
-}
-
 impl Model {
     /// The model of `kind` for `params`.
     pub fn of_kind(params: &Params, kind: PlantKind) -> Result<Model> {

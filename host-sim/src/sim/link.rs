@@ -5,19 +5,24 @@
 //! the loop: a direct call (in-process, the reference for bit-identity), two processes over
 //! iceoryx2 (HIL) and the Cortex-M4F image under QEMU behind a bridge (PIL).
 //!
-//! The lifecycle every link goes through (the scenario runner
-//! [`crate::sim::closed_loop::run_with_link`] drives it): [`ControllerLink::configure`] with the
+//! The lifecycle every link goes through (the command line's scenario runner, `cli::runner`,
+//! drives it): [`ControllerLink::configure`] with the
 //! run's [`ControllerSpec`] (mode, limits, coefficients; a link that cannot run that controller
 //! refuses it), [`ControllerLink::exchange`] once per period, [`ControllerLink::finish`] once at
 //! the end (also after a failure or an interruption), whose keys go into summary.json.
 
+pub use crate::design::fingerprint::{
+    coefficients_hash, coefficients_sha256, coefficients_sha256_hex,
+};
+pub use crate::provenance::hex;
 use fip_firmware::{Coefficients, Config, Controller};
 use fip_shared::{ActuatorCommand, ControllerMode, SensorSample};
+use iceoryx2::prelude::ZeroCopySend;
 use serde_json::{Map, Value};
 
 /// The key of summary.json under which a link's [`ControllerLink::finish`] says that the run
-/// failed one of its checks (e.g. the realtime deadline verdict): the runner then exits non-zero
-/// ([`crate::sim::closed_loop::EXIT_CHECK_FAILED`]).
+/// failed one of its checks (e.g. the realtime deadline verdict): the command line's runner then
+/// exits non-zero (`cli::runner::EXIT_CHECK_FAILED`).
 pub const CHECK_FAILED_KEY: &str = "link_check_failed";
 
 /// Why a link could not deliver the command for a sample.
@@ -85,100 +90,6 @@ impl ControllerSpec {
     }
 }
 
-/// SHA-256 of a coefficient set: the one fingerprint of a controller's design, recorded in
-/// summary.json (`coefficients_sha256`) and, cut to 64 bits ([`coefficients_hash`]), compared
-/// by both ends of a HIL link. Hashed in a fixed order, each value's bits little-endian: the
-/// period (f32, then the u64 of us), then the blocks as `Coefficients` declares them (lqg,
-/// reference, accel, observer, adaptation, integral), each block's fields as declared, each
-/// matrix in nalgebra's column-major storage order. The destructuring below is exhaustive, so a
-/// field added to the set does not compile until it is hashed.
-pub fn coefficients_sha256(c: &Coefficients) -> [u8; 32] {
-    use fip_firmware::{accel_loop, adaptation, error_observer, integral, lqg, reference_model};
-    use sha2::{Digest, Sha256};
-    let Coefficients {
-        period_s,
-        period_us,
-        lqg,
-        reference,
-        accel,
-        observer,
-        adaptation,
-        integral,
-    } = c;
-    let lqg::LqgCoeffs { k, l, acl } = lqg;
-    let reference_model::ReferenceCoeffs {
-        acl: r_acl,
-        k: r_k,
-        c3,
-        d3_u1,
-    } = reference;
-    let accel_loop::AccelCoeffs { a, b, ka } = accel;
-    let error_observer::ObserverCoeffs {
-        ad,
-        bd,
-        l: o_l,
-        training_t,
-    } = observer;
-    let adaptation::AdaptationCoeffs {
-        gamma_m,
-        gamma_n,
-        sigma_k,
-        dt_s,
-        m_max,
-        n_max,
-    } = adaptation;
-    let integral::IntegralCoeffs {
-        gain,
-        leak,
-        dt_s: i_dt_s,
-        u_max,
-    } = integral;
-    let blocks: [&[f32]; 14] = [
-        k.as_slice(),
-        l.as_slice(),
-        acl.as_slice(),
-        r_acl.as_slice(),
-        r_k.as_slice(),
-        c3.as_slice(),
-        &[*d3_u1],
-        &[*a, *b, *ka],
-        ad.as_slice(),
-        bd.as_slice(),
-        o_l.as_slice(),
-        training_t.as_slice(),
-        &[*gamma_m, *gamma_n, *sigma_k, *dt_s, *m_max, *n_max],
-        &[*gain, *leak, *i_dt_s, *u_max],
-    ];
-    let mut h = Sha256::new();
-    h.update(period_s.to_bits().to_le_bytes());
-    h.update(period_us.to_le_bytes());
-    for block in blocks {
-        for v in block {
-            h.update(v.to_bits().to_le_bytes());
-        }
-    }
-    h.finalize().into()
-}
-
-/// [`coefficients_sha256`] as 64 lower-case hex digits.
-pub fn coefficients_sha256_hex(c: &Coefficients) -> String {
-    hex(&coefficients_sha256(c))
-}
-
-/// Lower-case hex of `bytes`.
-pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// The hash both ends of a link compare to know they run the same coefficients: the first 8
-/// bytes (big-endian) of [`coefficients_sha256`], so the handshake and summary.json name a
-/// design by the same fingerprint (the hex of this is the first 16 digits of
-/// `coefficients_sha256`).
-pub fn coefficients_hash(c: &Coefficients) -> u64 {
-    let d = coefficients_sha256(c);
-    u64::from_be_bytes(d[..8].try_into().expect("8 bytes"))
-}
-
 /// "Configure the controller, send a sample, get the command for it, finish."
 pub trait ControllerLink {
     /// Sets up the controller of the run (before the first exchange). A link that cannot run
@@ -199,10 +110,10 @@ pub trait ControllerLink {
     /// The command answering `sample` (same `seq`).
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError>;
 
-    /// The link's counters for the live telemetry stream ([`crate::telemetry`]: misses,
-    /// overruns, ...), read when a record is published; zero for a link that counts nothing.
-    fn live_counters(&self) -> crate::telemetry::LiveCounters {
-        crate::telemetry::LiveCounters::default()
+    /// The link's counters so far (misses, overruns, ...), read while the run goes (the live
+    /// telemetry stream carries them); zero for a link that counts nothing.
+    fn live_counters(&self) -> LiveCounters {
+        LiveCounters::default()
     }
 
     /// When the command the last [`ControllerLink::exchange`] returned reaches the plant, in
@@ -220,6 +131,38 @@ pub trait ControllerLink {
     fn finish(&mut self) -> Map<String, Value> {
         Map::new()
     }
+}
+
+/// A link's counters while the run goes, in the layout the live telemetry record carries them
+/// (`fip::TelemetryCounters/v1`; zero where a link has no such counter).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("fip::TelemetryCounters/v1")]
+pub struct LiveCounters {
+    /// Periods exchanged so far.
+    pub exchanged: u64,
+    /// Realtime: commands missing at the deadline of an on-time release (controller late).
+    pub misses: u64,
+    /// Realtime: releases later than the plant's slack (plant late).
+    pub overruns: u64,
+    /// Realtime: commands missing after a late release (charged to the overrun).
+    pub misses_on_overrun: u64,
+    /// Realtime: periods run with the safe output while the controller was away.
+    pub absent_periods: u64,
+    /// Commands that came after their deadline and were dropped.
+    pub late_commands: u64,
+    /// Frames of another session that were dropped.
+    pub foreign_frames: u64,
+    /// Controller restarts survived.
+    pub reconnects: u64,
+    /// Hello answers refused (another run's controller, another spec).
+    pub refused: u64,
+    /// PIL: frames sent again.
+    pub resends: u64,
+    /// PIL: frames the target refused (NACK).
+    pub nacks: u64,
+    /// PIL: bad frames on the host side.
+    pub bad_frames: u64,
 }
 
 /// The controller called directly, in this process.
@@ -269,64 +212,5 @@ impl ControllerLink for InProcess {
 
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         Ok(self.controller.step(sample))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_coefficients_hash_sees_one_bit_of_one_coefficient() {
-        let a = fip_firmware::coefficients::COEFFICIENTS;
-        let mut b = a;
-        b.period_s = f32::from_bits(b.period_s.to_bits() ^ 1);
-        assert_ne!(coefficients_hash(&a), coefficients_hash(&b));
-    }
-
-    /// The hash is of the values alone: the coefficients designed now for the nominal plant
-    /// (built apart from the compiled-in constant, equal to it bit for bit) hash alike, as the
-    /// handshake between a node and a plant that designed its own controller needs. (The value
-    /// itself is pinned by tests/protocol_layout.rs against the one docs/protocol.md states.)
-    #[test]
-    fn equal_coefficients_built_apart_hash_alike() {
-        use crate::design::{codegen, Design, DesignConfig};
-        let design = Design::new(&crate::Params::nominal(), &DesignConfig::default()).unwrap();
-        let built = codegen::coefficients(&design);
-        let shipped = fip_firmware::coefficients::COEFFICIENTS;
-        assert_eq!(built, shipped);
-        assert_eq!(coefficients_hash(&built), coefficients_hash(&shipped));
-        assert_eq!(coefficients_sha256(&built), coefficients_sha256(&shipped));
-    }
-
-    #[test]
-    fn the_sha256_sees_one_bit_of_any_block_and_the_handshake_hash_is_its_prefix() {
-        let a = fip_firmware::coefficients::COEFFICIENTS;
-        let base = coefficients_sha256_hex(&a);
-        assert_eq!(base.len(), 64);
-        assert_eq!(format!("{:016x}", coefficients_hash(&a)), base[..16]);
-        let flip = |v: &mut f32| *v = f32::from_bits(v.to_bits() ^ 1);
-        let mut variants = Vec::new();
-        let mut b = a;
-        flip(&mut b.lqg.l[(3, 1)]);
-        variants.push(b);
-        let mut b = a;
-        flip(&mut b.observer.training_t[(1, 8)]);
-        variants.push(b);
-        let mut b = a;
-        flip(&mut b.integral.u_max);
-        variants.push(b);
-        let mut b = a;
-        b.period_us += 1;
-        variants.push(b);
-        for v in variants {
-            assert_ne!(coefficients_sha256_hex(&v), base);
-        }
-        // Two entries swapped: the order counts.
-        let mut b = a;
-        let (x, y) = (b.lqg.k[(0, 0)], b.lqg.k[(0, 1)]);
-        b.lqg.k[(0, 0)] = y;
-        b.lqg.k[(0, 1)] = x;
-        assert_ne!(coefficients_sha256_hex(&b), base);
     }
 }

@@ -232,7 +232,7 @@ impl Spec {
                 params = with_value(&params, a.key(), Some(v))?;
             }
         }
-        crate::cli::common::check_setpoint_travel(
+        crate::sim::scenario::check_setpoint_travel(
             self.events.setpoint,
             params.limits.track_half_m,
         )?;

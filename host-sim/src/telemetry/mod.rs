@@ -21,10 +21,8 @@ pub use record::*;
 
 use crate::hil::services::{self, DomainGuard, Ipc};
 use crate::hil::stats::Recorder;
-use crate::plant::Plant;
-use crate::report::csv::Row;
-use crate::sim::link::ControllerLink;
-use fip_shared::{ActuatorCommand, ControllerMode, SAMPLE_PERIOD_S};
+pub use crate::sim::closed_loop::PeriodView;
+use fip_shared::SAMPLE_PERIOD_S;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -47,56 +45,6 @@ pub const DEFAULT_RATE_HZ: f64 = 50.0;
 pub const DEFAULT_EVERY: u32 = (1.0 / (DEFAULT_RATE_HZ * SAMPLE_PERIOD_S) + 0.5) as u32;
 /// The leaf `hil` publishes on by default: `NAME/telemetry` for rig `NAME`.
 pub const HIL_LEAF: &str = "telemetry";
-
-/// The options of `run`, `hil` and `pil` (flattened into their scenario options).
-#[derive(clap::Args, Clone, Debug)]
-pub struct TelemetryArgs {
-    /// Publish a live telemetry stream on this iceoryx2 service (`host-sim watch SERVICE`);
-    /// `hil` publishes on NAME/telemetry unless told otherwise.
-    #[arg(long, value_name = "SERVICE")]
-    pub telemetry: Option<String>,
-    /// Publish no telemetry (`hil` publishes by default).
-    #[arg(long, conflicts_with = "telemetry")]
-    pub no_telemetry: bool,
-    /// A telemetry record every N periods (default 10: 50 Hz).
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_EVERY)]
-    pub telemetry_every: u32,
-    /// The iceoryx2 file prefix of the stream (set by `hil` from its `--iox-prefix`).
-    #[arg(skip)]
-    pub iox_prefix: Option<String>,
-    /// The service when none is given (set by `hil`: NAME/telemetry).
-    #[arg(skip)]
-    pub default_service: Option<String>,
-    /// Whether the loop runs in real time (set by `hil` and `pil`; [`FLAG_REALTIME`]).
-    #[arg(skip)]
-    pub realtime: bool,
-}
-
-impl Default for TelemetryArgs {
-    /// No stream, the default decimation.
-    fn default() -> Self {
-        Self {
-            telemetry: None,
-            no_telemetry: false,
-            telemetry_every: DEFAULT_EVERY,
-            iox_prefix: None,
-            default_service: None,
-            realtime: false,
-        }
-    }
-}
-
-impl TelemetryArgs {
-    /// The service to publish on, if any.
-    pub fn service(&self) -> Option<&str> {
-        if self.no_telemetry {
-            return None;
-        }
-        self.telemetry
-            .as_deref()
-            .or(self.default_service.as_deref())
-    }
-}
 
 fn service_name(name: &str) -> anyhow::Result<ServiceName> {
     ServiceName::new(name).map_err(|e| anyhow::anyhow!("telemetry service name {name:?}: {e:?}"))
@@ -294,7 +242,7 @@ impl TelemetryPublisher {
             status: v.cmd.status,
             n_modes: pos.len().saturating_sub(2) as u32,
             mode: v.mode as u32,
-            link: v.link_name,
+            link: link_bytes(v.link_name),
         }
     }
 
@@ -459,26 +407,6 @@ fn leave_the_loops_seat() {
     }
     // SAFETY: valid pointer and size; pid 0 is the calling thread.
     let _ = unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) };
-}
-
-/// What the closed-loop runner shows its observers after each period.
-pub struct PeriodView<'a> {
-    /// Period k.
-    pub k: u32,
-    /// Periods of the run.
-    pub periods: u32,
-    /// The period's row (as run.csv has it).
-    pub row: &'a Row,
-    /// The plant (its state at t_k, the input applied).
-    pub plant: &'a Plant,
-    /// The command of period k.
-    pub cmd: &'a ActuatorCommand,
-    /// The link (for its counters).
-    pub link: &'a dyn ControllerLink,
-    /// Its name, as the record carries it ([`link_bytes`]).
-    pub link_name: [u8; 16],
-    /// Controller mode.
-    pub mode: ControllerMode,
 }
 
 /// Why a subscriber could not attach.

@@ -25,36 +25,7 @@ pub const FLAG_INTERRUPTED: u32 = 1 << 4;
 /// Number of modal coordinates carried (the first ones; zero past the plant's mode count).
 pub const MODAL: usize = 4;
 
-/// The link's counters as the record carries them (zero where a link has no such counter).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("fip::TelemetryCounters/v1")]
-pub struct LiveCounters {
-    /// Periods exchanged so far.
-    pub exchanged: u64,
-    /// Realtime: commands missing at the deadline of an on-time release (controller late).
-    pub misses: u64,
-    /// Realtime: releases later than the plant's slack (plant late).
-    pub overruns: u64,
-    /// Realtime: commands missing after a late release (charged to the overrun).
-    pub misses_on_overrun: u64,
-    /// Realtime: periods run with the safe output while the controller was away.
-    pub absent_periods: u64,
-    /// Commands that came after their deadline and were dropped.
-    pub late_commands: u64,
-    /// Frames of another session that were dropped.
-    pub foreign_frames: u64,
-    /// Controller restarts survived.
-    pub reconnects: u64,
-    /// Hello answers refused (another run's controller, another spec).
-    pub refused: u64,
-    /// PIL: frames sent again.
-    pub resends: u64,
-    /// PIL: frames the target refused (NACK).
-    pub nacks: u64,
-    /// PIL: bad frames on the host side.
-    pub bad_frames: u64,
-}
+pub use crate::sim::link::LiveCounters;
 
 /// One period of a run, as `host-sim watch` and the Python subscriber see it.
 ///
