@@ -308,13 +308,16 @@ impl WirePlant {
         let _ = self.ep.send(f);
     }
 
-    /// The next command frame of this session (hang guard [`HANG`]).
+    /// The next command frame of this session (hang guard [`HANG`]); answers to a hello sent
+    /// again while the first answer was on its way are passed over.
     fn receive(&self) -> CommandFrame {
         let until = Instant::now() + HANG;
         loop {
             let f = self.ep.receive_until(until).unwrap();
             match f {
-                Some(f) if f.header.session == self.session => return f,
+                Some(f) if f.header.session == self.session && f.header.flags & FLAG_HELLO == 0 => {
+                    return f
+                }
                 Some(_) => {}
                 None => panic!("no command within the hang guard"),
             }

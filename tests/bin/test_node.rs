@@ -26,7 +26,8 @@ struct Faults {
     /// Answer sample K with the previous command frame again (its number and all).
     #[arg(long)]
     replay_command_at: Option<u32>,
-    /// Hang at sample K without answering, until killed (a crashed-but-alive board).
+    /// Hang at sample K (or the first one after it this node sees: a realtime node that fell
+    /// behind skips samples) without answering, until killed (a crashed-but-alive board).
     #[arg(long)]
     stall_at: Option<u32>,
     /// Answer sample K with u1 = NaN.
@@ -97,7 +98,7 @@ impl ControllerPort for Tamper {
             out.header.pid = 0;
         }
         if command {
-            if Self::at(f.stall_at, seq) {
+            if f.stall_at.is_some_and(|k| seq >= k) {
                 eprintln!("test-node: stalling at sample {seq}");
                 loop {
                     std::thread::park();
