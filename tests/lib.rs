@@ -560,7 +560,7 @@ pub mod realtime_tier {
 
     /// Whether this process may use SCHED_FIFO (tried on a thread that ends at once).
     pub fn fifo_permitted() -> bool {
-        std::thread::spawn(|| fip_host_sim::hil::affinity::set_fifo(1).is_ok())
+        std::thread::spawn(|| fip_host_sim::realtime::affinity::set_fifo(1).is_ok())
             .join()
             .unwrap_or(false)
     }

@@ -168,6 +168,10 @@ fn hil_with(
     faults: &[&str],
     plant: &[&str],
 ) -> (i32, String, i32, String, serde_json::Value) {
+    // One rig at a time: on a loaded machine, rigs started side by side by this binary's
+    // threads took more than the connect timeout to find each other.
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (service, prefix) = unique_rig(tag);
     let out = out_dir(tag);
     let node = Watched::spawn(

@@ -3,7 +3,6 @@
 //! wake-up strategy), and the lockstep real-time factor.
 
 use super::Percentiles;
-use crate::hil::affinity;
 use crate::hil::run::synthetic_sample;
 use crate::hil::spawn::{spawn_exe, NodeCommand};
 use crate::hil::stats::Recorder;
@@ -11,6 +10,7 @@ use crate::hil::udp::UdpLink;
 use crate::hil::{HilLink, LinkOptions, Wake, DEFAULT_WAKE};
 use crate::params::Params;
 use crate::plant::PlantKind;
+use crate::realtime::affinity;
 use crate::sim::closed_loop::{self, Scenario};
 use crate::sim::link::ControllerLink;
 use fip_shared::ControllerMode;

@@ -75,11 +75,13 @@ pub fn run_with_port<P: ControllerPort>(
     port: impl FnOnce(ControllerEndpoint) -> P,
 ) -> anyhow::Result<ExitCode> {
     if let Some(cpu) = args.cpu {
-        crate::hil::affinity::pin_forever(cpu).map_err(|e| anyhow::anyhow!("--cpu {cpu}: {e}"))?;
+        crate::realtime::affinity::pin_forever(cpu)
+            .map_err(|e| anyhow::anyhow!("--cpu {cpu}: {e}"))?;
     }
     if let Some(p) = args.rt_priority {
-        crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
-        crate::hil::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
+        crate::realtime::affinity::set_fifo(p)
+            .map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+        crate::realtime::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
     }
     if let Some(peer) = &args.udp_peer {
         crate::hil::udp::serve_echo(peer, args.wake)?;

@@ -185,8 +185,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 "--rt-priority needs --wake event (a spinning FIFO process starves a core)"
             );
         }
-        crate::hil::affinity::set_fifo(p).map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
-        crate::hil::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
+        crate::realtime::affinity::set_fifo(p)
+            .map_err(|e| anyhow::anyhow!("--rt-priority {p}: {e}"))?;
+        crate::realtime::affinity::lock_memory().map_err(|e| anyhow::anyhow!("mlockall: {e}"))?;
     }
     let link = if args.attach {
         HilLink::connect(opts, None).and_then(|mut l| {

@@ -155,16 +155,16 @@ fn schedule_realtime(
     if priority == 0 {
         return json!({ "fifo_priority": null, "cpu": null });
     }
-    let cpu = cpu.or_else(|| crate::hil::affinity::allowed_cpus().last().copied());
+    let cpu = cpu.or_else(|| crate::realtime::affinity::allowed_cpus().last().copied());
     let result = (|| -> anyhow::Result<usize> {
         if !(1..=98).contains(&priority) {
             anyhow::bail!("--rt-priority {priority} not in 1..=98");
         }
         if let Some(c) = cpu {
-            crate::hil::affinity::pin_forever(c)?;
+            crate::realtime::affinity::pin_forever(c)?;
         }
-        crate::hil::affinity::set_fifo(priority)?;
-        crate::hil::affinity::lock_memory()?;
+        crate::realtime::affinity::set_fifo(priority)?;
+        crate::realtime::affinity::lock_memory()?;
         let guard = session.borrow();
         let Some(pil) = guard.as_ref() else {
             anyhow::bail!("no PIL session");
@@ -200,9 +200,9 @@ fn spawn_stall_guard(qemu_pid: u32, priority: i32, cpu: Option<usize>) {
     use std::sync::atomic::Ordering;
     std::thread::spawn(move || {
         if let Some(c) = cpu {
-            let _ = crate::hil::affinity::pin_forever(c);
+            let _ = crate::realtime::affinity::pin_forever(c);
         }
-        let _ = crate::hil::affinity::set_fifo(priority);
+        let _ = crate::realtime::affinity::set_fifo(priority);
         let (mut last, mut since) = (PROGRESS.load(Ordering::Relaxed), std::time::Instant::now());
         loop {
             std::thread::sleep(std::time::Duration::from_millis(100));
@@ -540,7 +540,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let mut rt_machine = realtime.then(|| {
         crate::realtime::RunMachine::start(
             !args.no_keep_cpus,
-            &crate::hil::affinity::allowed_cpus(),
+            &crate::realtime::affinity::allowed_cpus(),
             (args.rt_priority > 0).then_some(args.rt_priority),
             crate::hil::plant_side::PLANT_SLACK,
         )

@@ -7,7 +7,7 @@
 //! - [`plant_side`]: [`HilLink`], the plant's [`ControllerLink`](crate::sim::link::ControllerLink)
 //!   (lockstep or realtime), with liveness checks, resync and statistics ([`stats`], [`pacer`]).
 //! - [`controller_node`]: the controller behind the services (`host-sim controller`).
-//! - [`spawn`]: starting and stopping the node process; [`affinity`]: CPU pinning.
+//! - [`spawn`]: starting and stopping the node process; CPU pinning: [`crate::realtime::affinity`].
 //! - [`udp`]: the UDP loopback twin, for the benchmark.
 //! - [`run`]: a link-only driver (synthetic samples, no plant) and the safe command.
 //!
@@ -17,7 +17,7 @@
 //! UDP twin (same frames, same checks, same strategy, same CPU pinning), 100 000 round trips
 //! each after 5 000 warm-up, between two processes, key `round_trip_ns_by_wake`. Three runs on
 //! the 2-core build VM shared with four other agents' builds (load average 5-6), busy-poll
-//! pinned to two CPUs (see [`affinity`]):
+//! pinned to two CPUs (see [`crate::realtime::affinity`]):
 //!
 //! | wake      | iceoryx2 p50 / p99 / p99.9 (us) | UDP p50 / p99 / p99.9 (us) |
 //! |-----------|---------------------------------|----------------------------|
@@ -48,7 +48,6 @@
 //! coordinated controller, no plant yet), `lockstep_realtime_factor`: median 483-501x over
 //! 5 x 5 000 periods (worst segment 389-415x), pinned; unpinned 12-342x.
 
-pub mod affinity;
 pub mod controller_node;
 pub mod frame;
 pub mod handshake;

@@ -25,7 +25,6 @@
 //! (`absent_periods`) until the controller is back, says hello, and is resynchronised
 //! ([`FLAG_RESYNC`]).
 
-use super::affinity::{self, Pin};
 use super::handshake::{self, judge_answer, HelloVerdict, REFUSAL_FLAGS};
 use super::pacer::Pacer;
 use super::run::safe_command;
@@ -36,6 +35,7 @@ use super::services::{
 };
 use super::spawn::{NodeCommand, NodeProcess};
 use super::stats::LinkStats;
+use crate::realtime::affinity::{self, Pin};
 use crate::sim::interrupt;
 use crate::sim::link::{ControllerLink, ControllerSpec, LinkError};
 use fip_shared::{ActuatorCommand, SensorSample, SAMPLE_PERIOD_US};
@@ -95,7 +95,7 @@ pub struct LinkOptions {
     pub max_miss_rate: Option<f64>,
     /// Samples the run will exchange (statistics storage is allocated for them up front).
     pub expected_samples: usize,
-    /// Pin plant and node to two different CPUs (see [`super::affinity`]) when the node is
+    /// Pin plant and node to two different CPUs (see [`crate::realtime::affinity`]) when the node is
     /// started by [`HilLink::spawn_and_connect`]: busy-polled lockstep, or with `rt_priority`.
     pub pin: bool,
     /// SCHED_FIFO priority of the node this link starts (the plant's own is set by the caller).

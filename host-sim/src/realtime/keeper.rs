@@ -46,8 +46,8 @@ impl CpuKeepers {
             let t = std::thread::Builder::new()
                 .name(format!("cpu-keeper-{cpu}"))
                 .spawn(move || {
-                    let set =
-                        crate::hil::affinity::pin_forever(cpu).and_then(|_| set_idle_priority());
+                    let set = crate::realtime::affinity::pin_forever(cpu)
+                        .and_then(|_| set_idle_priority());
                     let ok = set.is_ok();
                     let _ = tx.send(set);
                     if !ok {
@@ -126,7 +126,7 @@ mod tests {
 
     #[test]
     fn keepers_spin_at_the_lowest_priority_and_stop_on_drop() {
-        let cpus = crate::hil::affinity::allowed_cpus();
+        let cpus = crate::realtime::affinity::allowed_cpus();
         let k = CpuKeepers::start(&cpus).expect("keepers");
         assert_eq!(k.cpus(), cpus.as_slice());
         // Each keeper is a thread of this process under SCHED_IDLE.

@@ -1,8 +1,10 @@
-//! Real time on the host, for HIL and PIL alike: what the machine does beside a run
+//! Real time on the host, for HIL and PIL alike: pinning threads to CPUs and their scheduling
+//! class ([`affinity`]), what the machine does beside a run
 //! ([`machine`]), how a run keeps its CPUs from idling ([`keeper`]), how late the machine wakes
 //! a thread that only sleeps ([`probe`]), the three held together over a run ([`RunMachine`]),
 //! and how a run refuses a host that cannot meet its budget ([`EXIT_CANNOT_MEET_BUDGET`]).
 
+pub mod affinity;
 pub mod keeper;
 pub mod machine;
 pub mod probe;

@@ -102,9 +102,9 @@ impl Drop for WakeProbe {
 }
 
 fn probe(cpu: usize, priority: Option<i32>, slack: Duration, stop: &AtomicBool) -> ProbeCpu {
-    let _ = crate::hil::affinity::pin_forever(cpu);
+    let _ = crate::realtime::affinity::pin_forever(cpu);
     if let Some(p) = priority {
-        let _ = crate::hil::affinity::set_fifo(p);
+        let _ = crate::realtime::affinity::set_fifo(p);
     }
     let mut r = ProbeCpu {
         cpu,
@@ -172,7 +172,7 @@ mod tests {
 
     #[test]
     fn the_probe_wakes_about_once_a_period_and_counts_its_lateness() {
-        let cpus = crate::hil::affinity::allowed_cpus();
+        let cpus = crate::realtime::affinity::allowed_cpus();
         let p = WakeProbe::start(&cpus, None, Duration::ZERO);
         // Waiting on the probe's own counts is not possible from outside; this sleep only
         // gives it periods to count (no figure of it is asserted but "some").
