@@ -97,15 +97,6 @@ pub struct Args {
     /// as in HIL; QEMU's threads and this one preempt it at once). For comparison runs.
     #[arg(long)]
     pub no_keep_cpus: bool,
-    /// The controller's |u1| limit on the target (V). Default: the params' `limits.u1_max_v`,
-    /// lowered to the board's full scale (its `Hello`: 10 V on the STM32F405); a value above
-    /// the full scale fails before the run, naming it.
-    #[arg(long = "u1-max-v")]
-    pub u1_max_v: Option<f32>,
-    /// The controller's |u2| limit on the target (N). Default: the params' `limits.u2_max_n`,
-    /// lowered to the board's full scale (1 N on the STM32F405); above it, the run fails.
-    #[arg(long = "u2-max-n")]
-    pub u2_max_n: Option<f32>,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -496,7 +487,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         },
         // Limits asked for explicitly are sent as they are (one above the board's full scale
         // fails before the run); the params' defaults are lowered to the full scale.
-        limits: if args.u1_max_v.is_some() || args.u2_max_n.is_some() {
+        limits: if args.scenario.u1_max_v.is_some() || args.scenario.u2_max_n.is_some() {
             LimitPolicy::Exactly
         } else {
             LimitPolicy::AtMostFullScale
@@ -508,13 +499,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let files = args.scenario.out.join("pil");
     // The target's controller is configured like the in-process one of this scenario.
     let scenario = Scenario::from_args(mode, &args.scenario)?;
-    let mut config = scenario.controller_config();
-    if let Some(v) = args.u1_max_v {
-        config.u1_max_v = v;
-    }
-    if let Some(v) = args.u2_max_n {
-        config.u2_max_n = v;
-    }
+    // (--u1-max-v and --u2-max-n are the scenario's: the plant's limits and the target's.)
+    let config = scenario.controller_config();
     let asked = crate::pil::settings_of(&config);
     let pil = PilSession::start_with(&opts, &elf, &files, mode, asked, steps)?;
     let fs = pil.hello.full_scale;

@@ -332,6 +332,21 @@ impl<S: Read + Write> ControllerLink for PilLink<S> {
         let settings = fip_firmware::settings::settings_of(&spec.config);
         match self.configured {
             Some((mode, s, _)) if mode == spec.mode && s == settings => Ok(()),
+            // The session lowered the params' limits to the board's full scale (its Hello):
+            // the target runs the spec as far as the board can.
+            Some((mode, s, _))
+                if mode == spec.mode
+                    && self.hello.as_ref().is_some_and(|h| {
+                        let lowered = ControllerSettings {
+                            u1_max_v: settings.u1_max_v.min(h.full_scale.u1_v),
+                            u2_max_n: settings.u2_max_n.min(h.full_scale.u2_n),
+                            ..settings
+                        };
+                        s == lowered
+                    }) =>
+            {
+                Ok(())
+            }
             other => {
                 let budget = other.map_or(0, |(_, _, b)| b);
                 PilLink::configure(self, spec.mode, settings, budget).map(|_| ())
