@@ -78,7 +78,7 @@ python_run() { # NAME PYFIRST(1|0) [python args...] -- [hil args...]
     echo "$py" >"$OUT/$name.pid"
     local rc=0
     if [ "$first" = 1 ]; then
-        sleep 0.5
+        wait_ready "$OUT/$name.py.log" ": pid $py on" "$py"
         "$HS" hil "${COMMON[@]}" --attach --session "$session" --service "$svc" --out "$OUT/$name" "$@" \
             >"$OUT/$name.plant.log" 2>&1 || rc=$?
     else
@@ -91,6 +91,20 @@ python_run() { # NAME PYFIRST(1|0) [python args...] -- [hil args...]
     grep -E '^lqg on' "$OUT/$name.plant.log" | sed "s/^/[$name] /" || true
     sed "s/^/[$name] /" "$OUT/$name.py.log" | tail -1
     return $rc
+}
+
+# Waits until process PID has written a line matching PATTERN to LOG (its ports are open); the
+# limit only catches a process that hangs.
+wait_ready() {
+    local log=$1 pattern=$2 pid=$3
+    for _ in $(seq 600); do
+        grep -q "$pattern" "$log" 2>/dev/null && return 0
+        kill -0 "$pid" 2>/dev/null || { cat "$log" >&2; echo "error: pid $pid ended before it was ready" >&2; exit 1; }
+        sleep 0.1
+    done
+    cat "$log" >&2
+    echo "error: pid $pid not ready within 60 s" >&2
+    exit 1
 }
 
 "$PY" -m fip_hil.selftest "$ROOT/docs/protocol.md"
@@ -122,7 +136,7 @@ other=$(token)
 "$PY" -m fip_hil --service fippy/other --iox-prefix "$PREFIX" --session "$other" \
     --design "$OUT/design.json" --idle-exit-s 5 >"$OUT/other.py.log" 2>&1 &
 pids+=("$!")
-sleep 0.5
+wait_ready "$OUT/other.py.log" ": pid ${pids[-1]} on" "${pids[-1]}"
 if "$HS" hil "${COMMON[@]}" --attach --external --session "$(token)" --service fippy/other \
     --connect-timeout-s 2 --out "$OUT/other" >"$OUT/other.plant.log" 2>&1; then
     echo "error: a controller of another session answered the run" >&2
@@ -136,7 +150,7 @@ echo "[other-session] refused: $(grep -o 'it was started for session [^;]*' "$OU
 "$HS" controller --service fippy/fw --iox-prefix "$PREFIX" --mode lqg --idle-exit-s 5 \
     >"$OUT/fw.node.log" 2>&1 &
 pids+=("$!")
-sleep 0.5
+wait_ready "$OUT/fw.node.log" "^controller: pid ${pids[-1]} serving" "${pids[-1]}"
 if "$HS" hil "${COMMON[@]}" --attach --external --service fippy/fw --connect-timeout-s 2 \
     --out "$OUT/fw" >"$OUT/fw.plant.log" 2>&1; then
     echo "error: the firmware's node answered a run that asked for an external controller" >&2
@@ -149,10 +163,18 @@ kill "${pids[-1]}" 2>/dev/null || true
 
 echo "--- the live stream: the Python plot subscribed to a realtime run of the coordinated controller"
 "$PY" examples/python/watch_plot.py fippy/live/telemetry --iox-prefix "$PREFIX" --wait-s 30 \
-    --seconds 60 --save "$OUT/watch_plot.png" 2>"$OUT/watch_plot.log" &
+    --seconds 60 --create --save "$OUT/watch_plot.png" 2>"$OUT/watch_plot.log" &
 wp=$!
 pids+=("$wp")
-sleep 1
+# The run starts once the viewer has subscribed (the line it prints); the limit only catches a
+# viewer that hangs or died.
+for _ in $(seq 600); do
+    grep -q '^watch_plot: subscribed' "$OUT/watch_plot.log" 2>/dev/null && break
+    kill -0 "$wp" 2>/dev/null || { cat "$OUT/watch_plot.log" >&2; echo "error: watch_plot ended before it subscribed" >&2; exit 1; }
+    sleep 0.1
+done
+grep -q '^watch_plot: subscribed' "$OUT/watch_plot.log" ||
+    { cat "$OUT/watch_plot.log" >&2; echo "error: watch_plot did not subscribe within 60 s" >&2; exit 1; }
 # The deadline verdict is tests/hil_realtime.rs's business, not this check's (shared machine).
 "$HS" hil --controller coordinated --mode realtime --duration 4 --seed 1 --max-miss-rate 1 \
     --service fippy/live --iox-prefix "$PREFIX" --out "$OUT/live" >"$OUT/live.plant.log" 2>&1

@@ -30,6 +30,14 @@ FLAG_REALTIME = 1 << 1
 FLAG_DIVERGED = 1 << 2
 FLAG_ABORTED = 1 << 3
 FLAG_INTERRUPTED = 1 << 4
+# The stream's quality of service, as `host-sim/src/telemetry/mod.rs` (`open_service`) builds it:
+# a viewer that creates the service (`--create`) must ask for exactly these, or the plant's
+# `open_or_create` refuses it.
+QOS_MAX_SUBSCRIBERS = 8
+QOS_MAX_NODES = QOS_MAX_SUBSCRIBERS + 4
+QOS_HISTORY = 64
+QOS_MAX_BUFFER = 1024
+QOS_MAX_BORROWED = 2
 MODES = {0: "lqg", 1: "decentralized", 2: "coordinated", 3: "integral"}
 
 
@@ -125,7 +133,7 @@ SERIES = {
 class Stream:
     """A subscriber of one telemetry service, counting lost records."""
 
-    def __init__(self, service: str, prefix: str, wait_s: float, buffer: int):
+    def __init__(self, service: str, prefix: str, wait_s: float, buffer: int, create: bool):
         iox2.set_log_level_from_env_or(iox2.LogLevel.Fatal)
         cfg = iox2.config.default()
         cfg.global_cfg.prefix = iox2.FileName.new(prefix)
@@ -139,9 +147,20 @@ class Stream:
         name = iox2.ServiceName.new(service)
         while True:
             try:
-                self.service = (
-                    self.node.service_builder(name).publish_subscribe(LiveRecord).open()
-                )
+                builder = self.node.service_builder(name).publish_subscribe(LiveRecord)
+                if create:
+                    self.service = (
+                        builder.max_publishers(1)
+                        .max_subscribers(QOS_MAX_SUBSCRIBERS)
+                        .max_nodes(QOS_MAX_NODES)
+                        .history_size(QOS_HISTORY)
+                        .subscriber_max_buffer_size(QOS_MAX_BUFFER)
+                        .subscriber_max_borrowed_samples(QOS_MAX_BORROWED)
+                        .enable_safe_overflow(True)
+                        .open_or_create()
+                    )
+                else:
+                    self.service = builder.open()
                 break
             except iox2.PublishSubscribeOpenError as e:
                 if "DoesNotExist" not in repr(e) or time.monotonic() > until:
@@ -152,6 +171,8 @@ class Stream:
                     )
                 time.sleep(0.05)
         self.subscriber = self.service.subscriber_builder().buffer_size(buffer).create()
+        # A line a script can wait on: from here on, no record of the run is missed.
+        print(f"watch_plot: subscribed to {service}", file=sys.stderr, flush=True)
         self.next_seq = None
         self.received = 0
         self.lost = 0
@@ -266,6 +287,12 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=None, help="stop after S s")
     p.add_argument("--save", default=None, help="write the figure to PNG (no window)")
     p.add_argument("--window-s", type=float, default=None, help="plot the last S s only")
+    p.add_argument(
+        "--create",
+        action="store_true",
+        help="create the service if no run has yet (the plant's QoS), so that this viewer, "
+        "started before the run, sees its every record",
+    )
     args = p.parse_args()
 
     import matplotlib
@@ -274,7 +301,7 @@ def main() -> int:
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    stream = Stream(args.service, args.iox_prefix, args.wait_s, args.buffer)
+    stream = Stream(args.service, args.iox_prefix, args.wait_s, args.buffer, args.create)
     data = {k: [] for k in SERIES}
     fig, axes = make_figure(plt)
     if not args.save:
