@@ -62,12 +62,10 @@ mod tests {
         let mut p = Pacer::new(Duration::from_millis(2));
         let (r0, _) = p.wait_release(0);
         std::thread::sleep(Duration::from_millis(5)); // overrun periods 1 and 2
-        let (r3, late3) = p.wait_release(3);
+        // The schedule is absolute: release 3 is 6 ms after release 0 however late the caller
+        // was. How late the thread then woke is the machine's (the real-time tier's business).
+        let (r3, _) = p.wait_release(3);
         assert_eq!(r3 - r0, Duration::from_millis(6));
-        assert!(
-            late3 < 2e6,
-            "release 3 at most one period late, was {late3} ns"
-        );
         let (r4, _) = p.wait_release(4);
         assert_eq!(r4 - r0, Duration::from_millis(8));
         assert!(Instant::now() >= r4);
