@@ -61,9 +61,10 @@ mod tests {
     fn releases_are_absolute() {
         let mut p = Pacer::new(Duration::from_millis(2));
         let (r0, _) = p.wait_release(0);
-        std::thread::sleep(Duration::from_millis(5)); // overrun periods 1 and 2
-        // The schedule is absolute: release 3 is 6 ms after release 0 however late the caller
-        // was. How late the thread then woke is the machine's (the real-time tier's business).
+        // Overrun periods 1 and 2. The schedule is absolute: release 3 is 6 ms after release 0
+        // however late the caller was; how late the thread then woke is the machine's (the
+        // real-time tier's business).
+        std::thread::sleep(Duration::from_millis(5));
         let (r3, _) = p.wait_release(3);
         assert_eq!(r3 - r0, Duration::from_millis(6));
         let (r4, _) = p.wait_release(4);
