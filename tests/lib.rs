@@ -565,3 +565,5 @@ pub mod realtime_tier {
             .unwrap_or(false)
     }
 }
+#[path = "support/budgets.rs"]
+pub mod budgets;

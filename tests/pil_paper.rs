@@ -66,7 +66,15 @@ fn assert_pil_matches_in_process(scn: &Scenario, name: &str) {
         report.firmware.stack_peak_bytes,
         host_run.one_line()
     );
-    assert!(max < 20_000, "{name}: {max}");
+    // Within the budget of the paper's coordinated run (tests/budgets/target.toml, +3 %).
+    let b = fip_tests::budgets::Budgets::load();
+    let limit_mean = b.limit("mps2-an386", "instructions_coordinated_mean");
+    let limit_max = b.limit("mps2-an386", "instructions_coordinated_max");
+    assert!(
+        mean <= limit_mean && f64::from(max) <= limit_max,
+        "{name}: {mean:.1} mean / {max} max instructions per step, budget +3 %: \
+         {limit_mean:.1} / {limit_max:.0}"
+    );
 }
 
 fn paper_scenario(mode: ControllerMode) -> Scenario {
