@@ -565,5 +565,6 @@ pub mod realtime_tier {
             .unwrap_or(false)
     }
 }
+
 #[path = "support/budgets.rs"]
 pub mod budgets;

@@ -166,7 +166,7 @@ fn the_timer_task_runs_500_times_per_virtual_second() {
     // sleep=off: idle time skips to the next tick, so seconds of virtual time pass quickly.
     opts.clock = fip_host_sim::pil::qemu::Clock::Icount;
     opts.limits = LimitPolicy::AtMostFullScale;
-    let pil = PilSession::start_with(
+    let mut pil = PilSession::start_with(
         &opts,
         &stm32_elf(),
         &scratch("stm32-rate"),
@@ -175,7 +175,16 @@ fn the_timer_task_runs_500_times_per_virtual_second() {
         0,
     )
     .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // Waits on the target's own count: asks for its figures until more than 1,000 ticks (2 s of
+    // virtual time) have passed. The deadline only catches a target that stopped ticking.
+    let hang = Instant::now() + Duration::from_secs(120);
+    while pil.link.stats().unwrap().ticks <= 1001 {
+        assert!(
+            Instant::now() < hang,
+            "the timer stopped: {}",
+            pil.qemu.console()
+        );
+    }
     let r = pil.finish().unwrap();
     let (ticks, span_ns) = (r.firmware.ticks as u64, r.firmware.tick_span_ns);
     println!("{ticks} ticks over {span_ns} ns of TIM5 time");
@@ -348,18 +357,31 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
     assert!(std::fs::read(a.join("run.csv")).unwrap() == std::fs::read(b.join("run.csv")).unwrap());
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
-    for key in [
-        "target_ticks",
-        "overruns",
-        "stale_samples",
-        "uart_bytes_per_period",
-        "uart_baud",
-    ] {
-        assert!(s[key].is_u64(), "{key}: {s:#}");
-    }
-    assert!(s["instructions_per_step"]["mean"].as_f64().unwrap() > 0.0);
-    assert!(s["instructions_per_step"]["max"].as_u64().unwrap() > 0);
-    assert!(s["uart_time_per_period_s"].as_f64().unwrap() <= 0.001);
+    // The link's figures as the protocol fixes them: per period a sample frame (35 B on the
+    // wire, as on the MPS2: tests/pil_cli.rs) and a command (59 B), plus the 71 B status frame
+    // in the periods that carry one; 2 Mbaud (USART1 at 84 MHz, oversampling 8), 10 bits a byte.
+    assert_eq!(s["uart_baud"], 2_000_000, "{s:#}");
+    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 71, "{s:#}");
+    let t = s["uart_time_per_period_s"].as_f64().unwrap();
+    assert!((t - 165.0 * 10.0 / 2e6).abs() < 1e-12, "{t} s");
+    assert_eq!(s["target_steps"], 2001, "{s:#}");
+    // Each step runs in a TIM2 tick of its own. (How many idle ticks pass while the host
+    // prepares the next sample depends on the host: in lockstep the timer runs on.)
+    let ticks = s["target_ticks"].as_u64().unwrap();
+    assert!(ticks >= 2001, "{ticks} ticks for 2,001 steps: {s:#}");
+    // Within the STM32F405's budget of the paper run (tests/budgets/target.toml, +3 %).
+    let b = fip_tests::budgets::Budgets::load();
+    let mean = s["instructions_per_step"]["mean"].as_f64().unwrap();
+    let max = s["instructions_per_step"]["max"].as_f64().unwrap();
+    let (limit_mean, limit_max) = (
+        b.limit("stm32f405", "instructions_coordinated_mean"),
+        b.limit("stm32f405", "instructions_coordinated_max"),
+    );
+    assert!(
+        mean > 1000.0 && mean <= limit_mean && max <= limit_max,
+        "{mean:.1} mean / {max} max instructions per step, budget +3 %: \
+         {limit_mean:.1} / {limit_max:.0}"
+    );
     assert_eq!(s["stale_samples"], 0, "lockstep has no stale samples");
     assert_eq!(s["overruns"], 0);
 }
