@@ -363,7 +363,9 @@ pub fn paper_run(machine: Machine, mode: ControllerMode) -> (f64, u32, u32) {
     std::fs::create_dir_all(&dir).unwrap();
     let args = ScenarioArgs {
         plant: PlantArg::Flexible,
-        params: None,
+        // The STM32F405 refuses limits above its output's full scale: its rig's file (10 V, 1 N).
+        params: (machine == Machine::Stm32f405)
+            .then(|| root().join("host-sim/params/stm32f405.toml")),
         theta0_deg: 10.0,
         duration: 10.0,
         seed: None,
