@@ -358,12 +358,12 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     // The link's figures as the protocol fixes them: per period a sample frame (35 B on the
-    // wire, as on the MPS2: tests/pil_cli.rs) and a command (59 B), plus the 71 B status frame
-    // in the periods that carry one; 2 Mbaud (USART1 at 84 MHz, oversampling 8), 10 bits a byte.
+    // wire, as on the MPS2: tests/pil_cli.rs) and a command (59 B), plus the status frame
+    // in the periods that carry one (87 B); 2 Mbaud (USART1 at 84 MHz, oversampling 8), 10 bits a byte.
     assert_eq!(s["uart_baud"], 2_000_000, "{s:#}");
-    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 71, "{s:#}");
+    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 87, "{s:#}");
     let t = s["uart_time_per_period_s"].as_f64().unwrap();
-    assert!((t - 165.0 * 10.0 / 2e6).abs() < 1e-12, "{t} s");
+    assert!((t - 181.0 * 10.0 / 2e6).abs() < 1e-12, "{t} s");
     assert_eq!(s["target_steps"], 2001, "{s:#}");
     // Each step runs in a TIM2 tick of its own. (How many idle ticks pass while the host
     // prepares the next sample depends on the host: in lockstep the timer runs on.)

@@ -135,7 +135,10 @@ impl Budgets {
         let _ = writeln!(s, "reason = {}", q(&self.reason));
         for board in ["mps2-an386", "stm32f405"] {
             let _ = writeln!(s, "\n[{board}]");
-            for f in self.figures.iter().filter(|f| f.board == board) {
+            // By name, as the parsed file holds them.
+            let mut figures: Vec<_> = self.figures.iter().filter(|f| f.board == board).collect();
+            figures.sort_by(|a, b| a.name.cmp(&b.name));
+            for f in figures {
                 let _ = writeln!(s, "{} = {}", f.name, number(f.value));
             }
         }
