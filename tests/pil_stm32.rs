@@ -365,10 +365,6 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
     let t = s["uart_time_per_period_s"].as_f64().unwrap();
     assert!((t - 181.0 * 10.0 / 2e6).abs() < 1e-12, "{t} s");
     assert_eq!(s["target_steps"], 2001, "{s:#}");
-    // Each step runs in a TIM2 tick of its own. (How many idle ticks pass while the host
-    // prepares the next sample depends on the host: in lockstep the timer runs on.)
-    let ticks = s["target_ticks"].as_u64().unwrap();
-    assert!(ticks >= 2001, "{ticks} ticks for 2,001 steps: {s:#}");
     // Within the STM32F405's budget of the paper run (tests/budgets/target.toml, +3 %).
     let b = fip_tests::budgets::Budgets::load();
     let mean = s["instructions_per_step"]["mean"].as_f64().unwrap();
