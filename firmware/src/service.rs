@@ -501,18 +501,33 @@ mod tests {
         }
     }
 
+    /// The host's `Config` of a run (no instruction budget: the board's own).
+    fn config(
+        mode: ControllerMode,
+        link: LinkMode,
+        status_every: u32,
+        settings: ControllerSettings,
+    ) -> Message {
+        Message::Config {
+            mode,
+            link,
+            status_every,
+            budget_instructions: 0,
+            settings,
+        }
+    }
+
     fn configured(link: LinkMode, status_every: u32) -> (Service, Mock) {
         let mut svc = Service::new(ControllerMode::Coordinated, hello(), 336_000, 1024);
         let mut b = Mock::default();
         let settings = board_settings();
         let event = svc.handle(
-            Ok(Message::Config {
-                mode: ControllerMode::Coordinated,
+            Ok(config(
+                ControllerMode::Coordinated,
                 link,
                 status_every,
-                budget_instructions: 0,
                 settings,
-            }),
+            )),
             &mut b,
         );
         assert_eq!(event, Event::Configured);
@@ -773,16 +788,7 @@ mod tests {
             assert_eq!((last.u1_v, last.u2_n), (0.0, 0.0), "{link:?}");
             assert_eq!(svc.stats().host_lost, 1, "{link:?}");
             let settings = board_settings();
-            svc.handle(
-                Ok(Message::Config {
-                    mode: ControllerMode::Lqg,
-                    link,
-                    status_every: 0,
-                    budget_instructions: 0,
-                    settings,
-                }),
-                &mut b,
-            );
+            svc.handle(Ok(config(ControllerMode::Lqg, link, 0, settings)), &mut b);
             assert_eq!(svc.stats().host_lost, 0, "a fresh run's own count");
         }
     }
@@ -795,13 +801,12 @@ mod tests {
             ..board_settings()
         };
         svc.handle(
-            Ok(Message::Config {
-                mode: ControllerMode::Coordinated,
-                link: LinkMode::Lockstep,
-                status_every: 0,
-                budget_instructions: 0,
+            Ok(config(
+                ControllerMode::Coordinated,
+                LinkMode::Lockstep,
+                0,
                 settings,
-            }),
+            )),
             &mut b,
         );
         assert!(matches!(
@@ -827,13 +832,12 @@ mod tests {
             ..settings
         };
         svc.handle(
-            Ok(Message::Config {
-                mode: ControllerMode::Coordinated,
-                link: LinkMode::Lockstep,
-                status_every: 0,
-                budget_instructions: 0,
-                settings: at,
-            }),
+            Ok(config(
+                ControllerMode::Coordinated,
+                LinkMode::Lockstep,
+                0,
+                at,
+            )),
             &mut b,
         );
         assert!(matches!(
