@@ -130,18 +130,14 @@ mod tests {
         let k = CpuKeepers::start(&cpus).expect("keepers");
         assert_eq!(k.cpus(), cpus.as_slice());
         // Each keeper is a thread of this process under SCHED_IDLE.
-        let idle = std::fs::read_dir("/proc/self/task")
-            .unwrap()
-            .flatten()
-            .filter(|t| {
-                let tid: libc::pid_t = t.file_name().to_string_lossy().parse().unwrap();
-                // SAFETY: tid is a thread of this process.
-                unsafe { libc::sched_getscheduler(tid) == libc::SCHED_IDLE }
-            })
-            .count();
-        assert_eq!(idle, cpus.len());
+        assert_eq!(idle_threads(), cpus.len());
         drop(k);
-        let idle_after = std::fs::read_dir("/proc/self/task")
+        assert_eq!(idle_threads(), 0);
+    }
+
+    /// Threads of this process under `SCHED_IDLE`.
+    fn idle_threads() -> usize {
+        std::fs::read_dir("/proc/self/task")
             .unwrap()
             .flatten()
             .filter(|t| {
@@ -149,7 +145,6 @@ mod tests {
                 // SAFETY: tid is a thread of this process (or gone: -1).
                 unsafe { libc::sched_getscheduler(tid) == libc::SCHED_IDLE }
             })
-            .count();
-        assert_eq!(idle_after, 0);
+            .count()
     }
 }
