@@ -166,15 +166,8 @@ echo "--- the live stream: the Python plot subscribed to a realtime run of the c
     --seconds 60 --create --save "$OUT/watch_plot.png" 2>"$OUT/watch_plot.log" &
 wp=$!
 pids+=("$wp")
-# The run starts once the viewer has subscribed (the line it prints); the limit only catches a
-# viewer that hangs or died.
-for _ in $(seq 600); do
-    grep -q '^watch_plot: subscribed' "$OUT/watch_plot.log" 2>/dev/null && break
-    kill -0 "$wp" 2>/dev/null || { cat "$OUT/watch_plot.log" >&2; echo "error: watch_plot ended before it subscribed" >&2; exit 1; }
-    sleep 0.1
-done
-grep -q '^watch_plot: subscribed' "$OUT/watch_plot.log" ||
-    { cat "$OUT/watch_plot.log" >&2; echo "error: watch_plot did not subscribe within 60 s" >&2; exit 1; }
+# The run starts once the viewer has subscribed (the line it prints).
+wait_ready "$OUT/watch_plot.log" '^watch_plot: subscribed' "$wp"
 # The deadline verdict is tests/hil_realtime.rs's business, not this check's (shared machine).
 "$HS" hil --controller coordinated --mode realtime --duration 4 --seed 1 --max-miss-rate 1 \
     --service fippy/live --iox-prefix "$PREFIX" --out "$OUT/live" >"$OUT/live.plant.log" 2>&1
