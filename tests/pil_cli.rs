@@ -26,6 +26,8 @@ fn sample_runner(
     let mut summary = Map::new();
     summary.insert("mode".into(), json!(mode.name()));
     summary.insert("last_seq".into(), json!(last_seq));
+    // As the closed loop's runner: the link's keys, then the caller's.
+    summary.extend(link.finish());
     summary.extend(extra());
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(

@@ -1,13 +1,16 @@
 //! Processor-in-the-loop: the Cortex-M4F image under QEMU closes the loop over its UART.
 //!
 //! [`qemu`] starts the emulator, [`link`] speaks the frame protocol as a `ControllerLink`,
-//! [`defmt_log`] decodes the firmware's log; [`PilSession`] ties them together for one run.
+//! [`defmt_log`] decodes the firmware's log; [`PilSession`] ties them together for one run;
+//! [`run`] is a scenario's link over a session (real-time pacing, the summary's figures);
+//! [`calibrate`] measures the byte path, [`bridge`] serves the HIL services with the firmware.
 
 pub mod bridge;
 pub mod calibrate;
 pub mod defmt_log;
 pub mod link;
 pub mod qemu;
+pub mod run;
 
 use anyhow::{bail, Context};
 use fip_shared::frame::{ControllerSettings, FirmwareStats, Hello, LinkMode, OutputFullScale};
