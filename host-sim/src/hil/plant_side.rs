@@ -17,8 +17,10 @@
 //!
 //! Both sides check sequence numbers: the plant refuses a command that does not answer the
 //! sample it sent (out of order, duplicate), the controller refuses a sample that is not the
-//! next one. While waiting, the plant checks every [`LIVENESS_SLICE`] whether the controller's
-//! process still lives; when it is dead, its stale iceoryx2 resources are removed and the link
+//! next one. While waiting, the plant checks whether the controller's process still lives: in
+//! lockstep every [`LIVENESS_SLICE`]; in realtime in the period after a miss, right after
+//! sending its sample, while the controller computes (never after a deadline, where it would
+//! delay the next release); when it is dead, its stale iceoryx2 resources are removed and the link
 //! fails with [`LinkError::Disconnected`] or, with a restart window, a controller this link
 //! started is started again and the link waits for it: in lockstep the plant waits (its time
 //! stands still), in realtime the plant's time runs on with the safe output held
@@ -184,7 +186,8 @@ pub struct HilLink {
     answered_by: Option<AnsweredBy>,
     /// The time of the sample in flight: its command must carry it.
     in_flight_t_us: u64,
-    last_liveness: Instant,
+    /// Realtime: a command missed since the controller's liveness was last checked.
+    liveness_due: bool,
     /// Realtime: from the first release to the end, the CPU keepers, the wake-up probe and
     /// the machine's counters; then what they measured (summary.json's `machine` and
     /// `cpu_keepers`).
@@ -253,7 +256,7 @@ impl HilLink {
             last_refusal: None,
             answered_by: None,
             in_flight_t_us: 0,
-            last_liveness: Instant::now(),
+            liveness_due: false,
             rt_machine: None,
             rt_machine_report: None,
             releases: None,
@@ -946,29 +949,23 @@ impl HilLink {
                 return self.lost_realtime(sample, what);
             }
         };
+        // After a miss: is the controller still alive? Read from the node registry (tens of
+        // us, more in a debug build) while the controller computes this period's answer.
+        if std::mem::take(&mut self.liveness_due) {
+            if let Peer::Dead { pid } = self.controller_peer() {
+                let what = self.describe_death(pid, seq, t_send.elapsed());
+                return self.lost_realtime(sample, what);
+            }
+        }
         // Due within the deadline, and before the next release; a late release (catching up
         // after a stall) still waits a little for its command, which usually comes in 50 us.
         let period = Duration::from_micros(SAMPLE_PERIOD_US);
         let wait_end = (t_send + COMMAND_DEADLINE)
             .min((due + period - INTEGRATION_MARGIN).max(t_send + CATCH_UP_WAIT));
-        loop {
-            let slice_end = wait_end.min(Instant::now() + LIVENESS_SLICE);
-            if let Some(cmd) = self.answer_until(seq, t_send, slice_end)? {
-                return Ok(cmd);
-            }
-            // The liveness check reads the node registry (tens of us, more in a debug build):
-            // at most once per LIVENESS_SLICE, not after every missed command.
-            if self.last_liveness.elapsed() >= LIVENESS_SLICE {
-                self.last_liveness = Instant::now();
-                if let Peer::Dead { pid } = self.controller_peer() {
-                    let what = self.describe_death(pid, seq, t_send.elapsed());
-                    return self.lost_realtime(sample, what);
-                }
-            }
-            if Instant::now() >= wait_end {
-                break;
-            }
+        if let Some(cmd) = self.answer_until(seq, t_send, wait_end)? {
+            return Ok(cmd);
         }
+        self.liveness_due = true;
         // No command by the deadline: hold the last one (renumbered to answer `sample`).
         self.stats
             .round_trip
