@@ -125,6 +125,20 @@ fn the_coordinated_4s_run_on_the_stm32_matches_in_process_byte_for_byte() {
     );
     assert_eq!(report.firmware.steps, 2001);
     assert_eq!(report.firmware.overruns, 0);
+    // The stack: measured (the painted window not reached), and with the static RAM below the
+    // 16 KiB target whether or not the receive interrupt nested over the control task.
+    let stack = report.firmware.stack_peak_bytes;
+    assert!(
+        stack > 0 && stack < report.firmware.stack_painted_bytes,
+        "{stack} B"
+    );
+    let static_ram = fip_host_sim::firmware_image::Sizes::of(&stm32_elf())
+        .unwrap()
+        .static_ram_bytes();
+    assert!(
+        static_ram + u64::from(stack) < 16 * 1024,
+        "{static_ram} + {stack} B"
+    );
     // A real line: the worst period's bytes in half a period at the stated baud.
     assert_eq!(report.uart_baud, 2_000_000);
     assert!(

@@ -126,9 +126,10 @@ impl Budgets {
              # in the same commit, with the reason:\n\
              #   cargo run -p fip-tests --bin budgets -- update --reason \"...\"\n\
              # Paper runs: flexible plant, 10 degrees, 10 s, lockstep under QEMU -icount (mean and max\n\
-             # over its steps: 5,001, or up to the divergence of the LQG alone); stack peaks: the\n\
-             # deepest of those runs; sizes: arm-none-eabi-size's text + data (flash) and data + bss\n\
-             # (static RAM).\n",
+             # over its steps: 5,001, or up to the divergence of the LQG alone); stack peak: the\n\
+             # deepest of the mps2-an386 runs (the STM32F405's depends on when the receive interrupt\n\
+             # nests, not budgeted: docs/firmware.md, \"Stack\"); sizes: arm-none-eabi-size's\n\
+             # text + data (flash) and data + bss (static RAM).\n",
         );
         let q = |v: &str| toml::Value::String(v.into()).to_string();
         let _ = writeln!(s, "measured = {}", q(&self.measured));
@@ -246,7 +247,7 @@ impl Budgets {
             &mut s,
             "stack peak (paper runs)",
             format!("{} B", get(m, "stack_peak_bytes")),
-            format!("{} B", get(st, "stack_peak_bytes")),
+            "not budgeted ([firmware.md](firmware.md#stack))".into(),
         );
         row(
             &mut s,
@@ -400,8 +401,9 @@ pub fn paper_run(machine: Machine, mode: ControllerMode) -> (f64, u32, u32) {
     (mean, max, report.firmware.stack_peak_bytes)
 }
 
-/// Instructions per step and stack peak of the paper's runs: every mode on mps2-an386, the
-/// coordinated one on the STM32F405.
+/// Instructions per step of the paper's runs, every mode on mps2-an386 and the coordinated one
+/// on the STM32F405, and the stack peak of the mps2-an386 runs (a polled image without
+/// interrupts: its peak is the same on every host).
 pub fn measure_runs() -> Vec<Figure> {
     let mut out = Vec::new();
     let m = "mps2-an386";
@@ -428,7 +430,10 @@ pub fn measure_runs() -> Vec<Figure> {
     }
     out.push(Figure::new(m, "stack_peak_bytes", f64::from(stack)));
     let st = "stm32f405";
-    let (mean, max, peak) = paper_run(Machine::Stm32f405, ControllerMode::Coordinated);
+    // Its stack peak is not a budget: the receive interrupt nests over the control task at a
+    // host-timed instant, so the painted peak of one run depends on the host (docs/firmware.md,
+    // "Stack").
+    let (mean, max, _) = paper_run(Machine::Stm32f405, ControllerMode::Coordinated);
     out.push(Figure::new(
         st,
         "instructions_coordinated_mean",
@@ -439,7 +444,6 @@ pub fn measure_runs() -> Vec<Figure> {
         "instructions_coordinated_max",
         f64::from(max),
     ));
-    out.push(Figure::new(st, "stack_peak_bytes", f64::from(peak)));
     out
 }
 
