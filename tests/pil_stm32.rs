@@ -292,7 +292,7 @@ fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
     }
     let after = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
     println!(
-        "{what}: CCR1 of TIM3/TIM4 {before:?} -> {after:?}; {}",
+        "{what}: TIM3.CCR1 / TIM4.CCR3 {before:?} -> {after:?}; {}",
         qemu.console().trim()
     );
     assert_eq!(after, (0, 0), "outputs after the {what}");
@@ -300,10 +300,11 @@ fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
 }
 
 /// The output registers (fip_board_stm32f405::outputs, which builds only for the target): the
-/// compare registers TIM3.CCR1 (u1) and TIM4.CCR1 (u2), and their timers' reload registers.
+/// compare registers TIM3.CCR1 (u1) and TIM4.CCR3 (u2), and their timers' reload registers
+/// (RM0090: TIM3 at 0x4000_0400, TIM4 at 0x4000_0800; CCR1 at 0x34, CCR3 at 0x3C, ARR at 0x2C).
 mod fip_board_stm32f405_addrs {
     pub const U1_CCR: u32 = 0x4000_0434;
-    pub const U2_CCR: u32 = 0x4000_0834;
+    pub const U2_CCR: u32 = 0x4000_083C;
     pub const U1_ARR: u32 = 0x4000_042C;
     pub const U2_ARR: u32 = 0x4000_082C;
 }
@@ -476,7 +477,7 @@ fn a_host_that_stops_at_1_s_leaves_both_outputs_at_zero_within_the_hold() {
     };
     let st = pil.link.stats().unwrap();
     println!(
-        "host silent after t = 1 s: CCR1 of TIM3/TIM4 {driven:?} -> {zeroed:?}; host_lost {}, \
+        "host silent after t = 1 s: TIM3.CCR1 / TIM4.CCR3 {driven:?} -> {zeroed:?}; host_lost {}, \
          zeroed {} ns after the last step (hold {hold} periods = {} ns)",
         st.host_lost,
         st.host_lost_after_ns,

@@ -9,17 +9,19 @@
 //! On silicon: HSE [`clocks::HSE_HZ`] through the PLL to 168 MHz, 5 flash wait states, APB1
 //! 42 MHz (timers 84 MHz), APB2 84 MHz, DWT's cycle counter as the meter.
 //!
-//! Board hooks (pins of a generic STM32F405 board; change here for another):
-//! - link: USART1, PA9 TX / PA10 RX (AF7), 2 Mbaud 8N1 (BRR 42 at 84 MHz);
+//! Board hooks (the pins: [`pins`], the STM32F405RG's LQFP64 plan, checked against ST's data):
+//! - link: USART1, PB6 TX / PB7 RX (AF7), 2 Mbaud 8N1 (BRR 42 at 84 MHz);
 //! - u1 (cart amplifier, +-10 V full scale): TIM3 CH1 PWM on PA6 (duty = |u1| / 10 V), sign on
-//!   PA7; u2 (tip thruster): TIM4 CH1 PWM on PB6 (duty = |u2| / [`outputs::U2_FULL_SCALE_N`]),
-//!   sign on PB7; zero output = duty 0, which is also the state after reset;
+//!   PA7; u2 (tip thruster): TIM4 CH3 PWM on PB8 (duty = |u2| / [`outputs::U2_FULL_SCALE_N`]),
+//!   sign on PB9; zero output = duty 0, which is also the state after reset;
 //! - encoders and accelerometer: not read on the board; the samples arrive over the link (a
 //!   real rig reads TIM1/TIM8 encoder mode for x and theta and an SPI/ADC accelerometer for y3
 //!   into a `SensorSample` at the timer tick, in the place of the received sample);
 //! - watchdog: IWDG, 50 ms, fed by every control tick (QEMU does not model it: the writes are
 //!   ignored there).
 #![cfg_attr(target_os = "none", no_std)]
+
+pub mod pins;
 
 #[cfg(target_os = "none")]
 pub use hw::*;

@@ -81,7 +81,7 @@ mod app {
         let watchdog = watchdog::Watchdog::arm(dp.IWDG, &dp.DBGMCU);
         let clock_source = clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
         let outputs = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
-        let rx = link::Link::new(dp.USART1, &dp.GPIOA);
+        let rx = link::Link::new(dp.USART1, &dp.GPIOB);
         let clock = timers::Clock::start(dp.TIM5);
         #[cfg(feature = "qemu")]
         let meter = timers::Meter::new(&clock);

@@ -18,7 +18,7 @@ mod rt {
         };
         clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
         let mut out = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
-        let mut link = link::Link::new(dp.USART1, &dp.GPIOA);
+        let mut link = link::Link::new(dp.USART1, &dp.GPIOB);
         out.set(5.0, -0.5);
         #[cfg(feature = "semihosting")]
         cortex_m_semihosting::hprintln!("fip-stm32f405-fault: outputs driven; waiting");

@@ -2,6 +2,7 @@
 //! TXE (QEMU completes a DR write at once and has no TXE interrupt; a real board at 2 Mbaud
 //! would hand the frame to DMA2 stream 7 instead of spinning 0.3 ms in the timer task).
 
+use crate::pins;
 use stm32f4::stm32f405 as pac;
 
 /// Line rate (baud): 84 MHz APB2 / 16 / 2.625 (BRR 42) = 2,000,000 exactly.
@@ -14,16 +15,26 @@ pub struct Link {
 }
 
 impl Link {
-    /// Sets 2 Mbaud 8N1 and enables TX, RX and the RXNE interrupt (pins PA9/PA10 AF7 on
-    /// silicon; QEMU does not model the GPIO mux).
-    pub fn new(usart: pac::USART1, gpioa: &pac::GPIOA) -> Self {
-        // SAFETY (bits): AF7 on pins 9 and 10 (AFRH fields 1 and 2), alternate-function mode.
-        gpioa
-            .afrh()
-            .modify(|r, w| unsafe { w.bits((r.bits() & !0xFF0) | 0x770) });
-        gpioa
-            .moder()
-            .modify(|r, w| unsafe { w.bits((r.bits() & !(0xF << 18)) | (0b1010 << 18)) });
+    /// Sets 2 Mbaud 8N1 and enables TX, RX and the RXNE interrupt (pins [`pins::LINK_TX`] and
+    /// [`pins::LINK_RX`], PB6/PB7 AF7, on silicon; QEMU does not model the GPIO mux).
+    pub fn new(usart: pac::USART1, gpiob: &pac::GPIOB) -> Self {
+        let (tx, rx) = (pins::LINK_TX, pins::LINK_RX);
+        let af = |p: pins::PinUse| p.af.unwrap_or(0);
+        // SAFETY (bits): the AF and mode fields of the two pins (both in AFRL: pins 6, 7).
+        gpiob.afrl().modify(|r, w| unsafe {
+            w.bits(pins::with_af(
+                pins::with_af(r.bits(), tx.pin, af(tx)),
+                rx.pin,
+                af(rx),
+            ))
+        });
+        gpiob.moder().modify(|r, w| unsafe {
+            w.bits(pins::with_mode(
+                pins::with_mode(r.bits(), tx.pin, pins::MODE_ALTERNATE),
+                rx.pin,
+                pins::MODE_ALTERNATE,
+            ))
+        });
         usart
             .brr()
             .write(|w| unsafe { w.bits(BRR_2MBAUD_AT_84MHZ) });

@@ -1,7 +1,8 @@
-//! The actuator outputs (board hook): u1 as TIM3 CH1 PWM on PA6 with its sign on PA7, u2 as TIM4
-//! CH1 PWM on PB6 with its sign on PB7. Duty = |u| / full scale, clipped at 100 %; zero output
+//! The actuator outputs (board hook, pins from [`crate::pins`]): u1 as TIM3 CH1 PWM on PA6 with
+//! its sign on PA7, u2 as TIM4 CH3 PWM on PB8 with its sign on PB9. Duty = |u| / full scale, clipped at 100 %; zero output
 //! is duty 0 (the reset state). [`force_zero`] needs no ownership: the fatal handlers call it.
 
+use crate::pins;
 use stm32f4::stm32f405 as pac;
 
 /// PWM period in timer clocks (20 kHz at 84 MHz).
@@ -13,8 +14,8 @@ pub const U2_FULL_SCALE_N: f32 = 1.0;
 
 /// Address of TIM3's CCR1 (u1 magnitude): the QEMU monitor reads it with `xp /1wx`.
 pub const U1_CCR_ADDR: u32 = 0x4000_0434;
-/// Address of TIM4's CCR1 (u2 magnitude).
-pub const U2_CCR_ADDR: u32 = 0x4000_0834;
+/// Address of TIM4's CCR3 (u2 magnitude).
+pub const U2_CCR_ADDR: u32 = 0x4000_083C;
 
 /// The two outputs, owned.
 pub struct Outputs {
@@ -29,32 +30,45 @@ fn duty(u: f32, full_scale: f32) -> u16 {
 }
 
 impl Outputs {
-    /// PWM mode 1 on channel 1 of both timers, at zero.
+    /// PWM mode 1 on TIM3 channel 1 and TIM4 channel 3, at zero.
     pub fn new(tim3: pac::TIM3, tim4: pac::TIM4, gpioa: &pac::GPIOA, gpiob: &pac::GPIOB) -> Self {
-        // SAFETY (bits): PA6 AF2 (TIM3_CH1), PA7 output; PB6 AF2 (TIM4_CH1), PB7 output.
+        use pins::{
+            with_af, with_mode, MODE_ALTERNATE, MODE_OUTPUT, U1_PWM, U1_SIGN, U2_PWM, U2_SIGN,
+        };
+        let af = |p: pins::PinUse| p.af.unwrap_or(0);
+        // SAFETY (bits): the AF and mode fields of the four pins (PA6 in AFRL, PB8 in AFRH).
         gpioa
             .afrl()
-            .modify(|r, w| unsafe { w.bits((r.bits() & !(0xF << 24)) | (2 << 24)) });
-        gpioa
-            .moder()
-            .modify(|r, w| unsafe { w.bits((r.bits() & !(0xF << 12)) | (0b0110 << 12)) });
+            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U1_PWM.pin, af(U1_PWM))) });
+        gpioa.moder().modify(|r, w| unsafe {
+            w.bits(with_mode(
+                with_mode(r.bits(), U1_PWM.pin, MODE_ALTERNATE),
+                U1_SIGN.pin,
+                MODE_OUTPUT,
+            ))
+        });
         gpiob
-            .afrl()
-            .modify(|r, w| unsafe { w.bits((r.bits() & !(0xF << 24)) | (2 << 24)) });
-        gpiob
-            .moder()
-            .modify(|r, w| unsafe { w.bits((r.bits() & !(0xF << 12)) | (0b0110 << 12)) });
+            .afrh()
+            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U2_PWM.pin, af(U2_PWM))) });
+        gpiob.moder().modify(|r, w| unsafe {
+            w.bits(with_mode(
+                with_mode(r.bits(), U2_PWM.pin, MODE_ALTERNATE),
+                U2_SIGN.pin,
+                MODE_OUTPUT,
+            ))
+        });
         tim3.arr().write(|w| w.arr().set(PWM_PERIOD));
         tim4.arr().write(|w| w.arr().set(PWM_PERIOD));
-        // SAFETY (bits): OC1M = 0b110 (PWM mode 1), OC1PE (preload).
+        // SAFETY (bits): OC1M = 0b110 (PWM mode 1), OC1PE (preload), in CCMR1's low byte.
         tim3.ccmr1_output()
             .write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
-        tim4.ccmr1_output()
+        // SAFETY (bits): OC3M = 0b110 (PWM mode 1), OC3PE (preload), in CCMR2's low byte.
+        tim4.ccmr2_output()
             .write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
         tim3.ccer().write(|w| w.cc1e().set_bit());
-        tim4.ccer().write(|w| w.cc1e().set_bit());
+        tim4.ccer().write(|w| w.cc3e().set_bit());
         tim3.ccr1().write(|w| w.ccr().set(0));
-        tim4.ccr1().write(|w| w.ccr().set(0));
+        tim4.ccr3().write(|w| w.ccr().set(0));
         tim3.cr1().write(|w| w.cen().set_bit());
         tim4.cr1().write(|w| w.cen().set_bit());
         Self { tim3, tim4 }
@@ -66,14 +80,21 @@ impl Outputs {
             .ccr1()
             .write(|w| w.ccr().set(duty(u1_v, U1_FULL_SCALE_V)));
         self.tim4
-            .ccr1()
+            .ccr3()
             .write(|w| w.ccr().set(duty(u2_n, U2_FULL_SCALE_N)));
         // SAFETY: GPIO BSRR writes are atomic set/reset of one pin each.
         let (a, b) = unsafe { (&*pac::GPIOA::ptr(), &*pac::GPIOB::ptr()) };
+        let set_or_reset = |negative: bool, pin: u8| {
+            if negative {
+                1u32 << pin
+            } else {
+                1u32 << (pin + 16)
+            }
+        };
         a.bsrr()
-            .write(|w| unsafe { w.bits(if u1_v < 0.0 { 1 << 7 } else { 1 << (7 + 16) }) });
+            .write(|w| unsafe { w.bits(set_or_reset(u1_v < 0.0, pins::U1_SIGN.pin)) });
         b.bsrr()
-            .write(|w| unsafe { w.bits(if u2_n < 0.0 { 1 << 7 } else { 1 << (7 + 16) }) });
+            .write(|w| unsafe { w.bits(set_or_reset(u2_n < 0.0, pins::U2_SIGN.pin)) });
     }
 }
 

@@ -1,0 +1,162 @@
+//! The pin plan of the STM32F405RG (LQFP64): every pin the board uses, with the peripheral
+//! signal and the alternate function it takes. The board code sets its pins from these
+//! constants (`hw/link.rs`, `hw/outputs.rs`); `tests/pin_plan.rs` checks the plan against ST's
+//! pin and alternate-function data as the `stm32-metapac` crate ships it, and checks that
+//! docs/firmware.md shows this table. Built on the host too (constants only).
+//!
+//! Why these pins: TIM2 (the control tick) and TIM5 (the clock) are taken, so the two encoders
+//! need TIM1 and TIM8; TIM1's CH1/CH2 exist on this package only as PA8/PA9, so the link's
+//! USART1 moves to its other pair, PB6/PB7, and u2's PWM from TIM4 CH1 (PB6) to TIM4 CH3 (PB8).
+
+/// One pin's job.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PinUse {
+    /// What the board does with it (the docs' first column).
+    pub role: &'static str,
+    /// GPIO port letter (`'A'` for PA6).
+    pub port: char,
+    /// Pin number in its port (0 to 15).
+    pub pin: u8,
+    /// The peripheral (as ST and `stm32-metapac` name it), or `"GPIO"` for a plain output.
+    pub peripheral: &'static str,
+    /// Its signal (`"TX"`, `"CH1"`, `"IN10"`; `"OUT"` for a plain output).
+    pub signal: &'static str,
+    /// The alternate function number, `None` for an analog input or a plain output.
+    pub af: Option<u8>,
+    /// Whether the image as built uses it (`false`: the sensors of a rig build, planned).
+    pub built: bool,
+}
+
+/// USART1 TX, the link to the host (2 Mbaud 8N1).
+pub const LINK_TX: PinUse = PinUse {
+    role: "link TX",
+    port: 'B',
+    pin: 6,
+    peripheral: "USART1",
+    signal: "TX",
+    af: Some(7),
+    built: true,
+};
+/// USART1 RX.
+pub const LINK_RX: PinUse = PinUse {
+    role: "link RX",
+    port: 'B',
+    pin: 7,
+    peripheral: "USART1",
+    signal: "RX",
+    af: Some(7),
+    built: true,
+};
+/// u1 magnitude: TIM3 CH1 PWM (duty = |u1| / 10 V).
+pub const U1_PWM: PinUse = PinUse {
+    role: "u1 magnitude (amplifier, +-10 V)",
+    port: 'A',
+    pin: 6,
+    peripheral: "TIM3",
+    signal: "CH1",
+    af: Some(2),
+    built: true,
+};
+/// u1 sign (high: negative).
+pub const U1_SIGN: PinUse = PinUse {
+    role: "u1 sign",
+    port: 'A',
+    pin: 7,
+    peripheral: "GPIO",
+    signal: "OUT",
+    af: None,
+    built: true,
+};
+/// u2 magnitude: TIM4 CH3 PWM (duty = |u2| / 1 N).
+pub const U2_PWM: PinUse = PinUse {
+    role: "u2 magnitude (thruster, +-1 N)",
+    port: 'B',
+    pin: 8,
+    peripheral: "TIM4",
+    signal: "CH3",
+    af: Some(2),
+    built: true,
+};
+/// u2 sign (high: negative).
+pub const U2_SIGN: PinUse = PinUse {
+    role: "u2 sign",
+    port: 'B',
+    pin: 9,
+    peripheral: "GPIO",
+    signal: "OUT",
+    af: None,
+    built: true,
+};
+/// Cart encoder A: TIM8 in encoder mode.
+pub const CART_A: PinUse = PinUse {
+    role: "cart encoder A",
+    port: 'C',
+    pin: 6,
+    peripheral: "TIM8",
+    signal: "CH1",
+    af: Some(3),
+    built: false,
+};
+/// Cart encoder B.
+pub const CART_B: PinUse = PinUse {
+    role: "cart encoder B",
+    port: 'C',
+    pin: 7,
+    peripheral: "TIM8",
+    signal: "CH2",
+    af: Some(3),
+    built: false,
+};
+/// Pendulum encoder A: TIM1 in encoder mode.
+pub const ANGLE_A: PinUse = PinUse {
+    role: "pendulum encoder A",
+    port: 'A',
+    pin: 8,
+    peripheral: "TIM1",
+    signal: "CH1",
+    af: Some(1),
+    built: false,
+};
+/// Pendulum encoder B.
+pub const ANGLE_B: PinUse = PinUse {
+    role: "pendulum encoder B",
+    port: 'A',
+    pin: 9,
+    peripheral: "TIM1",
+    signal: "CH2",
+    af: Some(1),
+    built: false,
+};
+/// Tip accelerometer (ADXL335 X output, ratiometric): ADC1 channel 10.
+pub const ACCEL: PinUse = PinUse {
+    role: "tip accelerometer (ADXL335 X)",
+    port: 'C',
+    pin: 0,
+    peripheral: "ADC1",
+    signal: "IN10",
+    af: None,
+    built: false,
+};
+
+/// The whole plan, in the docs' order.
+pub const PLAN: [PinUse; 11] = [
+    LINK_TX, LINK_RX, U1_PWM, U1_SIGN, U2_PWM, U2_SIGN, CART_A, CART_B, ANGLE_A, ANGLE_B, ACCEL,
+];
+
+/// `value` with the 4-bit field of `pin` in an AFRL/AFRH register (pins 0-7 / 8-15) set to `af`.
+pub const fn with_af(value: u32, pin: u8, af: u8) -> u32 {
+    let shift = (pin as u32 % 8) * 4;
+    (value & !(0xF << shift)) | ((af as u32) << shift)
+}
+
+/// `value` with the 2-bit MODER field of `pin` set to `mode` (0 input, 1 output, 2 alternate,
+/// 3 analog).
+pub const fn with_mode(value: u32, pin: u8, mode: u32) -> u32 {
+    let shift = pin as u32 * 2;
+    (value & !(0b11 << shift)) | (mode << shift)
+}
+
+/// GPIO mode: general-purpose output.
+pub const MODE_OUTPUT: u32 = 0b01;
+/// GPIO mode: alternate function.
+pub const MODE_ALTERNATE: u32 = 0b10;
