@@ -17,14 +17,20 @@ fn check(plan: &[PinUse]) -> Vec<String> {
     for (i, p) in plan.iter().enumerate() {
         let pin = name(p);
         if !METADATA.pins.iter().any(|q| q.name == pin) {
-            errors.push(format!("{}: {pin} is not a pin of the {}", p.role, METADATA.name));
+            errors.push(format!(
+                "{}: {pin} is not a pin of the {}",
+                p.role, METADATA.name
+            ));
         }
         if let Some(other) = plan[..i].iter().find(|q| name(q) == pin) {
             errors.push(format!("{}: {pin} is already {}", p.role, other.role));
         }
         if p.peripheral == "GPIO" {
             if p.af.is_some() {
-                errors.push(format!("{}: a plain output has no alternate function", p.role));
+                errors.push(format!(
+                    "{}: a plain output has no alternate function",
+                    p.role
+                ));
             }
             continue;
         }
@@ -81,13 +87,23 @@ fn the_check_fails_on_a_moved_pin() {
     };
     // PA11 is USART1's CTS, not its TX.
     let e = moved(&|p| (p.port, p.pin) = ('A', 11));
-    assert!(e.iter().any(|m| m.contains("PA11 has no USART1 TX")), "{e:?}");
+    assert!(
+        e.iter().any(|m| m.contains("PA11 has no USART1 TX")),
+        "{e:?}"
+    );
     // PB6 carries USART1 TX on AF7, not AF8.
     let e = moved(&|p| p.af = Some(8));
-    assert!(e.iter().any(|m| m.contains("PB6 has no USART1 TX on AF Some(8)")), "{e:?}");
+    assert!(
+        e.iter()
+            .any(|m| m.contains("PB6 has no USART1 TX on AF Some(8)")),
+        "{e:?}"
+    );
     // PB8 is u2's PWM: used twice.
     let e = moved(&|p| (p.port, p.pin) = (U2_PWM.port, U2_PWM.pin));
-    assert!(e.iter().any(|m| m.contains("PB8 is already link TX")), "{e:?}");
+    assert!(
+        e.iter().any(|m| m.contains("PB8 is already link TX")),
+        "{e:?}"
+    );
     // The LQFP64 has no port E.
     let e = moved(&|p| (p.port, p.pin) = ('E', 9));
     assert!(e.iter().any(|m| m.contains("PE9 is not a pin")), "{e:?}");
