@@ -7,15 +7,16 @@
 //! or at its arrival if later (`--actuation-us`), host-sim and QEMU under SCHED_FIFO on one CPU
 //! (`--rt-priority`, `--rt-cpu`); `--pace host` keeps the host's 500 Hz pacer. A target-paced
 //! run first calibrates the byte path ([`crate::pil::calibrate`]) and refuses to run, exit
-//! [`EXIT_CANNOT_MEET_BUDGET`] (5), when this host cannot meet the latency budget. Writes `run.csv` and `summary.json` like `run`, plus the target's figures, and prints
-//! the firmware's decoded defmt log.
+//! [`EXIT_CANNOT_MEET_BUDGET`] (5), when this host cannot meet the latency budget; a host-paced
+//! run refuses when its warm-up shows the target not keeping up with the 500 Hz pace. Writes
+//! `run.csv` and `summary.json` like `run`, plus the target's figures, and prints the
+//! firmware's decoded defmt log.
 
 use super::common::{ControllerArg, ScenarioArgs};
 use crate::firmware_image::{self, Sizes};
-use crate::pil::calibrate::Calibration;
 use crate::pil::qemu::{Clock, Machine};
 use crate::pil::run::{
-    hello_line, schedule_realtime, warm_up, ImageSize, PilRun, Progress, RealtimeRun,
+    hello_line, schedule_realtime, warm_up, ImageSize, PilRun, Progress, RealtimeRun, WarmUp,
 };
 use crate::pil::{LimitPolicy, PilOptions, PilSession};
 use crate::realtime::EXIT_CANNOT_MEET_BUDGET;
@@ -284,18 +285,15 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         );
         let scheduling = schedule_realtime(&pil, args.rt_priority, args.rt_cpu, &progress);
         let theta0 = scenario.theta0_rad as f32;
-        let calibration = warm_up(&mut pil, mode, settings, paced, theta0, &progress)?;
-        let budget_s = crate::pil::COMMAND_LATENCY_BUDGET_S;
-        if let Some(c) = &calibration {
-            println!("{}", c.line(budget_s));
-            if let Some(why) = c.refusal(budget_s) {
-                return refuse(pil, &args, mode, c, scheduling, &why);
-            }
+        let warm = warm_up(&mut pil, mode, settings, paced, theta0, &progress)?;
+        println!("{}", warm.line());
+        if let Some(why) = warm.refusal() {
+            return refuse(pil, &args, mode, &warm, scheduling, &why);
         }
         Some(RealtimeRun {
             target_paced: paced,
             actuation_us: args.actuation_us,
-            calibration,
+            warm_up: warm,
             scheduling,
             machine: Some(keep),
             machine_before: crate::realtime::machine::Snapshot::take(),
@@ -352,23 +350,24 @@ fn refuse(
     pil: PilSession,
     args: &Args,
     mode: ControllerMode,
-    calibration: &Calibration,
+    warm: &WarmUp,
     scheduling: Value,
     why: &str,
 ) -> anyhow::Result<ExitCode> {
     let _ = pil.finish();
     let out = &args.scenario.out;
     std::fs::create_dir_all(out)?;
-    let summary = json!({
+    let (key, warm_up) = warm.json();
+    let mut summary = json!({
         "verdict": "refused",
         "refused": why,
         "controller": mode.name(),
         "link": format!("pil:{}", args.board.name()),
         "pil_mode": "realtime",
-        "realtime_calibration": calibration.json(crate::pil::COMMAND_LATENCY_BUDGET_S),
         "realtime_scheduling": scheduling,
         "command_line": std::env::args().collect::<Vec<_>>().join(" "),
     });
+    summary[key] = warm_up;
     std::fs::write(
         out.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,

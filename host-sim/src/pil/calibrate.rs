@@ -14,8 +14,12 @@
 //! and frame handling, the command's bytes out. The latencies themselves (step included) and
 //! the round trips are reported beside it, with the machine's steal and interrupts over the
 //! calibration. A period whose command never came counts as over any budget.
+//!
+//! A host-paced run (`--pace host`: the target steps on its own tick, unsynchronised) has no
+//! request to date a sample by; its warm-up is judged by [`HostPacedCheck`]: the target must
+//! answer nearly every period, within a period on average, or the run is refused.
 
-use super::link::{Answer, Paced, PilLink};
+use super::link::{Answer, Paced, PilLink, RealtimeCounters};
 use crate::realtime::machine::{MachineReport, Snapshot};
 use crate::sim::link::LinkError;
 use crate::sim::stats::Percentiles;
@@ -169,6 +173,84 @@ pub fn calibrate(
     })
 }
 
+/// What a host-paced warm-up measured: its periods and the host's counters over them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct HostPacedCheck {
+    /// Periods of the warm-up.
+    pub periods: u32,
+    /// The host's counts over them.
+    pub counters: RealtimeCounters,
+}
+
+/// The share of a host-paced warm-up's periods that must bring a command.
+pub const HOST_PACED_MIN_ANSWERED: f64 = 0.9;
+
+impl HostPacedCheck {
+    /// The mean time from a sample to its command (us; infinite with no answer).
+    pub fn answer_us_mean(&self) -> f64 {
+        let c = &self.counters;
+        if c.answers == 0 {
+            f64::INFINITY
+        } else {
+            c.answer_us_sum as f64 / f64::from(c.answers)
+        }
+    }
+
+    /// The refusal, if the target did not keep up with the host's pace: fewer than
+    /// [`HOST_PACED_MIN_ANSWERED`] of the periods answered, or the answers later than a period
+    /// on average (samples queue up in the byte path and every command acts on an old one).
+    pub fn refusal(&self) -> Option<String> {
+        let c = &self.counters;
+        let answered = f64::from(c.answers) / f64::from(self.periods.max(1));
+        let mean = self.answer_us_mean();
+        let keeps_up = answered >= HOST_PACED_MIN_ANSWERED && mean <= SAMPLE_PERIOD_US as f64;
+        (!keeps_up).then(|| {
+            format!(
+                "host-paced warm-up: the target answered {} of {} periods, {:.2} ms after the \
+                 sample on average (at most {:.1} ms, the period, and {:.0} % of the periods \
+                 needed); this host's emulator does not keep up with the 500 Hz pace: refused, \
+                 not run",
+                c.answers,
+                self.periods,
+                mean * 1e-3,
+                SAMPLE_PERIOD_US as f64 * 1e-3,
+                HOST_PACED_MIN_ANSWERED * 100.0
+            )
+        })
+    }
+
+    /// One line for a terminal.
+    pub fn line(&self) -> String {
+        let c = &self.counters;
+        format!(
+            "host-paced warm-up: {} of {} periods answered ({} on time, {} held), {:.2} ms mean \
+             and {:.2} ms longest from sample to command",
+            c.answers,
+            self.periods,
+            c.on_time,
+            c.held,
+            self.answer_us_mean() * 1e-3,
+            c.answer_us_max as f64 * 1e-3
+        )
+    }
+
+    /// summary.json's `realtime_host_paced_check`.
+    pub fn json(&self) -> Value {
+        let c = &self.counters;
+        let mean = self.answer_us_mean();
+        json!({
+            "periods": self.periods,
+            "answers": c.answers,
+            "commands_on_time": c.on_time,
+            "commands_held": c.held,
+            "answer_us_mean": if mean.is_finite() { json!(mean) } else { json!("inf") },
+            "answer_us_max": c.answer_us_max,
+            "min_answered_share": HOST_PACED_MIN_ANSWERED,
+            "refused": self.refusal().is_some(),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -219,5 +301,26 @@ mod tests {
         assert!(lost.refusal(0.0014).is_some());
         // No measurement at all is no evidence of a fast host.
         assert!(Calibration::default().refusal(0.0014).is_some());
+    }
+
+    /// The host-paced rule: 90 of 100 periods answered within a period on average passes;
+    /// 89 answered, a 2.1 ms mean, or no answer at all is refused.
+    #[test]
+    fn a_host_paced_warm_up_is_refused_when_the_target_falls_behind() {
+        let check = |answers: u32, mean_us: u64| HostPacedCheck {
+            periods: 100,
+            counters: RealtimeCounters {
+                answers,
+                answer_us_sum: mean_us * u64::from(answers),
+                ..Default::default()
+            },
+        };
+        assert_eq!(check(90, 2000).refusal(), None);
+        assert_eq!(check(100, 800).refusal(), None);
+        assert!(check(89, 800).refusal().is_some());
+        assert!(check(100, 2100).refusal().is_some());
+        let none = check(0, 0);
+        assert!(none.refusal().unwrap().contains("answered 0 of 100"));
+        assert_eq!(none.json()["answer_us_mean"], "inf");
     }
 }

@@ -3,11 +3,11 @@
 //! actuation instant, and at `finish()` ends the session and returns every figure of the run
 //! for summary.json; the report stays with it for the caller to print. Before a real-time run:
 //! SCHED_FIFO for QEMU and this process with a stall guard ([`schedule_realtime`]), and the
-//! warm-up with the byte path's calibration ([`warm_up`]). No statics and no shared cells: the
+//! warm-up with the byte path's calibration or the host-paced check ([`warm_up`], [`WarmUp`]). No statics and no shared cells: the
 //! stall guard watches a counter it shares with the link (an `Arc`), the results travel by
 //! return value.
 
-use super::calibrate::Calibration;
+use super::calibrate::{Calibration, HostPacedCheck};
 use super::link::{Paced, RealtimeCounters};
 use super::{PilReport, PilSession, COMMAND_LATENCY_BUDGET_S};
 use crate::realtime::{affinity, machine, RunMachine};
@@ -39,14 +39,49 @@ pub struct RealtimeRun {
     pub target_paced: bool,
     /// The fixed actuation instant after the sample (us; 0: at arrival).
     pub actuation_us: u32,
-    /// The byte path's calibration (target-paced runs).
-    pub calibration: Option<Calibration>,
+    /// What the warm-up measured (the byte path's calibration, or the host-paced check).
+    pub warm_up: WarmUp,
     /// summary.json `realtime_scheduling`.
     pub scheduling: Value,
     /// The CPU keepers and the wake-up probe, running since before the calibration.
     pub machine: Option<RunMachine>,
     /// The machine's counters when the run itself started (after the calibration).
     pub machine_before: machine::Snapshot,
+}
+
+/// What a real-time warm-up measured, and whether the run may go on.
+#[derive(Clone, Debug)]
+pub enum WarmUp {
+    /// Target-paced: the byte path's calibration.
+    Calibrated(Calibration),
+    /// Host-paced: whether the target kept up with the host's pace.
+    HostPaced(HostPacedCheck),
+}
+
+impl WarmUp {
+    /// Why this host cannot run the loop, if it cannot.
+    pub fn refusal(&self) -> Option<String> {
+        match self {
+            Self::Calibrated(c) => c.refusal(COMMAND_LATENCY_BUDGET_S),
+            Self::HostPaced(h) => h.refusal(),
+        }
+    }
+
+    /// One line for a terminal.
+    pub fn line(&self) -> String {
+        match self {
+            Self::Calibrated(c) => c.line(COMMAND_LATENCY_BUDGET_S),
+            Self::HostPaced(h) => h.line(),
+        }
+    }
+
+    /// Its key and value in summary.json.
+    pub fn json(&self) -> (&'static str, Value) {
+        match self {
+            Self::Calibrated(c) => ("realtime_calibration", c.json(COMMAND_LATENCY_BUDGET_S)),
+            Self::HostPaced(h) => ("realtime_host_paced_check", h.json()),
+        }
+    }
 }
 
 /// The host's side of a host-paced real-time run.
@@ -139,12 +174,8 @@ impl PilRun {
             m.insert("pil_mode".into(), json!("lockstep"));
             return;
         };
-        if let Some(c) = &rt.calibration {
-            m.insert(
-                "realtime_calibration".into(),
-                c.json(COMMAND_LATENCY_BUDGET_S),
-            );
-        }
+        let (key, warm_up) = rt.warm_up.json();
+        m.insert(key.into(), warm_up);
         // The run's machine; the probe's figures and the keepers over the calibration and the run.
         let mut run_machine = machine::MachineReport::since(&rt.machine_before).json();
         if let Some(keep) = rt.machine.take() {
@@ -328,8 +359,8 @@ fn spawn_stall_guard(qemu_pid: u32, priority: i32, cpu: Option<usize>, progress:
 
 /// Real time: QEMU without icount translates the step's code on its first runs (a first step
 /// took 2.2 ms of host time): 100 throw-away periods (target-paced or host-paced), then, when
-/// the target sets the pace, the calibration of the byte path ([`super::calibrate`]), then a
-/// fresh controller. The throw-away samples hold the run's tilt `theta0_rad`, so that what the
+/// the target sets the pace, the calibration of the byte path ([`super::calibrate`]) (host-paced:
+/// the warm-up's own counts, [`HostPacedCheck`]), then a fresh controller. The throw-away samples hold the run's tilt `theta0_rad`, so that what the
 /// first real periods compute (large commands) has run before.
 pub fn warm_up(
     pil: &mut PilSession,
@@ -338,7 +369,7 @@ pub fn warm_up(
     target_paced: bool,
     theta0_rad: f32,
     progress: &Progress,
-) -> anyhow::Result<Option<Calibration>> {
+) -> anyhow::Result<WarmUp> {
     const PERIODS: u32 = 100;
     let mut p = Paced::new(PERIODS as usize);
     let mut rt = RealtimeCounters::default();
@@ -365,20 +396,23 @@ pub fn warm_up(
             .stream()
             .set_read_timeout(Some(super::REPLY_TIMEOUT))?;
     }
-    // Target-paced: the byte path measured on the warm code.
-    let calibration = if target_paced {
-        Some(super::calibrate::calibrate(
+    // Target-paced: the byte path measured on the warm code; host-paced: the warm-up itself.
+    let warm = if target_paced {
+        WarmUp::Calibrated(super::calibrate::calibrate(
             &mut pil.link,
             theta0_rad,
             PERIODS,
         )?)
     } else {
-        None
+        WarmUp::HostPaced(HostPacedCheck {
+            periods: PERIODS,
+            counters: rt,
+        })
     };
     pil.link.instructions.clear();
     pil.link.period_bytes.clear();
     pil.link.configure(mode, settings, 0)?;
-    Ok(calibration)
+    Ok(warm)
 }
 
 /// The figures of the image and of the run that go into `summary.json`.
