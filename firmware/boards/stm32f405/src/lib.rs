@@ -28,6 +28,7 @@ pub use hw::*;
 
 #[cfg(target_os = "none")]
 mod hw {
+    pub mod build;
     pub mod clocks;
     mod handlers;
     pub mod link;

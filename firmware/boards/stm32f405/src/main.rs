@@ -20,7 +20,7 @@
 #[cfg(target_os = "none")]
 #[rtic::app(device = stm32f4::stm32f405, peripherals = true)]
 mod app {
-    use fip_board_stm32f405::{clocks, link, outputs, stack, timers, watchdog};
+    use fip_board_stm32f405::{build, clocks, link, outputs, stack, timers, watchdog};
     use fip_firmware::service::{Board, Event, Service};
     use fip_firmware::ControllerMode;
     use fip_shared::frame::{self, board, Deframer, FrameError, Hello, LinkMode, Message};
@@ -75,6 +75,7 @@ mod app {
     #[init(local = [queue: Queue<Item, QUEUE> = Queue::new()])]
     fn init(cx: init::Context) -> (Shared, Local) {
         stack::paint();
+        let _ = build::mark();
         let dp = cx.device;
         let reset_cause = clocks::take_reset_cause(&dp.RCC);
         // The watchdog first: it guards the clock set-up's waits too.
