@@ -142,6 +142,7 @@ impl Proc {
                 let o = child.wait_with_output().unwrap();
                 panic!("hung; stderr: {}", String::from_utf8_lossy(&o.stderr));
             }
+            // A poll: the deadline around it only catches a hang.
             std::thread::sleep(Duration::from_millis(5));
         }
         child.wait_with_output().unwrap()

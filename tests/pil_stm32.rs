@@ -249,6 +249,7 @@ fn connect_monitor(path: &std::path::Path) -> BufReader<UnixStream> {
     let sock = loop {
         match UnixStream::connect(path) {
             Ok(s) => break s,
+            // A poll: the deadline around it only catches a hang.
             Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
             Err(e) => panic!("monitor: {e}"),
         }
@@ -288,6 +289,7 @@ fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
     let deadline = Instant::now() + Duration::from_secs(10);
     while !qemu.console().contains(what) {
         assert!(Instant::now() < deadline, "no {what}: {}", qemu.console());
+        // A poll: the deadline around it only catches a hang.
         std::thread::sleep(Duration::from_millis(20));
     }
     let after = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
@@ -473,6 +475,7 @@ fn a_host_that_stops_at_1_s_leaves_both_outputs_at_zero_within_the_hold() {
             Instant::now() < deadline,
             "outputs still {now:?} after 10 s"
         );
+        // A poll: the deadline around it only catches a hang.
         std::thread::sleep(Duration::from_millis(5));
     };
     let st = pil.link.stats().unwrap();

@@ -356,6 +356,7 @@ fn bad_input_is_refused_before_the_run_naming_what_is_wrong() {
             let _ = child.kill();
             panic!("host-sim hangs on a named pipe as --params");
         }
+        // A poll: the deadline around it only catches a hang.
         std::thread::sleep(Duration::from_millis(50));
     }
     let o2 = child.wait_with_output().unwrap();

@@ -86,6 +86,7 @@ fn each_image_runs_where_it_belongs() {
     });
     let deadline = Instant::now() + Duration::from_secs(20);
     while !reader.is_finished() && Instant::now() < deadline {
+        // A poll: the deadline around it only catches a hang.
         std::thread::sleep(Duration::from_millis(20));
     }
     let _ = child.kill();

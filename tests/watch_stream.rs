@@ -123,6 +123,7 @@ fn a_lockstep_run_streams_what_run_csv_has_and_a_slow_reader_loses_only_the_olde
             if exited {
                 break;
             }
+            // A poll: the deadline around it only catches a hang.
             std::thread::sleep(Duration::from_millis(1));
         }
         let o = plant.wait(Duration::from_secs(60));
@@ -297,12 +298,14 @@ fn watch_names_a_missing_service_and_a_subscriber_sees_the_publisher_vanish() {
                 Instant::now() < until,
                 "the publisher never saw its subscriber"
             );
+            // A poll: the deadline around it only catches a hang.
             std::thread::sleep(Duration::from_millis(5));
         }
         // Alive: nothing to read, not gone.
         let until = Instant::now() + Duration::from_millis(300);
         while Instant::now() < until {
             assert_eq!(sub.poll().unwrap(), Poll::Empty);
+            // A poll: the deadline around it only catches a hang.
             std::thread::sleep(Duration::from_millis(10));
         }
         drop(publisher);
@@ -313,6 +316,7 @@ fn watch_names_a_missing_service_and_a_subscriber_sees_the_publisher_vanish() {
                 Poll::Empty => assert!(Instant::now() < until, "the publisher's exit unseen"),
                 Poll::Record(r, _) => panic!("no record was published: {r:?}"),
             }
+            // A poll: the deadline around it only catches a hang.
             std::thread::sleep(Duration::from_millis(10));
         }
     }
