@@ -16,13 +16,13 @@
 use fip_firmware::settings::{config_from_settings, settings_of, validate};
 use fip_firmware::{ActuatorCommand, Controller, ControllerMode, SensorSample};
 use fip_shared::frame::ControllerSettings;
-use fip_tests::fuzz::config;
+use fip_tests::fuzz::{config, uniform_f32};
 use proptest::prelude::*;
 
 /// An f32 of the kinds that break arithmetic, or an ordinary one of about `scale`.
 fn nasty(scale: f32) -> BoxedStrategy<f32> {
     prop_oneof![
-        6 => (-1.0f32..1.0).prop_map(move |v| v * scale),
+        6 => uniform_f32(-1.0, 1.0).prop_map(move |v| v * scale),
         1 => Just(f32::NAN),
         1 => any::<u32>().prop_map(|b| f32::from_bits(b | 0x7F80_0001)), // NaN payloads
         1 => prop_oneof![Just(f32::INFINITY), Just(f32::NEG_INFINITY)],
@@ -81,7 +81,7 @@ fn settings() -> BoxedStrategy<ControllerSettings> {
     let limit = |typical: f32| {
         prop_oneof![
             4 => Just(typical),
-            2 => (0.01f32..10.0).prop_map(move |f| f * typical),
+            2 => uniform_f32(0.01, 10.0).prop_map(move |f| f * typical),
             3 => nasty(typical),
         ]
     };

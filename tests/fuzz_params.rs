@@ -13,7 +13,7 @@
 //! `tests/proptest-regressions/fuzz_params.txt`.
 
 use fip_host_sim::params::{Params, NOMINAL_TOML};
-use fip_tests::fuzz::config;
+use fip_tests::fuzz::{config, uniform_f64};
 use proptest::prelude::*;
 use std::sync::OnceLock;
 
@@ -55,7 +55,7 @@ fn value() -> impl Strategy<Value = String> {
             Just("2.2250738585072014e-308".to_string()),
         ],
         6 => any::<f64>().prop_map(|v| format!("{v:?}")),
-        3 => (-10.0f64..10.0).prop_map(|v| format!("{v:?}")),
+        3 => uniform_f64(-10.0, 10.0).prop_map(|v| format!("{v:?}")),
         3 => any::<i64>().prop_map(|v| v.to_string()),
         2 => (0i64..20).prop_map(|v| v.to_string()),
         1 => Just("18446744073709551615".to_string()),

@@ -464,7 +464,23 @@ pub mod fuzz {
     //! The property-based fuzz tests' shared set-up (proptest): the number of cases and where a
     //! failure is kept.
 
+    use proptest::strategy::Strategy;
     use proptest::test_runner::{Config, FileFailurePersistence};
+
+    /// Steps of [`uniform_f32`] and [`uniform_f64`] over their range.
+    const STEPS: u32 = 1 << 24;
+
+    /// Uniform f32 in `[lo, hi]`, drawn as an integer step: proptest's own float range sampler
+    /// trips a debug assertion of its own on some seeds (`float_samplers.rs`, "self.low - result
+    /// < initial.step"; `.ci/fuzz` met it once in 1.8 million cases).
+    pub fn uniform_f32(lo: f32, hi: f32) -> impl Strategy<Value = f32> + Clone {
+        (0..=STEPS).prop_map(move |i| lo + (hi - lo) * (i as f32 / STEPS as f32))
+    }
+
+    /// Uniform f64 in `[lo, hi]`, as [`uniform_f32`].
+    pub fn uniform_f64(lo: f64, hi: f64) -> impl Strategy<Value = f64> + Clone {
+        (0..=STEPS).prop_map(move |i| lo + (hi - lo) * (f64::from(i) / f64::from(STEPS)))
+    }
 
     /// Cases per property when `PROPTEST_CASES` is not set: the gate's figure.
     pub const GATE_CASES: u32 = 10_000;
