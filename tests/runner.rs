@@ -5,6 +5,7 @@
 //! output paths and ends with the PIL images the other tests run.
 
 use fip_host_sim::firmware_image::{self, STM32_BIN, STM32_PACKAGE, STM32_PIL_FEATURES};
+use fip_tests::budgets::image;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -12,17 +13,6 @@ use std::time::{Duration, Instant};
 
 fn root() -> PathBuf {
     firmware_image::workspace_root()
-}
-
-/// `package`'s `bin` built with `features`, copied aside as `name`.
-fn image(package: &str, bin: &str, features: &str, name: &str) -> PathBuf {
-    let elf = firmware_image::build_package(package, bin, features)
-        .unwrap_or_else(|e| panic!("building {name}: {e:#}"));
-    let copy = root()
-        .join(firmware_image::TARGET_DIR)
-        .join(format!("runner-{name}.elf"));
-    std::fs::copy(&elf, &copy).unwrap();
-    copy
 }
 
 /// The command `firmware/run` would start for `elf`.
@@ -38,9 +28,14 @@ fn chosen(elf: &Path) -> String {
 
 #[test]
 fn each_image_runs_where_it_belongs() {
-    let silicon = image(STM32_PACKAGE, STM32_BIN, "", "stm32-silicon");
-    let qemu = image(STM32_PACKAGE, STM32_BIN, STM32_PIL_FEATURES, "stm32-qemu");
-    let mps2 = image("fip-firmware", "fip-firmware", "", "mps2");
+    let silicon = image(STM32_PACKAGE, STM32_BIN, "", "runner-stm32-silicon");
+    let qemu = image(
+        STM32_PACKAGE,
+        STM32_BIN,
+        STM32_PIL_FEATURES,
+        "runner-stm32-qemu",
+    );
+    let mps2 = image("fip-firmware", "fip-firmware", "", "runner-mps2");
     // Last: the PIL images, as the other tests find them.
     image(
         "fip-firmware",

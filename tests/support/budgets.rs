@@ -308,7 +308,9 @@ fn group(v: f64) -> String {
 
 /// Builds one image and keeps a copy under its own name (the builds of one board share an
 /// output path): `target-thumb/budget-NAME.elf`.
-fn image(package: &str, bin: &str, features: &str, name: &str) -> PathBuf {
+/// `package`'s `bin` built with `features` into the shared output path, copied aside as
+/// `target-thumb/budget-NAME.elf`.
+pub fn image(package: &str, bin: &str, features: &str, name: &str) -> PathBuf {
     let elf = firmware_image::build_package(package, bin, features)
         .unwrap_or_else(|e| panic!("building {name}: {e:#}"));
     let copy = root()
