@@ -17,7 +17,6 @@ fn sample_runner(
     mode: ControllerMode,
     args: &ScenarioArgs,
     link: &mut dyn ControllerLink,
-    extra: &mut dyn FnMut() -> Map<String, Value>,
 ) -> anyhow::Result<ExitCode> {
     let mut last_seq = 0;
     for s in samples(STEPS) {
@@ -26,9 +25,8 @@ fn sample_runner(
     let mut summary = Map::new();
     summary.insert("mode".into(), json!(mode.name()));
     summary.insert("last_seq".into(), json!(last_seq));
-    // As the closed loop's runner: the link's keys, then the caller's.
+    // As the closed loop's runner: the link's keys.
     summary.extend(link.finish());
-    summary.extend(extra());
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(
         args.out.join("summary.json"),

@@ -216,7 +216,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
     if !args.link_only {
-        return run_with_link(mode, sa, &mut link, &mut serde_json::Map::new);
+        return run_with_link(mode, sa, &mut link);
     }
     let r = run_link_only(&mut link, samples);
     let mut summary = link.finish();

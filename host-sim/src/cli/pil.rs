@@ -24,7 +24,7 @@ use crate::sim::closed_loop::Scenario;
 use crate::sim::link::ControllerLink;
 use fip_shared::frame::LinkMode;
 use fip_shared::ControllerMode;
-use serde_json::{json, Map, Value};
+use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -115,14 +115,10 @@ pub struct Args {
     pub idle_exit_s: f64,
 }
 
-/// Runs a scenario behind a link and writes its files: the keys of the link's `finish()`, then
-/// those the closure returns, go into summary.json ([`super::runner::run_with_link`]).
-pub type Runner = fn(
-    ControllerMode,
-    &ScenarioArgs,
-    &mut dyn ControllerLink,
-    &mut dyn FnMut() -> Map<String, Value>,
-) -> anyhow::Result<ExitCode>;
+/// Runs a scenario behind a link and writes its files; the keys of the link's `finish()` go into
+/// summary.json ([`super::runner::run_with_link`]).
+pub type Runner =
+    fn(ControllerMode, &ScenarioArgs, &mut dyn ControllerLink) -> anyhow::Result<ExitCode>;
 
 /// Why PIL refuses `--design-for params`: the target runs the coefficients compiled into its
 /// image, and the PIL link carries only the runtime settings (limits, variants), not a design.
@@ -312,7 +308,7 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
         realtime_run,
         progress,
     );
-    let code = runner(mode, &args.scenario, &mut link, &mut Map::new)?;
+    let code = runner(mode, &args.scenario, &mut link)?;
     let report = match link.take_report() {
         Some(r) => r?,
         None => anyhow::bail!("the scenario runner did not end the PIL session"),

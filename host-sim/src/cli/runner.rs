@@ -23,8 +23,8 @@ pub const EXIT_CHECK_FAILED: u8 = 3;
 /// Runs the scenario of `args` behind `link`, writes its files, and prints one line. The entry
 /// point of `run`, `hil` and `pil`, and the one place that drives a link's lifecycle:
 /// SIGINT/SIGTERM handlers ([`interrupt`]), [`ControllerLink::configure`] with the scenario's
-/// [`Scenario::controller_spec`], the run, [`ControllerLink::finish`]; then `extra_summary` is
-/// called (also after a link failure) and the keys of both are merged into summary.json. Exit
+/// [`Scenario::controller_spec`], the run, [`ControllerLink::finish`] (also after a link
+/// failure), whose keys go into summary.json. Exit
 /// code: 128 + signal when interrupted (130 SIGINT, 143 SIGTERM), [`EXIT_LINK_FAULT`] when the
 /// link failed, [`EXIT_CHECK_FAILED`] when the link's checks failed or the controller sent
 /// commands the plant could not apply (the files are written in every case).
@@ -32,14 +32,12 @@ pub fn run_with_link(
     mode: ControllerMode,
     args: &ScenarioArgs,
     link: &mut dyn ControllerLink,
-    extra_summary: &mut dyn FnMut() -> serde_json::Map<String, serde_json::Value>,
 ) -> anyhow::Result<ExitCode> {
     interrupt::install().context("installing the SIGINT/SIGTERM handlers")?;
     let (scn, setup) = Scenario::with_setup(mode, args)?;
     println!("{}", setup.design_line());
     if let Err(e) = link.configure(&setup.spec(&scn)) {
         let _ = link.finish();
-        let _ = extra_summary();
         if let LinkError::Interrupted(sig) = e {
             eprintln!("host-sim: {} before the run started", interrupt::name(sig));
             return Ok(ExitCode::from(interrupt::exit_code(sig)));
@@ -63,7 +61,6 @@ pub fn run_with_link(
     let result = result?;
     let name = link.name();
     let mut extra = link.finish();
-    extra.extend(extra_summary());
     if let Some(t) = telemetry.as_mut() {
         use crate::telemetry::{FLAG_ABORTED, FLAG_DIVERGED, FLAG_INTERRUPTED};
         let flags = [
@@ -188,5 +185,5 @@ fn deadline_line(extra: &serde_json::Map<String, serde_json::Value>) -> Option<S
 pub fn run_cli(mode: ControllerMode, args: &ScenarioArgs) -> anyhow::Result<ExitCode> {
     // Configured by `run_with_link` with the scenario's design (`--design-for`).
     let mut link = InProcess::new(mode);
-    run_with_link(mode, args, &mut link, &mut serde_json::Map::new)
+    run_with_link(mode, args, &mut link)
 }

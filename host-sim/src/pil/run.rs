@@ -154,12 +154,6 @@ impl PilRun {
         self.report.take()
     }
 
-    fn session(&mut self) -> Result<&mut PilSession, LinkError> {
-        self.session
-            .as_mut()
-            .ok_or_else(|| LinkError::Disconnected("the PIL session has ended".into()))
-    }
-
     /// Notes when a command reached the plant (`arrival_s` after its sample).
     fn arrived(&mut self, arrival_s: f64) {
         if arrival_s > self.actuation_s && self.actuation_s > 0.0 {
@@ -214,21 +208,25 @@ impl PilRun {
     }
 }
 
+/// The session, while it has not ended.
+fn live(session: &mut Option<PilSession>) -> Result<&mut PilSession, LinkError> {
+    session
+        .as_mut()
+        .ok_or_else(|| LinkError::Disconnected("the PIL session has ended".into()))
+}
+
 impl ControllerLink for PilRun {
     fn name(&self) -> String {
         self.name.clone()
     }
 
     fn configure(&mut self, spec: &ControllerSpec) -> Result<(), LinkError> {
-        ControllerLink::configure(&mut self.session()?.link, spec)
+        ControllerLink::configure(&mut live(&mut self.session)?.link, spec)
     }
 
     fn exchange(&mut self, sample: &SensorSample) -> Result<ActuatorCommand, LinkError> {
         self.progress.fetch_add(1, Ordering::Relaxed);
-        let pil = self
-            .session
-            .as_mut()
-            .ok_or_else(|| LinkError::Disconnected("the PIL session has ended".into()))?;
+        let pil = live(&mut self.session)?;
         if let Some(p) = self.paced.as_mut() {
             let (cmd, arrival_s) = pil.link.exchange_paced(sample, p)?;
             self.arrived(arrival_s);
