@@ -27,6 +27,16 @@ pub struct PinUse {
     pub built: bool,
 }
 
+impl PinUse {
+    /// The AFR field's value: the alternate function, 0 where there is none.
+    pub const fn af_field(&self) -> u8 {
+        match self.af {
+            Some(n) => n,
+            None => 0,
+        }
+    }
+}
+
 /// USART1 TX, the link to the host (2 Mbaud 8N1).
 pub const LINK_TX: PinUse = PinUse {
     role: "link TX",

@@ -19,13 +19,12 @@ impl Link {
     /// [`pins::LINK_RX`], PB6/PB7 AF7, on silicon; QEMU does not model the GPIO mux).
     pub fn new(usart: pac::USART1, gpiob: &pac::GPIOB) -> Self {
         let (tx, rx) = (pins::LINK_TX, pins::LINK_RX);
-        let af = |p: pins::PinUse| p.af.unwrap_or(0);
         // SAFETY (bits): the AF and mode fields of the two pins (both in AFRL: pins 6, 7).
         gpiob.afrl().modify(|r, w| unsafe {
             w.bits(pins::with_af(
-                pins::with_af(r.bits(), tx.pin, af(tx)),
+                pins::with_af(r.bits(), tx.pin, tx.af_field()),
                 rx.pin,
-                af(rx),
+                rx.af_field(),
             ))
         });
         gpiob.moder().modify(|r, w| unsafe {

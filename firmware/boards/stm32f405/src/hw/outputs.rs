@@ -35,11 +35,10 @@ impl Outputs {
         use pins::{
             with_af, with_mode, MODE_ALTERNATE, MODE_OUTPUT, U1_PWM, U1_SIGN, U2_PWM, U2_SIGN,
         };
-        let af = |p: pins::PinUse| p.af.unwrap_or(0);
         // SAFETY (bits): the AF and mode fields of the four pins (PA6 in AFRL, PB8 in AFRH).
         gpioa
             .afrl()
-            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U1_PWM.pin, af(U1_PWM))) });
+            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U1_PWM.pin, U1_PWM.af_field())) });
         gpioa.moder().modify(|r, w| unsafe {
             w.bits(with_mode(
                 with_mode(r.bits(), U1_PWM.pin, MODE_ALTERNATE),
@@ -49,7 +48,7 @@ impl Outputs {
         });
         gpiob
             .afrh()
-            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U2_PWM.pin, af(U2_PWM))) });
+            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U2_PWM.pin, U2_PWM.af_field())) });
         gpiob.moder().modify(|r, w| unsafe {
             w.bits(with_mode(
                 with_mode(r.bits(), U2_PWM.pin, MODE_ALTERNATE),
