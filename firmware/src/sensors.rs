@@ -75,10 +75,42 @@ impl RawReading {
     }
 }
 
+/// A 16-bit hardware encoder counter (a timer's CNT in encoder mode) extended to a signed
+/// count from its zero: each reading adds the wrapped difference from the one before, which is
+/// right while the counter moves less than 32,768 counts between two readings (at one reading a
+/// period: 8 pendulum revolutions or 0.75 m of cart travel in 2 ms, far beyond the rig).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EncoderCount {
+    last_raw: u16,
+    count: i32,
+}
+
+impl EncoderCount {
+    /// Zero at the counter's value `raw`.
+    pub fn zeroed_at(raw: u16) -> Self {
+        Self {
+            last_raw: raw,
+            count: 0,
+        }
+    }
+
+    /// The count at the counter's value `raw`.
+    pub fn update(&mut self, raw: u16) -> i32 {
+        // Two's complement: the wrapped difference read as i16 is the signed step.
+        let step = raw.wrapping_sub(self.last_raw) as i16;
+        self.last_raw = raw;
+        self.count = self.count.wrapping_add(i32::from(step));
+        self.count
+    }
+}
+
 /// Where the sample of a period comes from.
 pub trait SensorSource {
     /// The sample for period `seq` (taken at `t_us`), if there is a new one.
     fn sample(&mut self, seq: u32, t_us: u64) -> Option<SensorSample>;
+    /// A new run starts (its first sample is `seq` 0): a source with encoders zeroes them
+    /// here, with the pendulum held upright and the cart at its centre.
+    fn start(&mut self) {}
 }
 
 /// The samples the host sends over the link: the newest one received, taken once.
@@ -115,6 +147,8 @@ impl SensorSource for LinkSamples {
 pub trait ReadSensors {
     /// Reads the encoders and the accelerometer now.
     fn read(&mut self) -> RawReading;
+    /// Takes the encoders' present positions as their zero.
+    fn zero(&mut self);
 }
 
 /// The samples a board reads from its own sensors ([`ReadSensors`]): one every period.
@@ -127,11 +161,20 @@ impl<R: ReadSensors> HardwareSamples<R> {
     pub fn new(sensors: R) -> Self {
         Self { sensors }
     }
+
+    /// The sensors read.
+    pub fn sensors(&self) -> &R {
+        &self.sensors
+    }
 }
 
 impl<R: ReadSensors> SensorSource for HardwareSamples<R> {
     fn sample(&mut self, seq: u32, t_us: u64) -> Option<SensorSample> {
         Some(self.sensors.read().sample(seq, t_us))
+    }
+
+    fn start(&mut self) {
+        self.sensors.zero();
     }
 }
 
@@ -165,6 +208,31 @@ mod tests {
         fn read(&mut self) -> RawReading {
             self.0
         }
+        fn zero(&mut self) {}
+    }
+
+    #[test]
+    fn an_encoder_count_follows_the_counter_across_its_wrap_both_ways() {
+        let mut e = EncoderCount::zeroed_at(65_530);
+        assert_eq!(e.update(65_530), 0);
+        // Up through the wrap: 65,530 -> 4 is 10 counts.
+        assert_eq!(e.update(4), 10);
+        assert_eq!(e.update(1_004), 1_010);
+        // Down through it again and below the zero.
+        assert_eq!(e.update(65_000), 1_010 - 1_004 - 536);
+        // Many revolutions in small steps: the count keeps growing past 16 bits.
+        let mut e = EncoderCount::zeroed_at(0);
+        let mut raw = 0u16;
+        for _ in 0..100 {
+            raw = raw.wrapping_add(30_000);
+            e.update(raw);
+        }
+        assert_eq!(e.update(raw), 3_000_000);
+        // The largest step read as a step: 32,767 either way.
+        let mut e = EncoderCount::zeroed_at(0);
+        assert_eq!(e.update(32_767), 32_767);
+        let mut e = EncoderCount::zeroed_at(0);
+        assert_eq!(e.update(32_769), -32_767);
     }
 
     #[test]

@@ -33,6 +33,13 @@
 //! and the configuration in force stays. The default configuration limits each output to the
 //! full scale.
 //!
+//! **A board with its own sensors** (a rig build, [`Board::sensors`]): at each control tick of
+//! a configured run the board's reading is the period's sample, numbered from 0 at the run's
+//! first tick and timed on the board's clock. It goes to the host as a `Sample` frame (the host
+//! logs it) before the period's command, and is stepped on as a received one would be; a
+//! sample from the host is refused. The host configures such a board free-running. A `Config`
+//! zeroes its encoders.
+//!
 //! In all, a sample whose seq equals the last one answered is answered again (status, then the
 //! stored command) without a new step: the host resends when an answer was lost, so a step
 //! never runs twice for one sample. An overrun is a step over the instruction budget, or (told
@@ -56,6 +63,11 @@ pub trait Board {
     /// Deepest stack use so far (bytes; 0 if the board does not measure it).
     fn stack_peak_bytes(&mut self) -> u32 {
         0
+    }
+    /// The board's own sensors, if it reads them (a rig build): the service then takes every
+    /// period's sample from them at the tick, and refuses samples from the host.
+    fn sensors(&mut self) -> Option<&mut dyn SensorSource> {
+        None
     }
 }
 
@@ -267,6 +279,9 @@ impl Service {
                 self.fresh = false;
                 self.silent_ticks = 0;
                 self.lost = false;
+                if let Some(sensors) = board.sensors() {
+                    sensors.start();
+                }
                 board.send(&Message::ConfigAck {
                     mode,
                     link,
@@ -274,6 +289,10 @@ impl Service {
                     refused,
                 });
                 return Event::Configured;
+            }
+            // A board that reads its own sensors takes no sample from the host.
+            Message::Sample(_) | Message::SampleCompact(_) if board.sensors().is_some() => {
+                self.refuse(board)
             }
             Message::Sample(s) | Message::SampleCompact(s) => self.samples.offer(s),
             Message::StatsRequest => self.send_status(board),
@@ -311,6 +330,7 @@ impl Service {
         if overran {
             self.stats.overruns = self.stats.overruns.wrapping_add(1);
         }
+        self.read_own_sensors(board);
         let out = match self.link {
             LinkMode::FreeRunning => self.run_period(board),
             LinkMode::Lockstep if self.samples.is_waiting() => self.run_period(board),
@@ -334,6 +354,21 @@ impl Service {
             self.last_step_ns = now_ns;
         }
         self.watch_host(now_ns).or(out)
+    }
+
+    /// A board with its own sensors, in a configured run: this tick's sample, numbered from 0
+    /// at the run's first tick and timed on the board's clock from it, goes to the host (for
+    /// its log, before the command) and waits for this period's step.
+    fn read_own_sensors(&mut self, board: &mut dyn Board) {
+        if !self.configured {
+            return;
+        }
+        let seq = self.stats.ticks.wrapping_sub(1);
+        let t_us = self.stats.tick_span_ns / 1_000;
+        if let Some(s) = board.sensors().and_then(|src| src.sample(seq, t_us)) {
+            board.send(&Message::Sample(s));
+            self.samples.offer(s);
+        }
     }
 
     /// The host-silence rule (module comment), once per tick: after more than `hold_limit`
@@ -598,6 +633,106 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    /// A rig board: its own sensors (a reading that moves every period and can be zeroed).
+    struct Rig {
+        sent: Vec<Message>,
+        samples: crate::sensors::HardwareSamples<Moving>,
+    }
+
+    struct Moving {
+        raw: crate::sensors::RawReading,
+        zeroed: u32,
+    }
+
+    impl crate::sensors::ReadSensors for Moving {
+        fn read(&mut self) -> crate::sensors::RawReading {
+            self.raw.angle_counts += 3;
+            self.raw.accel_raw += 7;
+            self.raw
+        }
+        fn zero(&mut self) {
+            self.zeroed += 1;
+            self.raw.angle_counts = 0;
+        }
+    }
+
+    impl Board for Rig {
+        fn measure(&mut self, f: &mut dyn FnMut()) -> u32 {
+            f();
+            100
+        }
+        fn send(&mut self, msg: &Message) {
+            self.sent.push(*msg);
+        }
+        fn sensors(&mut self) -> Option<&mut dyn SensorSource> {
+            Some(&mut self.samples)
+        }
+    }
+
+    #[test]
+    fn a_rig_board_steps_on_its_own_reading_every_tick_and_refuses_host_samples() {
+        let mut svc = Service::new(ControllerMode::Coordinated, hello(), 336_000, 1024);
+        let mut b = Rig {
+            sent: Vec::new(),
+            samples: crate::sensors::HardwareSamples::new(Moving {
+                raw: crate::sensors::RawReading {
+                    cart_counts: -40,
+                    angle_counts: 500,
+                    accel_raw: 2048,
+                },
+                zeroed: 0,
+            }),
+        };
+        // Before a run is configured the sensors are not read and nothing steps.
+        assert_eq!(svc.tick(0, false, &mut b), None);
+        assert!(b.sent.is_empty());
+        let cfg = config(
+            ControllerMode::Coordinated,
+            LinkMode::FreeRunning,
+            0,
+            board_settings(),
+        );
+        assert_eq!(svc.handle(Ok(cfg), &mut b), Event::Configured);
+        b.sent.clear();
+        // A sample from the host is refused: the board reads its own.
+        svc.handle(Ok(Message::Sample(sample(0))), &mut b);
+        assert!(matches!(
+            b.sent.pop(),
+            Some(Message::Nack { bad_frames: 1 })
+        ));
+        assert!(!svc.has_sample());
+        let mut host = board_controller();
+        for k in 0..20u32 {
+            let now_ns = 5_000_000 + u64::from(k) * 2_000_000;
+            let out = svc.tick(now_ns, false, &mut b).unwrap();
+            // The reading went to the host first, numbered and timed from the run's start,
+            // then the command stepped on it.
+            let (s, c) = match b.sent.as_slice() {
+                [Message::Sample(s), Message::Command(c)] => (*s, *c),
+                other => panic!("tick {k}: {other:?}"),
+            };
+            b.sent.clear();
+            assert_eq!((s.seq, s.t_us), (k, u64::from(k) * 2_000));
+            // Zeroed at the Config: the angle counts from there, the cart was not moved.
+            assert_eq!(s.y2_rad, crate::sensors::angle_rad(3 * (k as i32 + 1)));
+            assert_eq!(s.y1_m, crate::sensors::cart_m(-40));
+            assert_eq!(
+                s.y3_m_s2,
+                crate::sensors::accel_m_s2(2048 + 7 * (k as u16 + 1))
+            );
+            let expect = host.step(&s);
+            assert_eq!(out.u1_v.to_bits(), expect.u1_v.to_bits(), "tick {k}");
+            assert_eq!(c.u1_v.to_bits(), expect.u1_v.to_bits());
+        }
+        assert_eq!(b.samples.sensors().zeroed, 1);
+        assert_eq!(svc.stats().stale, 0);
+        assert_eq!(svc.stats().steps, 20);
+        // Stopped: no more readings.
+        svc.handle(Ok(Message::Stop), &mut b);
+        assert_eq!(svc.tick(99_000_000, false, &mut b), None);
+        assert!(b.sent.is_empty());
     }
 
     #[test]

@@ -11,6 +11,10 @@ pub mod board {
     pub const MPS2_AN386: u32 = 1;
     /// STM32F405 (QEMU netduinoplus2, or silicon): RTIC, TIM2 at 500 Hz, USART1.
     pub const STM32F405: u32 = 2;
+    /// The STM32F405's rig build: it reads its own encoders and accelerometer at the tick,
+    /// sends each reading (a `Sample`) before the period's command, and refuses samples from
+    /// the host.
+    pub const STM32F405_RIG: u32 = 3;
 }
 
 /// The largest output the board's output stage delivers: |u1| (V) and |u2| (N). A limit
