@@ -132,7 +132,11 @@ fn the_docs_show_the_plan() {
                 None if p.peripheral == "GPIO" => "-".into(),
                 None => "analog".into(),
             };
-            let state = if p.built { "built" } else { "rig (planned)" };
+            let state = if p.all_builds {
+                "all builds"
+            } else {
+                "rig build"
+            };
             format!("| {} | {} | {function} | {af} | {state} |", p.role, name(p))
         })
         .collect();

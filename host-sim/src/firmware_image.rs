@@ -171,6 +171,25 @@ pub const STM32_BIN: &str = "fip-stm32f405";
 pub const STM32_PIL_FEATURES: &str = "qemu,semihosting";
 /// Environment variable naming a prebuilt STM32 PIL image.
 pub const STM32_ELF_ENV: &str = "FIP_STM32_ELF";
+/// Features of the STM32 rig image under QEMU: the PIL image's, and the board's own sensors.
+pub const STM32_RIG_FEATURES: &str = "qemu,semihosting,rig";
+
+/// The STM32 rig image under QEMU: `explicit` if given, else freshly built and copied aside
+/// (`target-thumb/fip-stm32f405-rig.elf`: the builds of one board share an output path).
+pub fn locate_rig(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = explicit {
+        if !p.is_file() {
+            bail!("firmware image {} does not exist", p.display());
+        }
+        return Ok(p.to_path_buf());
+    }
+    let built = build_package(STM32_PACKAGE, STM32_BIN, STM32_RIG_FEATURES)?;
+    let copy = workspace_root()
+        .join(TARGET_DIR)
+        .join(format!("{STM32_BIN}-rig.elf"));
+    std::fs::copy(&built, &copy).with_context(|| format!("copying {}", built.display()))?;
+    Ok(copy)
+}
 
 /// The PIL image: `explicit` if given, else `$FIP_FIRMWARE_ELF`, else freshly built.
 pub fn locate(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {

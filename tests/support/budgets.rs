@@ -222,10 +222,11 @@ impl Budgets {
                 get(m, "flash_pil_bytes")
             ),
             format!(
-                "{} B silicon / {} B QEMU / {} B QEMU + semihosting (PIL)",
+                "{} B silicon / {} B QEMU / {} B QEMU + semihosting (PIL) / {} B rig (silicon)",
                 get(st, "flash_silicon_bytes"),
                 get(st, "flash_qemu_bytes"),
-                get(st, "flash_pil_bytes")
+                get(st, "flash_pil_bytes"),
+                get(st, "flash_rig_bytes")
             ),
         );
         row(
@@ -237,10 +238,11 @@ impl Budgets {
                 get(m, "static_ram_pil_bytes")
             ),
             format!(
-                "{} B silicon / {} B QEMU / {} B PIL",
+                "{} B silicon / {} B QEMU / {} B PIL / {} B rig",
                 get(st, "static_ram_silicon_bytes"),
                 get(st, "static_ram_qemu_bytes"),
-                get(st, "static_ram_pil_bytes")
+                get(st, "static_ram_pil_bytes"),
+                get(st, "static_ram_rig_bytes")
             ),
         );
         row(
@@ -350,9 +352,11 @@ pub fn measure_sizes() -> Vec<Figure> {
     let st = "stm32f405";
     let silicon = image(STM32_PACKAGE, STM32_BIN, "", "stm32-silicon");
     let qemu = image(STM32_PACKAGE, STM32_BIN, "qemu", "stm32-qemu");
+    let rig = image(STM32_PACKAGE, STM32_BIN, "rig", "stm32-rig");
     let pil = image(STM32_PACKAGE, STM32_BIN, STM32_PIL_FEATURES, "stm32-pil");
     sizes(st, "silicon", &silicon);
     sizes(st, "qemu", &qemu);
+    sizes(st, "rig", &rig);
     sizes(st, "pil", &pil);
     out
 }

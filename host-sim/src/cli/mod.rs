@@ -12,6 +12,7 @@ pub mod paper;
 pub mod pil;
 pub mod plant_info;
 pub mod rerun;
+pub mod rig;
 pub mod run;
 pub mod runner;
 pub mod sweep;
@@ -60,6 +61,12 @@ pub enum Command {
     /// percentile; the figures are printed and in summary.json, nothing else is written),
     /// 130 / 143 stopped by SIGINT / SIGTERM.
     Pil(pil::Args),
+    /// A board that reads its own sensors (the STM32F405's `rig` build): configure it and log
+    /// its readings and commands (under QEMU, or over `--connect HOST:PORT`).
+    ///
+    /// Exit codes: 0 done, 1 an error, 3 a reading or command lost or a frame refused on
+    /// either side, 130 / 143 stopped by SIGINT / SIGTERM.
+    Rig(rig::Args),
     /// Benchmarks, printed as figures.
     Bench(bench::Args),
     /// Robustness maps: a grid or Monte Carlo sweep over plant parameters and the tilt.
@@ -95,6 +102,7 @@ pub fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
         Command::Hil(a) => hil::run(a),
         Command::Controller(a) => controller::run(a),
         Command::Pil(a) => pil::run(a),
+        Command::Rig(a) => rig::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::SweepMerge(a) => sweep::run_merge(a),

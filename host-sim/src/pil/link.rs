@@ -146,8 +146,8 @@ impl<S: Read + Write> PilLink<S> {
             .map_err(|e| LinkError::Disconnected(format!("writing to the link: {e}")))
     }
 
-    /// The next well-formed message; refused frames are counted and returned as `Err(None)`.
-    fn recv(&mut self, seq: u32) -> Result<Result<Message, ()>, LinkError> {
+    /// The next well-formed message; refused frames are counted and returned as `Err(())`.
+    pub(crate) fn recv(&mut self, seq: u32) -> Result<Result<Message, ()>, LinkError> {
         loop {
             while self.rx_pos < self.rx_len {
                 let b = self.rx[self.rx_pos];
@@ -279,9 +279,12 @@ impl<S: Read + Write> PilLink<S> {
                         self.status = s;
                         return Ok(s);
                     }
-                    Ok(Message::Command { .. } | Message::SampleRequest { .. }) => {
-                        self.counters.skipped += 1
-                    }
+                    // A free-running target's answers (and a rig board's readings) in flight.
+                    Ok(
+                        Message::Command { .. }
+                        | Message::SampleRequest { .. }
+                        | Message::Sample(_),
+                    ) => self.counters.skipped += 1,
                     Ok(Message::Nack { .. }) => {
                         self.counters.nacks += 1;
                         break;

@@ -3,13 +3,15 @@
 //! [`qemu`] starts the emulator, [`link`] speaks the frame protocol as a `ControllerLink`,
 //! [`defmt_log`] decodes the firmware's log; [`PilSession`] ties them together for one run;
 //! [`run`] is a scenario's link over a session (real-time pacing, the summary's figures);
-//! [`calibrate`] measures the byte path, [`bridge`] serves the HIL services with the firmware.
+//! [`calibrate`] measures the byte path, [`bridge`] serves the HIL services with the firmware;
+//! [`rig`] logs a board that reads its own sensors (the STM32F405's `rig` build).
 
 pub mod bridge;
 pub mod calibrate;
 pub mod defmt_log;
 pub mod link;
 pub mod qemu;
+pub mod rig;
 pub mod run;
 
 use anyhow::{bail, Context};
@@ -99,6 +101,9 @@ pub struct PilOptions {
     pub qemu_args: Vec<String>,
     /// Output limits above the board's full scale: refused, or lowered to it.
     pub limits: LimitPolicy,
+    /// A rig board (its own sensors, [`rig`]) is expected: a session refuses a board that is
+    /// not what it expects, either way.
+    pub rig: bool,
 }
 
 impl PilOptions {
@@ -117,6 +122,19 @@ impl PilOptions {
             budget_instructions: 0,
             qemu_args: Vec::new(),
             limits: LimitPolicy::Exactly,
+            rig: false,
+        }
+    }
+
+    /// A rig board under QEMU: free-running on its own tick, under icount without sleep (the
+    /// board's time does not wait for the host, whose reading applies back-pressure through
+    /// the UART).
+    pub fn rig() -> Self {
+        Self {
+            link_mode: LinkMode::FreeRunning,
+            clock: Clock::Icount,
+            rig: true,
+            ..Self::lockstep(Machine::Stm32f405)
         }
     }
 }
@@ -228,6 +246,23 @@ impl PilSession {
         let hello = link
             .wait_hello()
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
+        let is_rig = hello.board == fip_shared::frame::board::STM32F405_RIG;
+        if is_rig != opts.rig {
+            bail!(
+                "{} is {}: {}",
+                elf.display(),
+                if is_rig {
+                    "a rig build (the board reads its own sensors and refuses samples)"
+                } else {
+                    "not a rig build (its samples come over the link)"
+                },
+                if is_rig {
+                    "log it with `host-sim rig`, or build the image without feature `rig` for PIL"
+                } else {
+                    "build it with feature `rig` (firmware_image::STM32_RIG_FEATURES)"
+                }
+            );
+        }
         let settings = match opts.limits {
             LimitPolicy::Exactly => settings,
             LimitPolicy::AtMostFullScale => fit_to_full_scale(settings, &hello.full_scale),
@@ -256,7 +291,11 @@ impl PilSession {
             .link
             .stats()
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", self.qemu.console()))?;
-        self.link.stop()?;
+        if rig::is_rig(self.hello.board) {
+            rig::stop(&mut self.link)?;
+        } else {
+            self.link.stop()?;
+        }
         let exit = self.qemu.wait(EXIT_TIMEOUT)?;
         let console = self.qemu.console();
         if !exit.success() {

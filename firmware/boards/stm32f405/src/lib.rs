@@ -14,9 +14,10 @@
 //! - u1 (cart amplifier, +-10 V full scale): TIM3 CH1 PWM on PA6 (duty = |u1| / 10 V), sign on
 //!   PA7; u2 (tip thruster): TIM4 CH3 PWM on PB8 (duty = |u2| / [`outputs::U2_FULL_SCALE_N`]),
 //!   sign on PB9; zero output = duty 0, which is also the state after reset;
-//! - encoders and accelerometer: not read on the board; the samples arrive over the link (a
-//!   real rig reads TIM1/TIM8 encoder mode for x and theta and an SPI/ADC accelerometer for y3
-//!   into a `SensorSample` at the timer tick, in the place of the received sample);
+//! - encoders and accelerometer (the `rig` build only, [`sensors`]): TIM8 (cart, PC6/PC7) and
+//!   TIM1 (pendulum, PA8/PA9) in encoder mode, ADC1 IN10 (PC0) for the tip accelerometer, read
+//!   at the tick in the place of a received sample; the other builds take their samples from
+//!   the link;
 //! - watchdog: IWDG, 50 ms, fed by every control tick (QEMU does not model it: the writes are
 //!   ignored there).
 #![cfg_attr(target_os = "none", no_std)]
@@ -33,6 +34,8 @@ mod hw {
     mod handlers;
     pub mod link;
     pub mod outputs;
+    #[cfg(feature = "rig")]
+    pub mod sensors;
     // Shared with the mps2-an386 image.
     #[path = "../../../../src/bin/common/stack.rs"]
     pub mod stack;

@@ -11,6 +11,10 @@
 //!   on a new sample (lockstep and target-paced; nothing free-running).
 //! - `idle`: WFI.
 //!
+//! The `rig` build reads the encoders and the accelerometer at each tick of a configured run
+//! (`hw/sensors.rs`): that reading is the period's sample (`Board::sensors`), and it goes to the
+//! host before the command; the host only configures the board and logs.
+//!
 //! The service (with the controller, its state and its coefficients) is the timer task's local
 //! resource, in static memory; nothing else touches it. The queue's two ends are the only
 //! things the tasks share (lock-free). On the host this file builds to a stub.
@@ -39,6 +43,8 @@ mod app {
         tx: link::LinkTx,
         clock: timers::Clock,
         meter: timers::Meter,
+        #[cfg(feature = "rig")]
+        sensors: fip_firmware::sensors::HardwareSamples<fip_board_stm32f405::sensors::RigSensors>,
     }
 
     impl Board for Stm32 {
@@ -52,6 +58,10 @@ mod app {
         }
         fn stack_peak_bytes(&mut self) -> u32 {
             stack::peak_bytes()
+        }
+        #[cfg(feature = "rig")]
+        fn sensors(&mut self) -> Option<&mut dyn fip_firmware::sensors::SensorSource> {
+            Some(&mut self.sensors)
         }
     }
 
@@ -92,9 +102,25 @@ mod app {
             tx: link::LinkTx::new(),
             clock,
             meter,
+            #[cfg(feature = "rig")]
+            sensors: fip_firmware::sensors::HardwareSamples::new(
+                fip_board_stm32f405::sensors::RigSensors::new(
+                    dp.TIM8,
+                    dp.TIM1,
+                    dp.ADC1,
+                    &dp.ADC_COMMON,
+                    &dp.RCC,
+                    &dp.GPIOA,
+                    &dp.GPIOC,
+                ),
+            ),
         };
+        #[cfg(not(feature = "rig"))]
+        let board_id = board::STM32F405;
+        #[cfg(feature = "rig")]
+        let board_id = board::STM32F405_RIG;
         let hello = Hello {
-            board: board::STM32F405,
+            board: board_id,
             uart_baud: link::BAUD,
             full_scale: OutputFullScale {
                 u1_v: outputs::U1_FULL_SCALE_V,

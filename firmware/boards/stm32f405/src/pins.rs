@@ -1,6 +1,6 @@
 //! The pin plan of the STM32F405RG (LQFP64): every pin the board uses, with the peripheral
 //! signal and the alternate function it takes. The board code sets its pins from these
-//! constants (`hw/link.rs`, `hw/outputs.rs`); `tests/pin_plan.rs` checks the plan against ST's
+//! constants (`hw/link.rs`, `hw/outputs.rs`, `hw/sensors.rs`); `tests/pin_plan.rs` checks the plan against ST's
 //! pin and alternate-function data as the `stm32-metapac` crate ships it, and checks that
 //! docs/firmware.md shows this table. Built on the host too (constants only).
 //!
@@ -23,8 +23,8 @@ pub struct PinUse {
     pub signal: &'static str,
     /// The alternate function number, `None` for an analog input or a plain output.
     pub af: Option<u8>,
-    /// Whether the image as built uses it (`false`: the sensors of a rig build, planned).
-    pub built: bool,
+    /// Whether every build uses it (`false`: a sensor, used by the `rig` build only).
+    pub all_builds: bool,
 }
 
 impl PinUse {
@@ -45,7 +45,7 @@ pub const LINK_TX: PinUse = PinUse {
     peripheral: "USART1",
     signal: "TX",
     af: Some(7),
-    built: true,
+    all_builds: true,
 };
 /// USART1 RX.
 pub const LINK_RX: PinUse = PinUse {
@@ -55,7 +55,7 @@ pub const LINK_RX: PinUse = PinUse {
     peripheral: "USART1",
     signal: "RX",
     af: Some(7),
-    built: true,
+    all_builds: true,
 };
 /// u1 magnitude: TIM3 CH1 PWM (duty = |u1| / 10 V).
 pub const U1_PWM: PinUse = PinUse {
@@ -65,7 +65,7 @@ pub const U1_PWM: PinUse = PinUse {
     peripheral: "TIM3",
     signal: "CH1",
     af: Some(2),
-    built: true,
+    all_builds: true,
 };
 /// u1 sign (high: negative).
 pub const U1_SIGN: PinUse = PinUse {
@@ -75,7 +75,7 @@ pub const U1_SIGN: PinUse = PinUse {
     peripheral: "GPIO",
     signal: "OUT",
     af: None,
-    built: true,
+    all_builds: true,
 };
 /// u2 magnitude: TIM4 CH3 PWM (duty = |u2| / 1 N).
 pub const U2_PWM: PinUse = PinUse {
@@ -85,7 +85,7 @@ pub const U2_PWM: PinUse = PinUse {
     peripheral: "TIM4",
     signal: "CH3",
     af: Some(2),
-    built: true,
+    all_builds: true,
 };
 /// u2 sign (high: negative).
 pub const U2_SIGN: PinUse = PinUse {
@@ -95,7 +95,7 @@ pub const U2_SIGN: PinUse = PinUse {
     peripheral: "GPIO",
     signal: "OUT",
     af: None,
-    built: true,
+    all_builds: true,
 };
 /// Cart encoder A: TIM8 in encoder mode.
 pub const CART_A: PinUse = PinUse {
@@ -105,7 +105,7 @@ pub const CART_A: PinUse = PinUse {
     peripheral: "TIM8",
     signal: "CH1",
     af: Some(3),
-    built: false,
+    all_builds: false,
 };
 /// Cart encoder B.
 pub const CART_B: PinUse = PinUse {
@@ -115,7 +115,7 @@ pub const CART_B: PinUse = PinUse {
     peripheral: "TIM8",
     signal: "CH2",
     af: Some(3),
-    built: false,
+    all_builds: false,
 };
 /// Pendulum encoder A: TIM1 in encoder mode.
 pub const ANGLE_A: PinUse = PinUse {
@@ -125,7 +125,7 @@ pub const ANGLE_A: PinUse = PinUse {
     peripheral: "TIM1",
     signal: "CH1",
     af: Some(1),
-    built: false,
+    all_builds: false,
 };
 /// Pendulum encoder B.
 pub const ANGLE_B: PinUse = PinUse {
@@ -135,7 +135,7 @@ pub const ANGLE_B: PinUse = PinUse {
     peripheral: "TIM1",
     signal: "CH2",
     af: Some(1),
-    built: false,
+    all_builds: false,
 };
 /// Tip accelerometer (ADXL335 X output, ratiometric): ADC1 channel 10.
 pub const ACCEL: PinUse = PinUse {
@@ -145,7 +145,7 @@ pub const ACCEL: PinUse = PinUse {
     peripheral: "ADC1",
     signal: "IN10",
     af: None,
-    built: false,
+    all_builds: false,
 };
 
 /// The whole plan, in the docs' order.
@@ -170,3 +170,5 @@ pub const fn with_mode(value: u32, pin: u8, mode: u32) -> u32 {
 pub const MODE_OUTPUT: u32 = 0b01;
 /// GPIO mode: alternate function.
 pub const MODE_ALTERNATE: u32 = 0b10;
+/// GPIO mode: analog (an ADC input).
+pub const MODE_ANALOG: u32 = 0b11;
