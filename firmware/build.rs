@@ -6,8 +6,10 @@ fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("OUT_DIR"));
     fs::copy("memory.x", out.join("memory.x")).expect("copy memory.x");
     // For this package's binaries only: a plain link-search line would reach every crate that
-    // links the library too (the STM32 board brings its own memory.x).
-    println!("cargo:rustc-link-arg-bins=-L{}", out.display());
+    // links the library too (the STM32 board brings its own memory.x). `-L` and the directory
+    // as two arguments: flip-link, the linker, finds memory.x only in that form.
+    println!("cargo:rustc-link-arg-bins=-L");
+    println!("cargo:rustc-link-arg-bins={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     let bare_metal = env::var("CARGO_CFG_TARGET_OS").is_ok_and(|os| os == "none");
     if bare_metal && env::var_os("CARGO_FEATURE_DEFMT").is_some() {

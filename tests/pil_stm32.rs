@@ -216,7 +216,7 @@ fn the_timer_task_runs_500_times_per_virtual_second() {
 }
 
 /// Starts the fault image with a monitor socket; returns QEMU, the link and the monitor.
-fn fault_image(name: &str) -> (Qemu, std::net::TcpStream, BufReader<UnixStream>) {
+fn fault_image(name: &str) -> (Qemu, std::net::TcpStream, BufReader<UnixStream>, PathBuf) {
     let elf =
         firmware_image::build_package(STM32_PACKAGE, "fip-stm32f405-fault", STM32_PIL_FEATURES)
             .unwrap();
@@ -240,7 +240,7 @@ fn fault_image(name: &str) -> (Qemu, std::net::TcpStream, BufReader<UnixStream>)
     let mut ready = [0u8; 6];
     link.read_exact(&mut ready).unwrap();
     assert_eq!(&ready, b"ready\n");
-    (qemu, link, connect_monitor(&mon))
+    (qemu, link, connect_monitor(&mon), elf)
 }
 
 /// The QEMU monitor on its unix socket (QEMU creates it at start).
@@ -273,9 +273,17 @@ fn read_word(mon: &mut BufReader<UnixStream>, addr: u32) -> u32 {
     }
 }
 
-fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
+/// Sends `trigger` to the fault image and waits for `what` on its console: both outputs must
+/// go from driven to zero; `check` then reads what else it needs through the monitor. Returns
+/// the console.
+fn outputs_are_zeroed_by(
+    trigger: u8,
+    name: &str,
+    what: &str,
+    check: impl FnOnce(&mut BufReader<UnixStream>, &std::path::Path),
+) -> String {
     use fip_board_stm32f405_addrs::*;
-    let (mut qemu, mut link, mut mon) = fault_image(name);
+    let (mut qemu, mut link, mut mon, elf) = fault_image(name);
     let before = (read_word(&mut mon, U1_CCR), read_word(&mut mon, U2_CCR));
     // u1 = 5 V of 10 V full scale, u2 = 0.5 N of 1 N: half of each PWM period (full duty is
     // a compare value of ARR, 4200 counts).
@@ -298,7 +306,10 @@ fn outputs_are_zeroed_by(trigger: u8, name: &str, what: &str) {
         qemu.console().trim()
     );
     assert_eq!(after, (0, 0), "outputs after the {what}");
+    check(&mut mon, &elf);
+    let console = qemu.console();
     qemu.kill();
+    console
 }
 
 /// The output registers (fip_board_stm32f405::outputs, which builds only for the target): the
@@ -313,19 +324,58 @@ mod fip_board_stm32f405_addrs {
 
 #[test]
 fn a_panic_leaves_both_outputs_at_zero() {
-    outputs_are_zeroed_by(b'p', "stm32-panic", "panic");
+    outputs_are_zeroed_by(b'p', "stm32-panic", "panic", |_, _| {});
 }
 
 #[test]
 fn a_hardfault_leaves_both_outputs_at_zero() {
-    outputs_are_zeroed_by(b'f', "stm32-fault", "HardFault");
+    outputs_are_zeroed_by(b'f', "stm32-fault", "HardFault at pc=", |_, _| {});
+}
+
+/// The images are linked with flip-link: the stack sits at the bottom of RAM, below the
+/// statics, so an overflow runs off RAM into a HardFault (whose entry needs no stack) instead
+/// of writing over them. Both outputs end at zero, the fault saw the stack pointer below RAM,
+/// and a word of .data (`FAULT_CANARY`, read through the monitor) is untouched: without
+/// flip-link the stack grows down from the top of RAM through .bss and .data first.
+#[test]
+fn a_stack_overflow_faults_and_leaves_both_outputs_and_the_statics_alone() {
+    let what = "off RAM (a stack overflow)";
+    let console = outputs_are_zeroed_by(b's', "stm32-overflow", what, |mon, elf| {
+        let canary = symbol(elf, "FAULT_CANARY");
+        assert!((0x2000_0000..0x2002_0000).contains(&canary), "{canary:#x}");
+        assert_eq!(
+            read_word(mon, canary),
+            0x5AFE_C0DE,
+            "FAULT_CANARY after the overflow"
+        );
+    });
+    let sp = console
+        .split("stack pointer at 0x")
+        .nth(1)
+        .and_then(|r| u32::from_str_radix(&r[..8], 16).ok())
+        .unwrap_or_else(|| panic!("no stack pointer in {console}"));
+    assert!(sp < 0x2000_0000, "the overflow left SP at {sp:#x}");
+}
+
+/// The address of `name` in `elf` (arm-none-eabi-nm).
+fn symbol(elf: &std::path::Path, name: &str) -> u32 {
+    let out = std::process::Command::new("arm-none-eabi-nm")
+        .arg(elf)
+        .output()
+        .expect("arm-none-eabi-nm");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.ends_with(&format!(" {name}")))
+        .unwrap_or_else(|| panic!("no symbol {name} in {}", elf.display()));
+    u32::from_str_radix(&line[..8], 16).unwrap()
 }
 
 /// The commands as written: `host-sim pil --board stm32f405 ... --out A` and
 /// `host-sim run ... --out B` write byte-identical run.csv files.
 #[test]
 fn an_interrupt_without_a_handler_leaves_both_outputs_at_zero() {
-    outputs_are_zeroed_by(b'i', "stm32-fault-i", "unexpected exception");
+    outputs_are_zeroed_by(b'i', "stm32-fault-i", "unexpected exception", |_, _| {});
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //!
 //! Two toolchains work: rustup with the `thumbv7em-none-eabihf` target installed, or Debian's
 //! `rustc-web`/`cargo-web`/`rust-web-src` (`RUSTC_BOOTSTRAP=1`, `-Zbuild-std=core`). Either links
-//! with `ld.lld-16` (set in `.cargo/config.toml`) into its own target directory `target-thumb`,
+//! with flip-link over lld (set in `.cargo/config.toml`) into its own target directory `target-thumb`,
 //! and builds `fip-firmware` alone (`-p`) so that no host feature of a shared dependency leaks in.
 
 use anyhow::{bail, Context};
@@ -71,8 +71,17 @@ impl Toolchain {
                  {TARGET}`) or Debian's packages rustc-web cargo-web rust-web-src"
             );
         };
-        if !on_path("ld.lld-16") {
-            bail!("the linker ld.lld-16 is missing: install the Debian package lld-16");
+        for (tool, how) in [
+            ("flip-link", "`cargo install flip-link` (as .ci/run does)"),
+            (
+                "rust-lld",
+                "flip-link calls lld by this name: link it to lld-16 (`ln -s /usr/bin/lld-16 \
+                 /usr/local/bin/rust-lld`, as .ci/run does; Debian package lld-16)",
+            ),
+        ] {
+            if !on_path(tool) {
+                bail!("the target linker {tool} is missing: {how}");
+            }
         }
         Ok(tc)
     }

@@ -1,6 +1,7 @@
 //! Test image (STM32F405): drives both outputs, then waits for one byte on USART1: 'p' panics,
 //! 'f' executes an undefined instruction (HardFault), 'i' raises an interrupt that has no handler
-//! (`DefaultHandler`). The board's handlers must leave both
+//! (`DefaultHandler`), 's' recurses until the stack overflows (off the bottom of RAM, where
+//! flip-link put the stack: a HardFault). The board's handlers must leave both
 //! outputs at zero; the test reads them back through the QEMU monitor.
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
@@ -10,6 +11,13 @@ mod rt {
     use cortex_m_rt::entry;
     use fip_board_stm32f405::{clocks, link, outputs};
     use stm32f4::stm32f405 as pac;
+
+    /// A word in .data that only a stack overflowing into the statics would change: the test
+    /// reads it back (by its symbol) after the overflow.
+    #[unsafe(no_mangle)]
+    #[used]
+    static FAULT_CANARY: core::sync::atomic::AtomicU32 =
+        core::sync::atomic::AtomicU32::new(0x5AFE_C0DE);
 
     #[entry]
     fn main() -> ! {
@@ -31,6 +39,9 @@ mod rt {
                     panic!("division by zero did not trap");
                 }
                 Some(Ok(b'f')) => cortex_m::asm::udf(),
+                Some(Ok(b's')) => {
+                    let _ = core::hint::black_box(super::deeper(0));
+                }
                 Some(Ok(b'i')) => {
                     // An interrupt nothing binds: it lands in DefaultHandler.
                     // SAFETY: unmasking an interrupt whose handler is DefaultHandler.
@@ -41,6 +52,14 @@ mod rt {
             }
         }
     }
+}
+
+/// Recursion that never ends: 64 words of stack a level, kept by `black_box`.
+#[cfg(target_os = "none")]
+#[allow(unconditional_recursion)]
+fn deeper(depth: u32) -> u32 {
+    let frame = core::hint::black_box([depth; 64]);
+    deeper(frame[1].wrapping_add(1)).wrapping_add(frame[63])
 }
 
 #[cfg(not(target_os = "none"))]
