@@ -20,13 +20,29 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-fn stm32_elf() -> PathBuf {
-    static ELF: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    ELF.get_or_init(|| {
-        firmware_image::locate_for(Machine::Stm32f405, None).map_err(|e| format!("{e:#}"))
+/// The PIL image and the one with defmt over RTT (copied aside), built once, the defmt one
+/// first: the two builds share one output path, and the PIL image must be the one left there.
+fn images() -> &'static (PathBuf, PathBuf) {
+    static ELFS: OnceLock<Result<(PathBuf, PathBuf), String>> = OnceLock::new();
+    ELFS.get_or_init(|| {
+        let err = |e: anyhow::Error| format!("{e:#}");
+        let built = firmware_image::build_package(
+            STM32_PACKAGE,
+            firmware_image::STM32_BIN,
+            "qemu,semihosting,defmt",
+        )
+        .map_err(err)?;
+        let defmt = built.with_file_name("fip-stm32f405-defmt.elf");
+        std::fs::copy(&built, &defmt).map_err(|e| format!("copying {}: {e}", built.display()))?;
+        let pil = firmware_image::locate_for(Machine::Stm32f405, None).map_err(err)?;
+        Ok((pil, defmt))
     })
-    .clone()
-    .unwrap_or_else(|e| panic!("building the STM32 image: {e}"))
+    .as_ref()
+    .unwrap_or_else(|e| panic!("building the STM32 images: {e}"))
+}
+
+fn stm32_elf() -> PathBuf {
+    images().0.clone()
 }
 
 /// The board's output full scale (its Hello says so; checked in `hello_names_the_full_scale`).
@@ -651,4 +667,64 @@ fn the_cli_refuses_a_limit_above_the_full_scale_before_the_run() {
     assert!(!out.status.success());
     assert!(err.contains("full scale of 10 V"), "{err}");
     assert!(!d.join("run.csv").exists(), "a run.csv was written");
+}
+
+/// The board's defmt log over RTT (feature `defmt`, for a probe on silicon): under QEMU the
+/// RTT up-buffer is a ring in RAM nobody drains, so the test reads it through the monitor
+/// (`_SEGGER_RTT`'s control block: the buffer's address, size and write offset) and decodes it
+/// with the image's own defmt table.
+#[test]
+fn the_board_logs_its_start_and_configuration_over_rtt() {
+    let elf_copy = images().1.clone();
+    let dir = scratch("stm32-rtt");
+    let mon_path = dir.join("monitor.sock");
+    let mut opts = PilOptions::lockstep(Machine::Stm32f405);
+    opts.qemu_args = vec![
+        "-monitor".into(),
+        format!("unix:{},server,nowait", mon_path.display()),
+    ];
+    let samples = tilted(20);
+    let mut pil = PilSession::start_with(
+        &opts,
+        &elf_copy,
+        &dir,
+        ControllerMode::Lqg,
+        settings_of(&board_config()),
+        samples.len(),
+    )
+    .unwrap();
+    for s in &samples {
+        pil.link.exchange(s).unwrap();
+    }
+    let mut mon = connect_monitor(&mon_path);
+    // SEGGER RTT: 16 B id, max up and down buffer counts, then up[0] = name, buffer, size,
+    // write offset, read offset, flags.
+    let cb = symbol(&elf_copy, "_SEGGER_RTT");
+    let (buf, size, write) = (
+        read_word(&mut mon, cb + 28),
+        read_word(&mut mon, cb + 32),
+        read_word(&mut mon, cb + 36),
+    );
+    assert!(
+        size >= 64 && write > 0 && write < size,
+        "RTT buffer {buf:#x}, size {size}, write {write}"
+    );
+    let bytes: Vec<u8> = (0..write.div_ceil(4))
+        .flat_map(|i| read_word(&mut mon, buf + 4 * i).to_le_bytes())
+        .take(write as usize)
+        .collect();
+    let (lines, malformed) = fip_host_sim::pil::defmt_log::decode(&elf_copy, &bytes).unwrap();
+    let text: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+    println!("RTT ({write} B): {text:?}");
+    assert_eq!(malformed, 0, "{text:?}");
+    assert!(
+        text.iter()
+            .any(|l| l.starts_with("[INFO] fip-stm32f405: start; board 2")),
+        "{text:?}"
+    );
+    assert!(
+        text.iter().any(|l| l == "[INFO] run configured"),
+        "{text:?}"
+    );
+    pil.finish().unwrap();
 }

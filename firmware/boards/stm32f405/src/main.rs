@@ -21,6 +21,28 @@
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
 
+/// `defmt::info!` into the RTT buffer with the feature `defmt`, nothing without.
+#[cfg(target_os = "none")]
+macro_rules! log_info {
+    ($($t:tt)*) => {
+        #[cfg(feature = "defmt")]
+        defmt::info!($($t)*);
+    };
+}
+
+/// `defmt::warn!` with the feature `defmt`, nothing without.
+#[cfg(target_os = "none")]
+macro_rules! log_warn {
+    ($($t:tt)*) => {
+        #[cfg(feature = "defmt")]
+        defmt::warn!($($t)*);
+    };
+}
+
+// The global logger: defmt frames into an RTT up-buffer a probe reads.
+#[cfg(all(target_os = "none", feature = "defmt"))]
+use defmt_rtt as _;
+
 #[cfg(target_os = "none")]
 #[rtic::app(device = stm32f4::stm32f405, peripherals = true)]
 mod app {
@@ -139,6 +161,12 @@ mod app {
         let (producer, consumer) = cx.local.queue.split();
         #[cfg(feature = "semihosting")]
         cortex_m_semihosting::hprintln!("fip-stm32f405: start; link on USART1");
+        log_info!(
+            "fip-stm32f405: start; board {=u32}, reset cause {=u32:#x}, clock source {=u32}",
+            board_id,
+            reset_cause,
+            clock_source
+        );
         service.say_hello(&mut board);
         let tick = timers::Tick::start(dp.TIM2);
         (
@@ -200,10 +228,29 @@ mod app {
         }
         let now = l.board.clock.now_ns();
         while let Some(item) = l.consumer.dequeue() {
+            let refused_before = l.service.stats().config_refused;
             let event = l.service.handle(item, l.board);
             if event != Event::None {
                 // A new run, or the end of one: both outputs at zero.
                 l.outputs.set(0.0, 0.0);
+            }
+            if event == Event::Configured {
+                if l.service.stats().config_refused != refused_before {
+                    log_warn!("configuration refused: the one in force stays");
+                } else {
+                    log_info!("run configured");
+                }
+            }
+            if event == Event::Stop {
+                let _st = l.service.stats();
+                log_info!(
+                    "stop after {=u32} steps, {=u32} ticks, {=u32} stale, {=u32} overruns, {=u32} refused frames",
+                    _st.steps,
+                    _st.ticks,
+                    _st.stale,
+                    _st.overruns,
+                    _st.bad_frames
+                );
             }
             if event == Event::Stop {
                 #[cfg(feature = "semihosting")]
@@ -233,8 +280,15 @@ mod app {
             }
             return;
         }
+        let lost_before = l.service.stats().host_lost;
         if let Some(cmd) = l.service.tick(now, *l.overran, l.board) {
             l.outputs.set(cmd.u1_v, cmd.u2_n);
+        }
+        if l.service.stats().host_lost != lost_before {
+            log_warn!(
+                "host silent for {=u32} ticks: both outputs at zero",
+                l.service.stats().host_lost_after_ticks
+            );
         }
         *l.overran = l.tick.overran();
         // Last: the period is complete.
