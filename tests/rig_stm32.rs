@@ -186,52 +186,39 @@ fn host_sim_rig_logs_every_period_and_refuses_what_it_cannot_log() {
     assert!(s["firmware"]["steps"].as_u64().unwrap() >= 250, "{s}");
     assert_eq!(s["firmware"]["stale"], 0);
     assert_eq!(s["hello"]["board"], board::STM32F405_RIG);
+    // `host-sim rig ARGS` fails, saying `why`.
+    let refused = |args: &[&str], why: &str| {
+        let o = fip_tests::host_sim(&[&["rig", "--out", dir], args].concat());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(why), "{args:?}: {err}");
+    };
     // A limit above the board's full scale is refused before the run, naming the board's figure.
-    let o = fip_tests::host_sim(&[
-        "rig",
-        "--controller",
-        "lqg",
-        "--duration",
-        "0.1",
-        "--out",
-        dir,
-        "--firmware",
-        elf_arg,
-        "--u1-max-v",
-        "24",
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        !o.status.success() && err.contains("full scale of 10 V"),
-        "{err}"
+    refused(
+        &[
+            "--controller",
+            "lqg",
+            "--duration",
+            "0.1",
+            "--firmware",
+            elf_arg,
+            "--u1-max-v",
+            "24",
+        ],
+        "full scale of 10 V",
     );
     // The PIL image is not a rig build.
-    let o = fip_tests::host_sim(&[
-        "rig",
-        "--controller",
-        "lqg",
-        "--duration",
-        "0.1",
-        "--out",
-        dir,
-        "--firmware",
-        pil_elf().to_str().unwrap(),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        !o.status.success() && err.contains("not a rig build"),
-        "{err}"
+    let pil = pil_elf();
+    refused(
+        &[
+            "--controller",
+            "lqg",
+            "--duration",
+            "0.1",
+            "--firmware",
+            pil.to_str().unwrap(),
+        ],
+        "not a rig build",
     );
     // A duration that is not a time is refused.
-    let o = fip_tests::host_sim(&[
-        "rig",
-        "--controller",
-        "lqg",
-        "--duration",
-        "NaN",
-        "--out",
-        dir,
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("--duration"), "{err}");
+    refused(&["--controller", "lqg", "--duration", "NaN"], "--duration");
 }

@@ -2,7 +2,8 @@
 //!
 //! - `usart1` (hardware task, USART1 RXNE, priority 2): assembles bytes into frames, queues
 //!   each decoded frame (a heapless `spsc::Queue`) for the control task and pends it.
-//! - `tick` (hardware task, TIM2 update, priority 1): drains the queue into the link service;
+//! - `tick` (hardware task, TIM2 update, priority 1): drains the queue into the link service
+//!   (its frames out go in one DMA transfer at the end of each invocation, on silicon);
 //!   at a timer update (a tick) it runs the period (`fip_firmware::service`: lockstep,
 //!   free-running or target-paced, the host-silence rule in all), drives the outputs, notes an
 //!   overrun when the next update arrived meanwhile, and feeds the watchdog last: only a tick
@@ -104,7 +105,10 @@ mod app {
         overran: bool,
     }
 
-    #[init(local = [queue: Queue<Item, QUEUE> = Queue::new()])]
+    #[init(local = [
+        queue: Queue<Item, QUEUE> = Queue::new(),
+        tx_buffers: link::TxBuffers = [[0; link::TX_BUFFER_BYTES]; 2],
+    ])]
     fn init(cx: init::Context) -> (Shared, Local) {
         stack::paint();
         let _ = build::mark();
@@ -121,7 +125,7 @@ mod app {
         #[cfg(not(feature = "qemu"))]
         let meter = timers::Meter::new(cx.core.DCB, cx.core.DWT);
         let mut board = Stm32 {
-            tx: link::LinkTx::new(),
+            tx: link::LinkTx::new(dp.DMA2, cx.local.tx_buffers, &dp.RCC),
             clock,
             meter,
             #[cfg(feature = "rig")]
@@ -168,6 +172,7 @@ mod app {
             clock_source
         );
         service.say_hello(&mut board);
+        board.tx.flush();
         let tick = timers::Tick::start(dp.TIM2);
         (
             Shared {},
@@ -278,6 +283,7 @@ mod app {
                     *l.overran |= l.tick.overran();
                 }
             }
+            l.board.tx.flush();
             return;
         }
         let lost_before = l.service.stats().host_lost;
@@ -290,6 +296,7 @@ mod app {
                 l.service.stats().host_lost_after_ticks
             );
         }
+        l.board.tx.flush();
         *l.overran = l.tick.overran();
         // Last: the period is complete.
         l.watchdog.feed();
