@@ -128,26 +128,31 @@ fn the_rig_board_reads_its_adc_at_every_tick_and_commands_what_the_host_build_wo
 
 #[test]
 fn a_pil_session_refuses_the_rig_image_and_a_rig_session_the_pil_image() {
-    let pil = PilSession::start_with(
-        &PilOptions::lockstep(Machine::Stm32f405),
-        &rig_elf(),
-        &scratch("stm32-rig-as-pil"),
-        ControllerMode::Lqg,
-        settings_of(&board_config()),
-        0,
-    );
-    let e = format!("{:#}", pil.err().expect("a PIL session on the rig image"));
-    assert!(e.contains("is a rig build"), "{e}");
-    let rig = PilSession::start_with(
-        &PilOptions::rig(),
-        &pil_elf(),
-        &scratch("stm32-pil-as-rig"),
-        ControllerMode::Lqg,
-        settings_of(&board_config()),
-        0,
-    );
-    let e = format!("{:#}", rig.err().expect("a rig session on the PIL image"));
-    assert!(e.contains("is not a rig build"), "{e}");
+    for (opts, elf, name, why) in [
+        (
+            PilOptions::lockstep(Machine::Stm32f405),
+            rig_elf(),
+            "stm32-rig-as-pil",
+            "is a rig build",
+        ),
+        (
+            PilOptions::rig(),
+            pil_elf(),
+            "stm32-pil-as-rig",
+            "is not a rig build",
+        ),
+    ] {
+        let session = PilSession::start_with(
+            &opts,
+            &elf,
+            &scratch(name),
+            ControllerMode::Lqg,
+            settings_of(&board_config()),
+            0,
+        );
+        let e = format!("{:#}", session.err().expect(name));
+        assert!(e.contains(why), "{name}: {e}");
+    }
 }
 
 #[test]
@@ -186,39 +191,22 @@ fn host_sim_rig_logs_every_period_and_refuses_what_it_cannot_log() {
     assert!(s["firmware"]["steps"].as_u64().unwrap() >= 250, "{s}");
     assert_eq!(s["firmware"]["stale"], 0);
     assert_eq!(s["hello"]["board"], board::STM32F405_RIG);
-    // `host-sim rig ARGS` fails, saying `why`.
+    // `host-sim rig` of the LQG for 0.1 s with `args` fails, saying `why`.
     let refused = |args: &[&str], why: &str| {
-        let o = fip_tests::host_sim(&[&["rig", "--out", dir], args].concat());
+        let common = ["rig", "--out", dir, "--controller", "lqg", "--duration"];
+        let o = fip_tests::host_sim(&[&common[..], args].concat());
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(why), "{args:?}: {err}");
     };
     // A limit above the board's full scale is refused before the run, naming the board's figure.
-    refused(
-        &[
-            "--controller",
-            "lqg",
-            "--duration",
-            "0.1",
-            "--firmware",
-            elf_arg,
-            "--u1-max-v",
-            "24",
-        ],
-        "full scale of 10 V",
-    );
+    let limit = ["0.1", "--firmware", elf_arg, "--u1-max-v", "24"];
+    refused(&limit, "full scale of 10 V");
     // The PIL image is not a rig build.
     let pil = pil_elf();
     refused(
-        &[
-            "--controller",
-            "lqg",
-            "--duration",
-            "0.1",
-            "--firmware",
-            pil.to_str().unwrap(),
-        ],
+        &["0.1", "--firmware", pil.to_str().unwrap()],
         "not a rig build",
     );
     // A duration that is not a time is refused.
-    refused(&["--controller", "lqg", "--duration", "NaN"], "--duration");
+    refused(&["NaN"], "--duration");
 }
