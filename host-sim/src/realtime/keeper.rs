@@ -132,7 +132,18 @@ mod tests {
         // Each keeper is a thread of this process under SCHED_IDLE.
         assert_eq!(idle_threads(), cpus.len());
         drop(k);
-        assert_eq!(idle_threads(), 0);
+        // A joined thread can stay listed in /proc, with its policy, while the kernel finishes
+        // its exit (the join returns when its tid is cleared): wait for it to go. The deadline
+        // only catches a keeper that never stops.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while idle_threads() != 0 {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{} SCHED_IDLE threads 10 s after the keepers were dropped",
+                idle_threads()
+            );
+            std::thread::yield_now();
+        }
     }
 
     /// Threads of this process under `SCHED_IDLE`.
