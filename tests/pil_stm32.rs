@@ -26,14 +26,13 @@ fn images() -> &'static (PathBuf, PathBuf) {
     static ELFS: OnceLock<Result<(PathBuf, PathBuf), String>> = OnceLock::new();
     ELFS.get_or_init(|| {
         let err = |e: anyhow::Error| format!("{e:#}");
-        let built = firmware_image::build_package(
+        let defmt = firmware_image::build_copy(
             STM32_PACKAGE,
             firmware_image::STM32_BIN,
             "qemu,semihosting,defmt",
+            "fip-stm32f405-defmt",
         )
         .map_err(err)?;
-        let defmt = built.with_file_name("fip-stm32f405-defmt.elf");
-        std::fs::copy(&built, &defmt).map_err(|e| format!("copying {}: {e}", built.display()))?;
         let pil = firmware_image::locate_for(Machine::Stm32f405, None).map_err(err)?;
         Ok((pil, defmt))
     })

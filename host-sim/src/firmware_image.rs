@@ -183,8 +183,19 @@ pub const STM32_ELF_ENV: &str = "FIP_STM32_ELF";
 /// Features of the STM32 rig image under QEMU: the PIL image's, and the board's own sensors.
 pub const STM32_RIG_FEATURES: &str = "qemu,semihosting,rig";
 
+/// `package`'s `bin` built with `features`, then copied aside as `target-thumb/NAME.elf`: the
+/// builds of one package share an output path, so an image used beside another build is a copy.
+pub fn build_copy(package: &str, bin: &str, features: &str, name: &str) -> anyhow::Result<PathBuf> {
+    let built = build_package(package, bin, features)?;
+    let copy = workspace_root()
+        .join(TARGET_DIR)
+        .join(format!("{name}.elf"));
+    std::fs::copy(&built, &copy).with_context(|| format!("copying {}", built.display()))?;
+    Ok(copy)
+}
+
 /// The STM32 rig image under QEMU: `explicit` if given, else freshly built and copied aside
-/// (`target-thumb/fip-stm32f405-rig.elf`: the builds of one board share an output path).
+/// (`target-thumb/fip-stm32f405-rig.elf`, [`build_copy`]).
 pub fn locate_rig(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
     if let Some(p) = explicit {
         if !p.is_file() {
@@ -192,12 +203,12 @@ pub fn locate_rig(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
         }
         return Ok(p.to_path_buf());
     }
-    let built = build_package(STM32_PACKAGE, STM32_BIN, STM32_RIG_FEATURES)?;
-    let copy = workspace_root()
-        .join(TARGET_DIR)
-        .join(format!("{STM32_BIN}-rig.elf"));
-    std::fs::copy(&built, &copy).with_context(|| format!("copying {}", built.display()))?;
-    Ok(copy)
+    build_copy(
+        STM32_PACKAGE,
+        STM32_BIN,
+        STM32_RIG_FEATURES,
+        &format!("{STM32_BIN}-rig"),
+    )
 }
 
 /// The PIL image: `explicit` if given, else `$FIP_FIRMWARE_ELF`, else freshly built.

@@ -308,18 +308,11 @@ fn group(v: f64) -> String {
     out
 }
 
-/// Builds one image and keeps a copy under its own name (the builds of one board share an
-/// output path): `target-thumb/budget-NAME.elf`.
-/// `package`'s `bin` built with `features` into the shared output path, copied aside as
-/// `target-thumb/budget-NAME.elf`.
+/// `package`'s `bin` built with `features`, copied aside as `target-thumb/budget-NAME.elf`
+/// ([`firmware_image::build_copy`]: the builds of one board share an output path).
 pub fn image(package: &str, bin: &str, features: &str, name: &str) -> PathBuf {
-    let elf = firmware_image::build_package(package, bin, features)
-        .unwrap_or_else(|e| panic!("building {name}: {e:#}"));
-    let copy = root()
-        .join(firmware_image::TARGET_DIR)
-        .join(format!("budget-{name}.elf"));
-    std::fs::copy(&elf, &copy).unwrap_or_else(|e| panic!("copying {}: {e}", elf.display()));
-    copy
+    firmware_image::build_copy(package, bin, features, &format!("budget-{name}"))
+        .unwrap_or_else(|e| panic!("building {name}: {e:#}"))
 }
 
 /// Flash and static RAM of each image; the builds end with the PIL images (the ones the other

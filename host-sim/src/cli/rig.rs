@@ -191,7 +191,7 @@ fn log<S: Read + Write>(
     link.configure(mode, settings_for(args, &hello), 0)?;
     let counters = rig::record(link, periods, on_period)?;
     let firmware = link.stats()?;
-    rig::stop(link)?;
+    link.stop_and_drain()?;
     Ok((hello, counters, firmware))
 }
 

@@ -306,6 +306,21 @@ impl<S: Read + Write> PilLink<S> {
     pub fn stop(&mut self) -> Result<(), LinkError> {
         self.send(&Message::Stop)
     }
+
+    /// [`PilLink::stop`], then whatever is still in flight is read and dropped until the target's
+    /// side closes the link (QEMU exits) or nothing more comes within the read timeout. A
+    /// free-running rig board writes every period, and an emulator whose UART output nobody
+    /// reads stalls its CPU before it can take the `Stop`.
+    pub fn stop_and_drain(&mut self) -> Result<(), LinkError> {
+        self.stop()?;
+        loop {
+            match self.recv(0) {
+                Ok(_) => {}
+                Err(LinkError::Disconnected(_) | LinkError::Timeout { .. }) => return Ok(()),
+                Err(e) => return Err(e),
+            }
+        }
+    }
 }
 
 /// Why PIL refuses a design other than the image's: the target runs the coefficients compiled

@@ -246,22 +246,20 @@ impl PilSession {
         let hello = link
             .wait_hello()
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", qemu.console()))?;
-        let is_rig = hello.board == fip_shared::frame::board::STM32F405_RIG;
+        let is_rig = rig::is_rig(hello.board);
         if is_rig != opts.rig {
-            bail!(
-                "{} is {}: {}",
-                elf.display(),
-                if is_rig {
-                    "a rig build (the board reads its own sensors and refuses samples)"
-                } else {
-                    "not a rig build (its samples come over the link)"
-                },
-                if is_rig {
-                    "log it with `host-sim rig`, or build the image without feature `rig` for PIL"
-                } else {
-                    "build it with feature `rig` (firmware_image::STM32_RIG_FEATURES)"
-                }
-            );
+            let (what, how) = if is_rig {
+                (
+                    "a rig build (the board reads its own sensors and refuses samples)",
+                    "log it with `host-sim rig`, or build the image without feature `rig` for PIL",
+                )
+            } else {
+                (
+                    "not a rig build (its samples come over the link)",
+                    "build it with feature `rig` (firmware_image::STM32_RIG_FEATURES)",
+                )
+            };
+            bail!("{} is {what}: {how}", elf.display());
         }
         let settings = match opts.limits {
             LimitPolicy::Exactly => settings,
@@ -291,11 +289,7 @@ impl PilSession {
             .link
             .stats()
             .map_err(|e| anyhow::anyhow!("{e}; QEMU console:\n{}", self.qemu.console()))?;
-        if rig::is_rig(self.hello.board) {
-            rig::stop(&mut self.link)?;
-        } else {
-            self.link.stop()?;
-        }
+        self.link.stop_and_drain()?;
         let exit = self.qemu.wait(EXIT_TIMEOUT)?;
         let console = self.qemu.console();
         if !exit.success() {

@@ -92,18 +92,3 @@ pub fn record<S: Read + Write>(
     counters.host_bad_frames = link.counters.host_bad_frames - bad_before;
     Ok(counters)
 }
-
-/// Ends a rig run: `Stop`, then the readings and commands still in flight are read and dropped
-/// until the board's side closes the link (QEMU exits) or nothing more comes within the link's
-/// read timeout. A free-running board writes every period, and an emulator whose UART output
-/// nobody reads stalls its CPU before it can take the `Stop`.
-pub fn stop<S: Read + Write>(link: &mut PilLink<S>) -> Result<(), LinkError> {
-    link.stop()?;
-    loop {
-        match link.recv(0) {
-            Ok(_) => {}
-            Err(LinkError::Disconnected(_) | LinkError::Timeout { .. }) => return Ok(()),
-            Err(e) => return Err(e),
-        }
-    }
-}
