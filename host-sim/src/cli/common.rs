@@ -4,6 +4,7 @@
 
 use crate::params::Params;
 use crate::plant::{Plant, PlantKind};
+use crate::realtime::keeper::Keeping;
 pub use crate::sim::scenario::{
     check_scenario_events, check_setpoint_travel, first_period_at, setpoint_limit_m, DesignFor,
     Disturbance, SetpointStep, MAX_IMPULSE_NS,
@@ -55,6 +56,23 @@ impl From<PlantArg> for PlantKind {
             PlantArg::Flexible => PlantKind::Flexible,
             PlantArg::Rigid => PlantKind::Rigid,
         }
+    }
+}
+
+impl ValueEnum for Keeping {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[Keeping::Always, Keeping::AroundReleases, Keeping::Off]
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(PossibleValue::new(self.name()).help(match self {
+            Keeping::Always => "A lowest-priority spinning thread per CPU over the whole run",
+            Keeping::AroundReleases => {
+                "Such a thread spins only from 400 us before each release to 600 us after it, \
+                 and sleeps the rest of the period (HIL only)"
+            }
+            Keeping::Off => "No keepers: the CPUs idle between periods",
+        }))
     }
 }
 

@@ -97,11 +97,11 @@ pub struct Args {
     /// Do not pin plant and node to two CPUs (busy-polled lockstep pins them by default).
     #[arg(long)]
     pub no_pin: bool,
-    /// Realtime: let the CPUs idle between periods (by default a spinning thread at the lowest
-    /// priority, SCHED_IDLE, keeps each CPU busy over the run, so that no vCPU halts and comes
-    /// back late; see docs/hil.md). For comparison runs.
-    #[arg(long)]
-    pub no_keep_cpus: bool,
+    /// Realtime: how the CPUs are kept from halting between periods, by a spinning thread per
+    /// CPU at the lowest priority (SCHED_IDLE), so that no vCPU halts and comes back late; see
+    /// docs/hil.md.
+    #[arg(long, value_enum, default_value_t = crate::realtime::keeper::DEFAULT_KEEPING)]
+    pub keep_cpus: crate::realtime::keeper::Keeping,
     /// No plant: feed synthetic samples through the link (soak and fault runs, benchmarks).
     #[arg(long)]
     pub link_only: bool,
@@ -176,7 +176,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         expected_samples: samples as usize + 1,
         pin: !args.no_pin,
         rt_priority: args.rt_priority,
-        keep_cpus: !args.no_keep_cpus,
+        keep_cpus: args.keep_cpus,
         external: args.external,
     };
     if let Some(p) = args.rt_priority {

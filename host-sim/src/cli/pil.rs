@@ -95,11 +95,12 @@ pub struct Args {
     /// cross-CPU one.
     #[arg(long)]
     pub rt_cpu: Option<usize>,
-    /// Realtime: let the CPUs idle between bytes and periods (by default a spinning thread at
-    /// the lowest priority, SCHED_IDLE, keeps each CPU busy over the calibration and the run,
-    /// as in HIL; QEMU's threads and this one preempt it at once). For comparison runs.
-    #[arg(long)]
-    pub no_keep_cpus: bool,
+    /// Realtime: how the CPUs are kept from halting between bytes and periods, by a spinning
+    /// thread per CPU at the lowest priority (SCHED_IDLE) over the calibration and the run, as
+    /// in HIL (QEMU's threads and this one preempt it at once). `around-releases` is refused:
+    /// the board's QEMU runs between the host's releases too.
+    #[arg(long, value_enum, default_value_t = crate::realtime::keeper::Keeping::Always)]
+    pub keep_cpus: crate::realtime::keeper::Keeping,
     /// Bridge mode: serve the HIL rig's iceoryx2 services with the firmware (in the seat of
     /// `host-sim controller`) for one plant session, driven by `host-sim hil --attach`.
     #[arg(long)]
@@ -213,6 +214,12 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     if realtime && args.board != Machine::Stm32f405 {
         anyhow::bail!("--mode realtime needs a board with a control timer: --board stm32f405");
     }
+    if args.keep_cpus == crate::realtime::keeper::Keeping::AroundReleases {
+        anyhow::bail!(
+            "--keep-cpus around-releases is HIL's: the board's QEMU runs between the host's \
+             releases too (use always or off)"
+        );
+    }
     let elf = firmware_image::locate_for(args.board, args.firmware.as_deref())?;
     let sizes = Sizes::of(&elf)?;
     println!(
@@ -274,7 +281,8 @@ pub fn run_with(args: Args, runner: Runner) -> anyhow::Result<ExitCode> {
     let mut pil = pil;
     let realtime_run = if realtime {
         let keep = crate::realtime::RunMachine::start(
-            !args.no_keep_cpus,
+            args.keep_cpus,
+            None,
             &crate::realtime::affinity::allowed_cpus(),
             (args.rt_priority > 0).then_some(args.rt_priority),
             crate::hil::plant_side::PLANT_SLACK,

@@ -1,6 +1,9 @@
 //! Real-time pacing on absolute deadlines: release k is due at `t0 + k * period`, never at
-//! "previous release + period", so lateness does not accumulate.
+//! "previous release + period", so lateness does not accumulate. The schedule is published on a
+//! [`ReleaseClock`] for the threads that keep the CPUs awake around the releases.
 
+use crate::realtime::keeper::ReleaseClock;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Sleep only until this long before a deadline, then spin (the scheduler's wake-up slack on
@@ -12,12 +15,22 @@ pub const SPIN_MARGIN: Duration = Duration::from_micros(300);
 pub struct Pacer {
     period: Duration,
     t0: Option<Instant>,
+    clock: Arc<ReleaseClock>,
 }
 
 impl Pacer {
     /// A pacer with `period`; the clock starts at the first release.
     pub fn new(period: Duration) -> Self {
-        Self { period, t0: None }
+        Self {
+            period,
+            t0: None,
+            clock: Arc::new(ReleaseClock::new(period)),
+        }
+    }
+
+    /// Where this pacer publishes its schedule (unset until the first release).
+    pub fn clock(&self) -> Arc<ReleaseClock> {
+        self.clock.clone()
     }
 
     /// The scheduled time of release `k`.
@@ -28,13 +41,19 @@ impl Pacer {
     /// Restarts the schedule so that release `k` is due now (after the loop was stopped, e.g.
     /// while waiting for a restarted controller).
     pub fn rebase(&mut self, k: u32) {
-        self.t0 = Some(Instant::now() - self.period * k);
+        let t0 = Instant::now() - self.period * k;
+        self.t0 = Some(t0);
+        self.clock.publish(t0);
     }
 
     /// Waits for release `k` (the first call starts the clock); returns the scheduled release
     /// time and the lateness (ns) of the actual release.
     pub fn wait_release(&mut self, k: u32) -> (Instant, f64) {
-        let t0 = *self.t0.get_or_insert_with(Instant::now);
+        let t0 = *self.t0.get_or_insert_with(|| {
+            let t0 = Instant::now();
+            self.clock.publish(t0);
+            t0
+        });
         let due = t0 + self.period * k;
         wait_until(due);
         let late = Instant::now().saturating_duration_since(due);
@@ -60,7 +79,9 @@ mod tests {
     #[test]
     fn releases_are_absolute() {
         let mut p = Pacer::new(Duration::from_millis(2));
+        assert_eq!(p.clock().t0(), None);
         let (r0, _) = p.wait_release(0);
+        assert_eq!(p.clock().t0(), Some(r0));
         // Overrun periods 1 and 2. The schedule is absolute: release 3 is 6 ms after release 0
         // however late the caller was; how late the thread then woke is the machine's (the
         // real-time tier's business).
@@ -70,5 +91,9 @@ mod tests {
         let (r4, _) = p.wait_release(4);
         assert_eq!(r4 - r0, Duration::from_millis(8));
         assert!(Instant::now() >= r4);
+        // A rebase moves the published schedule with it.
+        p.rebase(10);
+        assert_eq!(p.clock().t0(), p.release_time(0));
+        assert_ne!(p.clock().t0(), Some(r0));
     }
 }

@@ -23,15 +23,16 @@ pub struct RunMachine {
 }
 
 impl RunMachine {
-    /// Starts keeping `cpus` busy (when `keep`), probing their wake-up lateness against `slack`
+    /// Starts keeping `cpus` busy as `keeping` says (around the releases of `clock`), probing their wake-up lateness against `slack`
     /// one priority above the run's SCHED_FIFO `priority`, and measuring the machine.
     pub fn start(
-        keep: bool,
+        keeping: keeper::Keeping,
+        clock: Option<std::sync::Arc<keeper::ReleaseClock>>,
         cpus: &[usize],
         priority: Option<i32>,
         slack: std::time::Duration,
     ) -> Self {
-        let (keepers, keepers_json) = keeper::for_run(keep, cpus);
+        let (keepers, keepers_json) = keeper::for_run(keeping, cpus, clock);
         let probe = probe::WakeProbe::start(cpus, priority.map(|p| (p + 1).min(99)), slack);
         Self {
             keepers,

@@ -212,6 +212,7 @@ impl HilLink {
             // wake-up lateness probed against the plant's slack, the machine measured.
             self.rt_machine = Some(crate::realtime::RunMachine::start(
                 self.opts.keep_cpus,
+                Some(self.pacer.clock()),
                 &self.keep_cpus_on,
                 self.opts.rt_priority,
                 self.opts.plant_slack,

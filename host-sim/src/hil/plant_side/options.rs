@@ -60,9 +60,9 @@ pub struct LinkOptions {
     pub pin: bool,
     /// SCHED_FIFO priority of the node this link starts (the plant's own is set by the caller).
     pub rt_priority: Option<i32>,
-    /// Realtime: keep the machine's CPUs busy over the run with lowest-priority spinning
-    /// threads ([`crate::realtime::keeper`]), so that no vCPU halts between periods.
-    pub keep_cpus: bool,
+    /// Realtime: how the machine's CPUs are kept from halting over the run, by lowest-priority
+    /// spinning threads ([`crate::realtime::keeper`]).
+    pub keep_cpus: crate::realtime::keeper::Keeping,
     /// Accept an external controller (not `fip_firmware`, e.g. `examples/python`) instead of
     /// the firmware's: the hello asks for [`super::frame::ORIGIN_EXTERNAL`] (`hil --attach
     /// --external`).
@@ -87,7 +87,7 @@ impl LinkOptions {
             expected_samples: 10_000,
             pin: true,
             rt_priority: None,
-            keep_cpus: true,
+            keep_cpus: crate::realtime::keeper::DEFAULT_KEEPING,
             external: false,
         }
     }
