@@ -89,18 +89,18 @@ fn pil_command_adds_the_targets_figures_to_the_summary() {
     assert_eq!(s["instructions_per_step"]["mean"], ips["mean"]);
     // The link's figures, as the protocol fixes them: per period a sample frame (35 B on the
     // wire: kind, seq, t_us, y1..y3, the set-point, CRC-32, the COBS code byte and the closing
-    // zero) and a compact command (59 B); one period of the 50 also carries the 87 B status
+    // zero) and a compact command (59 B); one period of the 50 also carries the 91 B status
     // frame (every 50 periods). At 115,200 baud and 10 bits a byte (8N1) the worst period takes
-    // 181 x 10 / 115,200 s.
-    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 87, "{s:#}");
+    // 185 x 10 / 115,200 s.
+    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 91, "{s:#}");
     let mean = s["uart_bytes_per_period_mean"].as_f64().unwrap();
     assert!(
-        (mean - (50.0 * 94.0 + 87.0) / 50.0).abs() < 1e-9,
+        (mean - (50.0 * 94.0 + 91.0) / 50.0).abs() < 1e-9,
         "{mean} B"
     );
     assert_eq!(s["uart_baud"], 115_200);
     let t = s["uart_time_per_period_s"].as_f64().unwrap();
-    assert!((t - 181.0 * 10.0 / 115_200.0).abs() < 1e-12, "{t} s");
+    assert!((t - 185.0 * 10.0 / 115_200.0).abs() < 1e-12, "{t} s");
     assert_eq!(s["board"], "mps2-an386");
     assert_eq!(s["target_ticks"], 0, "mps2-an386 has no control timer");
     assert_eq!(s["stale_samples"], 0);

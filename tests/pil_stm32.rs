@@ -441,11 +441,11 @@ fn the_cli_commands_as_written_give_byte_identical_run_csv() {
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     // The link's figures as the protocol fixes them: per period a sample frame (35 B on the
     // wire, as on the MPS2: tests/pil_cli.rs) and a command (59 B), plus the status frame
-    // in the periods that carry one (87 B); 2 Mbaud (USART1 at 84 MHz, oversampling 8), 10 bits a byte.
+    // in the periods that carry one (91 B); 2 Mbaud (USART1 at 84 MHz, oversampling 16), 10 bits a byte.
     assert_eq!(s["uart_baud"], 2_000_000, "{s:#}");
-    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 87, "{s:#}");
+    assert_eq!(s["uart_bytes_per_period"], 35 + 59 + 91, "{s:#}");
     let t = s["uart_time_per_period_s"].as_f64().unwrap();
-    assert!((t - 181.0 * 10.0 / 2e6).abs() < 1e-12, "{t} s");
+    assert!((t - 185.0 * 10.0 / 2e6).abs() < 1e-12, "{t} s");
     assert_eq!(s["target_steps"], 2001, "{s:#}");
     // Within the STM32F405's budget of the paper run (tests/budgets/target.toml, +3 %).
     let b = fip_tests::budgets::Budgets::load();

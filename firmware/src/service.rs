@@ -64,6 +64,10 @@ pub trait Board {
     fn stack_peak_bytes(&mut self) -> u32 {
         0
     }
+    /// Frames the board could not send so far (0 if it drops none).
+    fn tx_dropped(&self) -> u32 {
+        0
+    }
     /// The board's own sensors, if it reads them (a rig build): the service then takes every
     /// period's sample from them at the tick, and refuses samples from the host.
     fn sensors(&mut self) -> Option<&mut dyn SensorSource> {
@@ -212,6 +216,7 @@ impl Service {
 
     fn send_status(&mut self, board: &mut dyn Board) {
         self.stats.stack_peak_bytes = board.stack_peak_bytes();
+        self.stats.tx_dropped = board.tx_dropped();
         board.send(&Message::Status(self.stats));
         self.status_faults = self.stats.faults;
         self.since_status = 0;
@@ -512,6 +517,7 @@ mod tests {
     #[derive(Default)]
     struct Mock {
         sent: Vec<Message>,
+        tx_dropped: u32,
     }
 
     impl Board for Mock {
@@ -524,6 +530,9 @@ mod tests {
         }
         fn stack_peak_bytes(&mut self) -> u32 {
             42
+        }
+        fn tx_dropped(&self) -> u32 {
+            self.tx_dropped
         }
     }
 
@@ -834,6 +843,16 @@ mod tests {
         assert_eq!(svc.handle(Ok(Message::Stop), &mut b), Event::Stop);
         svc.handle(Ok(Message::Sample(sample(0))), &mut b);
         assert_eq!(svc.tick(0, false, &mut b), None, "no steps after Stop");
+    }
+
+    #[test]
+    fn the_board_s_dropped_frames_travel_in_the_status() {
+        let (mut svc, mut b) = configured(LinkMode::Lockstep, 0);
+        svc.handle(Ok(Message::StatsRequest), &mut b);
+        assert!(matches!(b.sent.last(), Some(Message::Status(s)) if s.tx_dropped == 0));
+        b.tx_dropped = 3;
+        svc.handle(Ok(Message::StatsRequest), &mut b);
+        assert!(matches!(b.sent.last(), Some(Message::Status(s)) if s.tx_dropped == 3));
     }
 
     #[test]

@@ -8,8 +8,8 @@
 //!
 //! Writes `rig.csv` (one row a period: the reading, the command, its telemetry and its cost)
 //! and `summary.json` (the verdict, the host's and the board's counters, the board's `Hello`,
-//! the command line). A period whose reading or command was lost, or a frame refused on either
-//! side, fails the verdict (exit 3). SIGINT or SIGTERM ends the run with the rows so far, the
+//! the command line). A period whose reading or command was lost, a frame refused on either
+//! side, or one the board could not send (`tx_dropped`), fails the verdict (exit 3). SIGINT or SIGTERM ends the run with the rows so far, the
 //! board stopped, `"interrupted": true`, exit 128 + signal.
 
 use super::common::ControllerArg;
@@ -207,6 +207,15 @@ fn connect(addr: &str) -> anyhow::Result<PilLink<TcpStream>> {
     Ok(PilLink::new(stream, 0))
 }
 
+/// Whether the run's link lost nothing: every reading paired with its command, no frame refused
+/// on either side, none the board could not send.
+fn link_clean(counters: &RigCounters, firmware: &FirmwareStats) -> bool {
+    counters.unpaired == 0
+        && counters.host_bad_frames == 0
+        && firmware.bad_frames == 0
+        && firmware.tx_dropped == 0
+}
+
 fn write_summary(
     out: &Path,
     mode: ControllerMode,
@@ -216,7 +225,7 @@ fn write_summary(
     firmware: &FirmwareStats,
 ) -> anyhow::Result<ExitCode> {
     let interrupted = interrupt::requested();
-    let clean = counters.unpaired == 0 && counters.host_bad_frames == 0 && firmware.bad_frames == 0;
+    let clean = link_clean(counters, firmware);
     let verdict = match (interrupted, clean) {
         (_, false) => "link_errors",
         (Some(_), true) => "interrupted",
@@ -237,6 +246,7 @@ fn write_summary(
             "stale": firmware.stale,
             "overruns": firmware.overruns,
             "bad_frames": firmware.bad_frames,
+            "tx_dropped": firmware.tx_dropped,
             "host_lost": firmware.host_lost,
             "max_step_instructions": firmware.max_step_instructions,
             "stack_peak_bytes": firmware.stack_peak_bytes,
@@ -257,11 +267,13 @@ fn write_summary(
     )?;
     println!(
         "rig: {verdict}: {} periods logged ({} unpaired, {} refused by the host, {} by the \
-         board); board: {} steps, {} stale, {} overruns, max {} instructions a step",
+         board, {} not sent by the board); board: {} steps, {} stale, {} overruns, max {} \
+         instructions a step",
         counters.periods,
         counters.unpaired,
         counters.host_bad_frames,
         firmware.bad_frames,
+        firmware.tx_dropped,
         firmware.steps,
         firmware.stale,
         firmware.overruns,
@@ -273,4 +285,31 @@ fn write_summary(
         (Some(sig), true) => ExitCode::from(interrupt::exit_code(sig)),
         (None, true) => ExitCode::SUCCESS,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn any_frame_lost_or_refused_on_either_side_fails_the_link() {
+        let (c, f) = (RigCounters::default(), FirmwareStats::default());
+        assert!(link_clean(&c, &f));
+        let lost = [
+            RigCounters { unpaired: 1, ..c },
+            RigCounters {
+                host_bad_frames: 1,
+                ..c
+            },
+        ];
+        for c in lost {
+            assert!(!link_clean(&c, &f), "{c:?}");
+        }
+        for f in [
+            FirmwareStats { bad_frames: 1, ..f },
+            FirmwareStats { tx_dropped: 1, ..f },
+        ] {
+            assert!(!link_clean(&c, &f), "{f:?}");
+        }
+    }
 }

@@ -465,6 +465,7 @@ pub fn extras(
         "config_refused".into(),
         json!(report.firmware.config_refused),
     );
+    m.insert("tx_dropped".into(), json!(report.firmware.tx_dropped));
     m.insert("target_ticks".into(), json!(report.firmware.ticks));
     m.insert(
         "target_tick_span_s".into(),

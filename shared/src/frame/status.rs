@@ -43,13 +43,16 @@ pub struct FirmwareStats {
     /// Configurations refused (a bad setting, or a limit above the board's full scale); a
     /// whole-link count like `bad_frames`.
     pub config_refused: u32,
+    /// Frames the board could not send (a batch that did not fit its transmit buffer, or whose
+    /// buffer was still going out); 0 on a board that writes each byte as it goes.
+    pub tx_dropped: u32,
     /// Time from the first tick to the last on the board's free-running clock (ns; TIM5
     /// under QEMU, whose 1 GHz clock is the virtual time); 0 without a control timer.
     pub tick_span_ns: u64,
 }
 
-/// Status: 18 u32 and the tick span (u64).
-pub(super) const STATUS_LEN: usize = 18 * 4 + 8;
+/// Status: 19 u32 and the tick span (u64).
+pub(super) const STATUS_LEN: usize = 19 * 4 + 8;
 
 impl FirmwareStats {
     pub(super) fn write(&self, w: &mut Writer<'_>) {
@@ -73,6 +76,7 @@ impl FirmwareStats {
             self.host_lost_after_ns,
             self.host_lost_after_ticks,
             self.config_refused,
+            self.tx_dropped,
         ] {
             w.u32(v);
         }
@@ -101,6 +105,7 @@ impl FirmwareStats {
             host_lost_after_ns: r.u32(),
             host_lost_after_ticks: r.u32(),
             config_refused: r.u32(),
+            tx_dropped: r.u32(),
             tick_span_ns: r.u64(),
         }
     }

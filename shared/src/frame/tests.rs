@@ -89,6 +89,7 @@ fn all_messages() -> [Message; 10] {
             host_lost_after_ns: 13,
             host_lost_after_ticks: 15,
             config_refused: 14,
+            tx_dropped: 16,
             tick_span_ns: 1 << 40,
         }),
         Message::Stop,
@@ -253,7 +254,7 @@ fn a_period_fits_half_a_period_at_2_mbaud() {
     let sample = wire_len(&msgs[3]);
     let command = wire_len(&msgs[4]);
     let status = wire_len(&msgs[6]);
-    assert_eq!((sample, command, status), (35, 59, 87));
+    assert_eq!((sample, command, status), (35, 59, 91));
     let worst = (sample + command + status) as f64;
     assert!(worst * 10.0 / 2.0e6 <= 0.001, "{worst} B");
     // ...while 115,200 baud would not carry even the steady-state pair.

@@ -82,6 +82,9 @@ mod app {
         fn stack_peak_bytes(&mut self) -> u32 {
             stack::peak_bytes()
         }
+        fn tx_dropped(&self) -> u32 {
+            self.tx.dropped()
+        }
         #[cfg(feature = "rig")]
         fn sensors(&mut self) -> Option<&mut dyn fip_firmware::sensors::SensorSource> {
             Some(&mut self.sensors)
