@@ -18,8 +18,10 @@
 //!   TIM1 (pendulum, PA8/PA9) in encoder mode, ADC1 IN10 (PC0) for the tip accelerometer, read
 //!   at the tick in the place of a received sample; the other builds take their samples from
 //!   the link;
-//! - watchdog: IWDG, 50 ms, fed by every control tick (QEMU does not model it: the writes are
-//!   ignored there).
+//! - pins: put in their modes through `stm32f4xx-hal`'s typed GPIO ([`gpio`]), checked against
+//!   the plan at compile time;
+//! - watchdog: IWDG through the HAL, 56 ms, fed by every control tick (QEMU does not model it:
+//!   the writes are ignored there).
 #![cfg_attr(target_os = "none", no_std)]
 
 pub mod pins;
@@ -31,6 +33,7 @@ pub use hw::*;
 mod hw {
     pub mod build;
     pub mod clocks;
+    pub mod gpio;
     mod handlers;
     pub mod link;
     pub mod outputs;

@@ -47,7 +47,7 @@ use defmt_rtt as _;
 #[cfg(target_os = "none")]
 #[rtic::app(device = stm32f4::stm32f405, peripherals = true)]
 mod app {
-    use fip_board_stm32f405::{build, clocks, link, outputs, stack, timers, watchdog};
+    use fip_board_stm32f405::{build, clocks, gpio, link, outputs, stack, timers, watchdog};
     use fip_firmware::service::{Board, Event, Service};
     use fip_firmware::ControllerMode;
     use fip_shared::frame::{self, board, Deframer, FrameError, Hello, LinkMode, Message};
@@ -115,13 +115,14 @@ mod app {
     fn init(cx: init::Context) -> (Shared, Local) {
         stack::paint();
         let _ = build::mark();
-        let dp = cx.device;
+        let mut dp = cx.device;
         let reset_cause = clocks::take_reset_cause(&dp.RCC);
         // The watchdog first: it guards the clock set-up's waits too.
         let watchdog = watchdog::Watchdog::arm(dp.IWDG, &dp.DBGMCU);
         let clock_source = clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
-        let outputs = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
-        let rx = link::Link::new(dp.USART1, &dp.GPIOB);
+        let pins = gpio::Pins::take(dp.GPIOA, dp.GPIOB, dp.GPIOC, &mut dp.RCC);
+        let outputs = outputs::Outputs::new(dp.TIM3, dp.TIM4, pins.outputs);
+        let rx = link::Link::new(dp.USART1, pins.link);
         let clock = timers::Clock::start(dp.TIM5);
         #[cfg(feature = "qemu")]
         let meter = timers::Meter::new(&clock);
@@ -139,8 +140,7 @@ mod app {
                     dp.ADC1,
                     &dp.ADC_COMMON,
                     &dp.RCC,
-                    &dp.GPIOA,
-                    &dp.GPIOC,
+                    pins.sensors,
                 ),
             ),
         };

@@ -1,8 +1,10 @@
 //! The pin plan of the STM32F405RG (LQFP64): every pin the board uses, with the peripheral
-//! signal and the alternate function it takes. The board code sets its pins from these
-//! constants (`hw/link.rs`, `hw/outputs.rs`, `hw/sensors.rs`); `tests/pin_plan.rs` checks the plan against ST's
-//! pin and alternate-function data as the `stm32-metapac` crate ships it, and checks that
-//! docs/firmware.md shows this table. Built on the host too (constants only).
+//! signal and the alternate function it takes. The board code puts its pins in their modes from
+//! these constants through the HAL's typed GPIO (`hw/gpio.rs`, which ties each typed pin to
+//! its entry and whose alternate-function table refuses at compile time a function the pin
+//! lacks); `tests/pin_plan.rs` checks the plan against ST's pin and alternate-function data as
+//! the `stm32-metapac` crate ships it, and checks that docs/firmware.md shows this table. Built
+//! on the host too (constants only).
 //!
 //! Why these pins: TIM2 (the control tick) and TIM5 (the clock) are taken, so the two encoders
 //! need TIM1 and TIM8; TIM1's CH1/CH2 exist on this package only as PA8/PA9, so the link's
@@ -152,23 +154,3 @@ pub const ACCEL: PinUse = PinUse {
 pub const PLAN: [PinUse; 11] = [
     LINK_TX, LINK_RX, U1_PWM, U1_SIGN, U2_PWM, U2_SIGN, CART_A, CART_B, ANGLE_A, ANGLE_B, ACCEL,
 ];
-
-/// `value` with the 4-bit field of `pin` in an AFRL/AFRH register (pins 0-7 / 8-15) set to `af`.
-pub const fn with_af(value: u32, pin: u8, af: u8) -> u32 {
-    let shift = (pin as u32 % 8) * 4;
-    (value & !(0xF << shift)) | ((af as u32) << shift)
-}
-
-/// `value` with the 2-bit MODER field of `pin` set to `mode` (0 input, 1 output, 2 alternate,
-/// 3 analog).
-pub const fn with_mode(value: u32, pin: u8, mode: u32) -> u32 {
-    let shift = pin as u32 * 2;
-    (value & !(0b11 << shift)) | (mode << shift)
-}
-
-/// GPIO mode: general-purpose output.
-pub const MODE_OUTPUT: u32 = 0b01;
-/// GPIO mode: alternate function.
-pub const MODE_ALTERNATE: u32 = 0b10;
-/// GPIO mode: analog (an ADC input).
-pub const MODE_ANALOG: u32 = 0b11;

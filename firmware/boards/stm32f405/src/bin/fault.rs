@@ -9,7 +9,7 @@
 #[cfg(target_os = "none")]
 mod rt {
     use cortex_m_rt::entry;
-    use fip_board_stm32f405::{clocks, link, outputs};
+    use fip_board_stm32f405::{clocks, gpio, link, outputs};
     use stm32f4::stm32f405 as pac;
 
     /// A word in .data that only a stack overflowing into the statics would change: the test
@@ -21,12 +21,13 @@ mod rt {
 
     #[entry]
     fn main() -> ! {
-        let Some(dp) = pac::Peripherals::take() else {
+        let Some(mut dp) = pac::Peripherals::take() else {
             panic!("peripherals taken twice");
         };
         clocks::setup(&dp.RCC, &dp.FLASH, &dp.PWR);
-        let mut out = outputs::Outputs::new(dp.TIM3, dp.TIM4, &dp.GPIOA, &dp.GPIOB);
-        let mut link = link::Link::new(dp.USART1, &dp.GPIOB);
+        let pins = gpio::Pins::take(dp.GPIOA, dp.GPIOB, dp.GPIOC, &mut dp.RCC);
+        let mut out = outputs::Outputs::new(dp.TIM3, dp.TIM4, pins.outputs);
+        let mut link = link::Link::new(dp.USART1, pins.link);
         out.set(5.0, -0.5);
         #[cfg(feature = "semihosting")]
         cortex_m_semihosting::hprintln!("fip-stm32f405-fault: outputs driven; waiting");

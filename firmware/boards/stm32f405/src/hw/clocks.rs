@@ -18,10 +18,11 @@ pub const TIMER_HZ: u32 = 1_000_000_000;
 
 /// Polls of HSERDY before falling back to HSI: at 3 to 6 cycles a poll on the 16 MHz HSI the
 /// core starts on, 7.5 to 15 ms, past the crystal's start-up time (2 ms typical on an F405)
-/// and inside the watchdog's 50 ms.
+/// and inside the watchdog's 56 ms.
 pub const HSE_READY_POLLS: u32 = 40_000;
 
-/// Enables the peripheral clocks used here (harmless in QEMU) and, on silicon, sets the PLL.
+/// Enables the timers' and the USART's clocks (harmless in QEMU; the GPIO ports' are enabled
+/// where they are split, `gpio::Pins::take`) and, on silicon, sets the PLL.
 /// Returns the clock source (a code of `fip_shared::frame::clock_source`) for the `Hello`.
 pub fn setup(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) -> u32 {
     #[cfg(not(feature = "qemu"))]
@@ -38,8 +39,6 @@ pub fn setup(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) -> u32 {
         w.tim5en().set_bit()
     });
     rcc.apb2enr().modify(|_, w| w.usart1en().set_bit());
-    rcc.ahb1enr()
-        .modify(|_, w| w.gpioaen().set_bit().gpioben().set_bit());
     source
 }
 
@@ -65,38 +64,24 @@ fn pll_168mhz(rcc: &pac::RCC, flash: &pac::FLASH, pwr: &pac::PWR) -> u32 {
     } else {
         (16, clock_source::HSI_PLL_FALLBACK)
     };
-    // SAFETY (bits): values inside each field's documented range (RM0090 6.3.2).
+    // SAFETY (bits): M, N and Q are plain numeric fields in the PAC; these values are inside
+    // each field's documented range (RM0090 6.3.2: M 2-63, N 50-432, Q 2-15).
     rcc.pllcfgr().write(|w| unsafe {
-        w.pllm()
-            .bits(pllm)
-            .plln()
-            .bits(336)
-            .pllp()
-            .bits(0b00) // /2
-            .pllq()
-            .bits(7)
-            .pllsrc()
-            .bit(hse_ok) // HSE, else HSI
+        w.pllm().bits(pllm).plln().bits(336).pllq().bits(7);
+        w.pllp().div2().pllsrc().bit(hse_ok) // HSE, else HSI
     });
     rcc.cr().modify(|_, w| w.pllon().set_bit());
     while rcc.cr().read().pllrdy().bit_is_clear() {}
-    // SAFETY (bits): LATENCY 5 wait states at 168 MHz and 3.3 V (RM0090 table 10).
-    flash.acr().write(|w| unsafe {
-        w.latency()
-            .bits(5)
-            .prften()
-            .set_bit()
-            .icen()
-            .set_bit()
-            .dcen()
-            .set_bit()
+    // 5 wait states at 168 MHz and 3.3 V (RM0090 table 10), prefetch and both caches.
+    flash.acr().write(|w| {
+        w.latency().ws5();
+        w.prften().set_bit().icen().set_bit().dcen().set_bit()
     });
-    while flash.acr().read().latency().bits() != 5 {}
-    // SAFETY (bits): AHB /1, APB1 /4 (0b101), APB2 /2 (0b100), SYSCLK from the PLL (0b10).
+    while !flash.acr().read().latency().is_ws5() {}
     rcc.cfgr()
-        .modify(|_, w| unsafe { w.hpre().bits(0).ppre1().bits(0b101).ppre2().bits(0b100) });
-    rcc.cfgr().modify(|_, w| unsafe { w.sw().bits(0b10) });
-    while rcc.cfgr().read().sws().bits() != 0b10 {}
+        .modify(|_, w| w.hpre().div1().ppre1().div4().ppre2().div2());
+    rcc.cfgr().modify(|_, w| w.sw().pll());
+    while !rcc.cfgr().read().sws().is_pll() {}
     source
 }
 

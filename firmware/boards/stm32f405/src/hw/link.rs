@@ -8,7 +8,7 @@
 //! is ready while the previous one is still going out. QEMU models no DMA for the USART (and
 //! completes a DR write at once, with no TXE interrupt), so the `qemu` build writes DR directly.
 
-use crate::pins;
+use super::gpio::LinkPins;
 use stm32f4::stm32f405 as pac;
 
 /// Line rate (baud): 84 MHz APB2 / 16 / 2.625 (BRR 42) = 2,000,000 exactly.
@@ -18,28 +18,15 @@ const BRR_2MBAUD_AT_84MHZ: u16 = 42;
 /// The link USART, owned.
 pub struct Link {
     usart: pac::USART1,
+    /// Held: the pins stay in their alternate function while the link lives.
+    _pins: LinkPins,
 }
 
 impl Link {
-    /// Sets 2 Mbaud 8N1 and enables TX, RX and the RXNE interrupt (pins [`pins::LINK_TX`] and
-    /// [`pins::LINK_RX`], PB6/PB7 AF7, on silicon; QEMU does not model the GPIO mux).
-    pub fn new(usart: pac::USART1, gpiob: &pac::GPIOB) -> Self {
-        let (tx, rx) = (pins::LINK_TX, pins::LINK_RX);
-        // SAFETY (bits): the AF and mode fields of the two pins (both in AFRL: pins 6, 7).
-        gpiob.afrl().modify(|r, w| unsafe {
-            w.bits(pins::with_af(
-                pins::with_af(r.bits(), tx.pin, tx.af_field()),
-                rx.pin,
-                rx.af_field(),
-            ))
-        });
-        gpiob.moder().modify(|r, w| unsafe {
-            w.bits(pins::with_mode(
-                pins::with_mode(r.bits(), tx.pin, pins::MODE_ALTERNATE),
-                rx.pin,
-                pins::MODE_ALTERNATE,
-            ))
-        });
+    /// Sets 2 Mbaud 8N1 and enables TX, RX and the RXNE interrupt, on the pins `pins`
+    /// ([`crate::pins::LINK_TX`] and [`crate::pins::LINK_RX`], PB6/PB7 AF7, their modes set by
+    /// [`super::gpio::Pins::take`]; QEMU does not model the GPIO mux).
+    pub fn new(usart: pac::USART1, pins: LinkPins) -> Self {
         usart
             .brr()
             .write(|w| unsafe { w.bits(BRR_2MBAUD_AT_84MHZ) });
@@ -49,7 +36,7 @@ impl Link {
             w.re().set_bit();
             w.rxneie().set_bit()
         });
-        Self { usart }
+        Self { usart, _pins: pins }
     }
 
     /// A received byte, if one is waiting (clears an overrun as a side effect: reading SR then

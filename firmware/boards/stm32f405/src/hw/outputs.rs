@@ -2,8 +2,9 @@
 //! its sign on PA7, u2 as TIM4 CH3 PWM on PB8 with its sign on PB9. Duty = |u| / full scale, clipped at 100 %; zero output
 //! is duty 0 (the reset state). [`force_zero`] needs no ownership: the fatal handlers call it.
 
-use crate::pins;
+use super::gpio::OutputPins;
 use stm32f4::stm32f405 as pac;
+use stm32f4xx_hal::gpio::PinState;
 
 /// PWM period in timer clocks (20 kHz at 84 MHz).
 pub const PWM_PERIOD: u16 = 4200;
@@ -21,6 +22,7 @@ pub const U2_CCR_ADDR: u32 = 0x4000_083C;
 pub struct Outputs {
     tim3: pac::TIM3,
     tim4: pac::TIM4,
+    pins: OutputPins,
 }
 
 fn duty(u: f32, full_scale: f32) -> u16 {
@@ -30,47 +32,23 @@ fn duty(u: f32, full_scale: f32) -> u16 {
 }
 
 impl Outputs {
-    /// PWM mode 1 on TIM3 channel 1 and TIM4 channel 3, at zero.
-    pub fn new(tim3: pac::TIM3, tim4: pac::TIM4, gpioa: &pac::GPIOA, gpiob: &pac::GPIOB) -> Self {
-        use pins::{
-            with_af, with_mode, MODE_ALTERNATE, MODE_OUTPUT, U1_PWM, U1_SIGN, U2_PWM, U2_SIGN,
-        };
-        // SAFETY (bits): the AF and mode fields of the four pins (PA6 in AFRL, PB8 in AFRH).
-        gpioa
-            .afrl()
-            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U1_PWM.pin, U1_PWM.af_field())) });
-        gpioa.moder().modify(|r, w| unsafe {
-            w.bits(with_mode(
-                with_mode(r.bits(), U1_PWM.pin, MODE_ALTERNATE),
-                U1_SIGN.pin,
-                MODE_OUTPUT,
-            ))
-        });
-        gpiob
-            .afrh()
-            .modify(|r, w| unsafe { w.bits(with_af(r.bits(), U2_PWM.pin, U2_PWM.af_field())) });
-        gpiob.moder().modify(|r, w| unsafe {
-            w.bits(with_mode(
-                with_mode(r.bits(), U2_PWM.pin, MODE_ALTERNATE),
-                U2_SIGN.pin,
-                MODE_OUTPUT,
-            ))
-        });
+    /// PWM mode 1 on TIM3 channel 1 and TIM4 channel 3, at zero, on the pins `pins` (their
+    /// modes set by [`super::gpio::Pins::take`]).
+    pub fn new(tim3: pac::TIM3, tim4: pac::TIM4, pins: OutputPins) -> Self {
         tim3.arr().write(|w| w.arr().set(PWM_PERIOD));
         tim4.arr().write(|w| w.arr().set(PWM_PERIOD));
-        // SAFETY (bits): OC1M = 0b110 (PWM mode 1), OC1PE (preload), in CCMR1's low byte.
+        // PWM mode 1, the compare register preloaded (taken at the next update).
         tim3.ccmr1_output()
-            .write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
-        // SAFETY (bits): OC3M = 0b110 (PWM mode 1), OC3PE (preload), in CCMR2's low byte.
+            .write(|w| w.oc1m().pwm_mode1().oc1pe().enabled());
         tim4.ccmr2_output()
-            .write(|w| unsafe { w.bits(0b110 << 4 | 1 << 3) });
+            .write(|w| w.oc3m().pwm_mode1().oc3pe().enabled());
         tim3.ccer().write(|w| w.cc1e().set_bit());
         tim4.ccer().write(|w| w.cc3e().set_bit());
         tim3.ccr1().write(|w| w.ccr().set(0));
         tim4.ccr3().write(|w| w.ccr().set(0));
         tim3.cr1().write(|w| w.cen().set_bit());
         tim4.cr1().write(|w| w.cen().set_bit());
-        Self { tim3, tim4 }
+        Self { tim3, tim4, pins }
     }
 
     /// Drives u1 (V) and u2 (N).
@@ -81,19 +59,9 @@ impl Outputs {
         self.tim4
             .ccr3()
             .write(|w| w.ccr().set(duty(u2_n, U2_FULL_SCALE_N)));
-        // SAFETY: GPIO BSRR writes are atomic set/reset of one pin each.
-        let (a, b) = unsafe { (&*pac::GPIOA::ptr(), &*pac::GPIOB::ptr()) };
-        let set_or_reset = |negative: bool, pin: u8| {
-            if negative {
-                1u32 << pin
-            } else {
-                1u32 << (pin + 16)
-            }
-        };
-        a.bsrr()
-            .write(|w| unsafe { w.bits(set_or_reset(u1_v < 0.0, pins::U1_SIGN.pin)) });
-        b.bsrr()
-            .write(|w| unsafe { w.bits(set_or_reset(u2_n < 0.0, pins::U2_SIGN.pin)) });
+        // The HAL's BSRR writes: an atomic set or reset of one pin each.
+        self.pins.u1_sign.set_state(PinState::from(u1_v < 0.0));
+        self.pins.u2_sign.set_state(PinState::from(u2_n < 0.0));
     }
 }
 

@@ -15,7 +15,7 @@
 //! DR without the wait. QEMU's value grows by 7 a conversion (12-bit wrap), which the tests use
 //! to show that each tick took a new reading.
 
-use crate::pins;
+use super::gpio::SensorPins;
 use fip_firmware::sensors::{EncoderCount, RawReading, ReadSensors};
 use stm32f4::stm32f405 as pac;
 
@@ -34,6 +34,8 @@ pub struct RigSensors {
     angle_count: EncoderCount,
     accel_raw: u16,
     adc_timeouts: u32,
+    /// Held: the pins stay in their modes while the sensors live.
+    _pins: SensorPins,
 }
 
 /// TIM1 and TIM8 share one register block.
@@ -51,56 +53,18 @@ fn encoder_mode(tim: &pac::tim1::RegisterBlock) {
 }
 
 impl RigSensors {
-    /// Clocks, pins, both encoder timers and the ADC; the encoders zeroed where they stand.
+    /// Clocks, both encoder timers and the ADC on `pins` (their modes set by
+    /// [`super::gpio::Pins::take`]); the encoders zeroed where they stand.
     pub fn new(
         cart: pac::TIM8,
         angle: pac::TIM1,
         adc: pac::ADC1,
         adc_common: &pac::ADC_COMMON,
         rcc: &pac::RCC,
-        gpioa: &pac::GPIOA,
-        gpioc: &pac::GPIOC,
+        pins: SensorPins,
     ) -> Self {
-        use pins::{with_af, with_mode, ACCEL, ANGLE_A, ANGLE_B, CART_A, CART_B};
-        use pins::{MODE_ALTERNATE, MODE_ANALOG};
         rcc.apb2enr()
             .modify(|_, w| w.tim1en().set_bit().tim8en().set_bit().adc1en().set_bit());
-        rcc.ahb1enr()
-            .modify(|_, w| w.gpioaen().set_bit().gpiocen().set_bit());
-        // SAFETY (bits): the AF and mode fields of the five pins (PA8/PA9 in AFRH, PC6/PC7 in
-        // AFRL; PC0 analog).
-        gpioa.afrh().modify(|r, w| unsafe {
-            w.bits(with_af(
-                with_af(r.bits(), ANGLE_A.pin, ANGLE_A.af_field()),
-                ANGLE_B.pin,
-                ANGLE_B.af_field(),
-            ))
-        });
-        gpioa.moder().modify(|r, w| unsafe {
-            w.bits(with_mode(
-                with_mode(r.bits(), ANGLE_A.pin, MODE_ALTERNATE),
-                ANGLE_B.pin,
-                MODE_ALTERNATE,
-            ))
-        });
-        gpioc.afrl().modify(|r, w| unsafe {
-            w.bits(with_af(
-                with_af(r.bits(), CART_A.pin, CART_A.af_field()),
-                CART_B.pin,
-                CART_B.af_field(),
-            ))
-        });
-        gpioc.moder().modify(|r, w| unsafe {
-            w.bits(with_mode(
-                with_mode(
-                    with_mode(r.bits(), CART_A.pin, MODE_ALTERNATE),
-                    CART_B.pin,
-                    MODE_ALTERNATE,
-                ),
-                ACCEL.pin,
-                MODE_ANALOG,
-            ))
-        });
         encoder_mode(&cart);
         encoder_mode(&angle);
         adc_common.ccr().modify(|_, w| w.adcpre().div4());
@@ -119,6 +83,7 @@ impl RigSensors {
             angle_count: EncoderCount::default(),
             accel_raw: fip_firmware::sensors::ACCEL_ZERO_LSB,
             adc_timeouts: 0,
+            _pins: pins,
         };
         s.zero();
         s
