@@ -139,7 +139,7 @@ mod app {
                     dp.TIM1,
                     dp.ADC1,
                     &dp.ADC_COMMON,
-                    &dp.RCC,
+                    &mut dp.RCC,
                     pins.sensors,
                 ),
             ),

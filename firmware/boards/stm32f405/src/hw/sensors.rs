@@ -1,9 +1,10 @@
 //! The rig build's own sensors (feature `rig`; pins from [`crate::pins`]), read at the control
 //! tick into a [`RawReading`] (`fip_firmware::sensors` turns counts and ADC LSBs into the
 //! simulator's units):
-//! - the cart encoder on TIM8 (PC6/PC7) and the pendulum encoder on TIM1 (PA8/PA9), each in
-//!   encoder mode 3 (both edges of both channels: 4 counts a line), 16-bit counters extended
-//!   in software ([`EncoderCount`]), with an input filter of 8 samples at the timer clock;
+//! - the cart encoder on TIM8 (PC6/PC7) and the pendulum encoder on TIM1 (PA8/PA9), each the
+//!   HAL's [`Qei`] (encoder mode 3: both edges of both channels, 4 counts a line), 16-bit
+//!   counters extended in software ([`EncoderCount`]), with an input filter of 8 samples at the
+//!   timer clock;
 //! - the tip accelerometer (ADXL335 X, ratiometric) on ADC1 IN10 (PC0): one 12-bit conversion a
 //!   tick, started by software. ADC clock APB2 / 4 = 21 MHz on silicon; 84 sampling clocks (the
 //!   part's 32 kOhm output charges the ADC's sample capacitor from its filter capacitor) plus 12:
@@ -18,6 +19,8 @@
 use super::gpio::SensorPins;
 use fip_firmware::sensors::{EncoderCount, RawReading, ReadSensors};
 use stm32f4::stm32f405 as pac;
+use stm32f4xx_hal::hal_02::Qei as _;
+use stm32f4xx_hal::qei::Qei;
 
 /// At most this many polls of EOC for one conversion (about 4 CPU cycles a poll: 8,000 cycles,
 /// 48 us at 168 MHz, ten times the conversion). A conversion that does not end in time keeps
@@ -27,29 +30,26 @@ pub const EOC_POLLS: u32 = 2_000;
 
 /// The encoders' timers and the accelerometer's ADC, owned.
 pub struct RigSensors {
-    cart: pac::TIM8,
-    angle: pac::TIM1,
+    cart: Qei<pac::TIM8>,
+    angle: Qei<pac::TIM1>,
     adc: pac::ADC1,
     cart_count: EncoderCount,
     angle_count: EncoderCount,
     accel_raw: u16,
     adc_timeouts: u32,
-    /// Held: the pins stay in their modes while the sensors live.
-    _pins: SensorPins,
+    /// Held: the accelerometer's pin stays analog while the sensors live (the encoders' pins
+    /// are the [`Qei`]s').
+    _accel: stm32f4xx_hal::gpio::PC0<stm32f4xx_hal::gpio::Analog>,
 }
 
-/// TIM1 and TIM8 share one register block.
-fn encoder_mode(tim: &pac::tim1::RegisterBlock) {
-    tim.ccmr1_input().write(|w| {
-        w.cc1s().ti1();
-        w.cc2s().ti2();
-        // SAFETY (bits): IC1F/IC2F = 0b0011, fCK_INT with N = 8 (a digital filter value of
-        // RM0090's table, which the PAC leaves as a plain 4-bit field).
-        unsafe { w.ic1f().bits(0b0011).ic2f().bits(0b0011) }
-    });
-    tim.smcr().write(|w| w.sms().encoder_mode_3());
-    tim.arr().write(|w| w.arr().set(u16::MAX));
-    tim.cr1().write(|w| w.cen().set_bit());
+/// The encoders' input filter on both channels of `tim`: IC1F/IC2F = 0b0011, fCK_INT with N = 8
+/// (RM0090's table), which the HAL's `Qei` does not set: it writes CCMR1 whole at its set-up, so
+/// this comes after it.
+fn input_filter(tim: &pac::tim1::RegisterBlock) {
+    // SAFETY (bits): a digital filter value of RM0090's table, which the PAC leaves as a plain
+    // 4-bit field.
+    tim.ccmr1_input()
+        .modify(|_, w| unsafe { w.ic1f().bits(0b0011).ic2f().bits(0b0011) });
 }
 
 impl RigSensors {
@@ -60,13 +60,20 @@ impl RigSensors {
         angle: pac::TIM1,
         adc: pac::ADC1,
         adc_common: &pac::ADC_COMMON,
-        rcc: &pac::RCC,
+        rcc: &mut pac::RCC,
         pins: SensorPins,
     ) -> Self {
-        rcc.apb2enr()
-            .modify(|_, w| w.tim1en().set_bit().tim8en().set_bit().adc1en().set_bit());
-        encoder_mode(&cart);
-        encoder_mode(&angle);
+        rcc.apb2enr().modify(|_, w| w.adc1en().set_bit());
+        // The HAL's encoder interface: the timer's clock enabled and reset, both channels as
+        // inputs, encoder mode 3, the full 16-bit range, counting.
+        let cart = Qei::new(cart, pins.cart, rcc);
+        let angle = Qei::new(angle, pins.angle, rcc);
+        // SAFETY: the two timers' register blocks, owned by the Qeis above; only CCMR1's filter
+        // fields change, the Qeis never write CCMR1 again.
+        unsafe {
+            input_filter(&*pac::TIM8::ptr());
+            input_filter(&*pac::TIM1::ptr());
+        }
         adc_common.ccr().modify(|_, w| w.adcpre().div4());
         adc.cr1().write(|w| w.res().twelve_bit());
         adc.smpr1().write(|w| w.smp10().cycles84());
@@ -83,7 +90,7 @@ impl RigSensors {
             angle_count: EncoderCount::default(),
             accel_raw: fip_firmware::sensors::ACCEL_ZERO_LSB,
             adc_timeouts: 0,
-            _pins: pins,
+            _accel: pins.accel,
         };
         s.zero();
         s
@@ -116,8 +123,7 @@ const ACCEL_CHANNEL: u8 = 10;
 
 impl ReadSensors for RigSensors {
     fn read(&mut self) -> RawReading {
-        let cart = self.cart.cnt().read().cnt().bits();
-        let angle = self.angle.cnt().read().cnt().bits();
+        let (cart, angle) = (self.cart.count(), self.angle.count());
         self.accel_raw = self.convert();
         RawReading {
             cart_counts: self.cart_count.update(cart),
@@ -127,7 +133,7 @@ impl ReadSensors for RigSensors {
     }
 
     fn zero(&mut self) {
-        self.cart_count = EncoderCount::zeroed_at(self.cart.cnt().read().cnt().bits());
-        self.angle_count = EncoderCount::zeroed_at(self.angle.cnt().read().cnt().bits());
+        self.cart_count = EncoderCount::zeroed_at(self.cart.count());
+        self.angle_count = EncoderCount::zeroed_at(self.angle.count());
     }
 }
