@@ -104,9 +104,19 @@ fn a_realtime_run_keeps_wall_time_and_its_deadlines() {
     assert_eq!(s["hil_mode"], "realtime");
     assert_eq!(u(&s, "link_samples"), PERIODS, "{s}");
     assert!(s["machine"]["interval_s"].as_f64().unwrap() > 19.0, "{s}");
-    // The run kept every CPU busy (its idling would make its own steal).
+    // The run kept its CPUs as the build's default says (host-sim is built with this test's
+    // profile, tests/lib.rs): spinning throughout in a debug build, left to idle in a release
+    // build, where the keepers cost more steal than they saved (docs/hil.md).
+    let keeping = if cfg!(debug_assertions) {
+        "always"
+    } else {
+        "off"
+    };
+    assert_eq!(s["cpu_keepers"]["keeping"], keeping, "{}", s["cpu_keepers"]);
     let kept = s["cpu_keepers"]["cpus"].as_array().map_or(0, Vec::len);
-    assert!(kept >= 1, "no CPU keepers: {}", s["cpu_keepers"]);
+    if keeping == "always" {
+        assert!(kept >= 1, "no CPU keepers: {}", s["cpu_keepers"]);
+    }
     // The criteria: the run's own verdict at 0.1 % (at most 10 misses and 10 overruns), and
     // its releases over 20 s of wall time to 0.1 % (a pacer that drifts, or stops while it
     // waits, takes longer; one that does not wait takes a fraction).

@@ -668,6 +668,36 @@ fn the_cli_refuses_a_limit_above_the_full_scale_before_the_run() {
     assert!(!d.join("run.csv").exists(), "a run.csv was written");
 }
 
+/// `host-sim pil --mode realtime --keep-cpus around-releases` is refused before QEMU starts:
+/// the board's QEMU runs between the host's releases too, and a window keeper would starve it.
+#[test]
+fn realtime_pil_refuses_keepers_around_releases() {
+    let d = scratch("stm32-cli-around-releases");
+    let _ = std::fs::remove_dir_all(&d);
+    let out = std::process::Command::new(fip_tests::host_sim_bin())
+        .args([
+            "pil",
+            "--board",
+            "stm32f405",
+            "--mode",
+            "realtime",
+            "--controller",
+            "lqg",
+        ])
+        .args(["--keep-cpus", "around-releases", "--duration", "1"])
+        .args(["--out", d.to_str().unwrap()])
+        .env(firmware_image::STM32_ELF_ENV, stm32_elf())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--keep-cpus around-releases is HIL's"),
+        "{err}"
+    );
+    assert!(!d.join("run.csv").exists(), "a run.csv was written");
+}
+
 /// The board's defmt log over RTT (feature `defmt`, for a probe on silicon): under QEMU the
 /// RTT up-buffer is a ring in RAM nobody drains, so the test reads it through the monitor
 /// (`_SEGGER_RTT`'s control block: the buffer's address, size and write offset) and decodes it

@@ -43,19 +43,22 @@ fn stats(v: &[f64]) -> (f64, f64, f64) {
     (m, sd, sd / n.sqrt())
 }
 
-fn parse(spec: &str) -> Integrator {
-    let (m, s) = spec.split_once('-').expect("METHOD-SUBSTEPS, e.g. rk4-80");
+/// `METHOD-SUBSTEPS` (`rk4-80`), or why not.
+fn parse(spec: &str) -> Result<Integrator, String> {
+    let bad = || format!("{spec}: expected METHOD-SUBSTEPS, METHOD one of rk4 dp5 etd2 etd4");
+    let (m, s) = spec.split_once('-').ok_or_else(bad)?;
     let method = match m {
         "rk4" => Method::Rk4,
         "dp5" => Method::Dp5,
         "etd2" => Method::Etd2,
         "etd4" => Method::Etd4,
-        _ => panic!("unknown method {m}"),
+        _ => return Err(bad()),
     };
-    Integrator {
+    let substeps_per_period = s.parse().map_err(|_| bad())?;
+    Ok(Integrator {
         method,
-        substeps_per_period: s.parse().expect("a number of sub-steps"),
-    }
+        substeps_per_period,
+    })
 }
 
 fn main() {
@@ -66,7 +69,13 @@ fn main() {
     for spec in &specs {
         let mut p = Params::nominal();
         p.sensors.quantize = false;
-        p.integrator = parse(spec);
+        p.integrator = match parse(spec) {
+            Ok(i) => i,
+            Err(e) => {
+                eprintln!("limit_cycle_spread: {e}");
+                std::process::exit(2);
+            }
+        };
         let (mut amp_mm, mut hz) = (Vec::new(), Vec::new());
         for k in 0..16 {
             let deg = 10.0 + f64::from(k) * 0.001;
@@ -81,19 +90,38 @@ fn main() {
                 events: Default::default(),
             };
             let mut link = scn.in_process_link();
-            let run = closed_loop::run(&scn, &mut link).expect("a run");
-            let (a, f) = limit_cycle(&run.rows, 5.0);
-            amp_mm.push(a * 1e3);
-            hz.push(f);
+            let run = match closed_loop::run(&scn, &mut link) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("\n{spec} from {deg} deg: {e}; left out");
+                    continue;
+                }
+            };
+            match limit_cycle(&run.rows, 5.0) {
+                (a, f) if a.is_finite() && f > 0.0 => {
+                    amp_mm.push(a * 1e3);
+                    hz.push(f);
+                }
+                _ => eprintln!("\n{spec} from {deg} deg: no limit cycle over 5-10 s; left out"),
+            }
+        }
+        if amp_mm.len() < 2 {
+            println!("{spec}: fewer than 2 runs with a limit cycle");
+            continue;
         }
         eprintln!();
         let (am, asd, ase) = stats(&amp_mm);
         let (fm, fsd, fse) = stats(&hz);
-        let lo = amp_mm.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = amp_mm.iter().copied().fold(0.0, f64::max);
+        let range = |v: &[f64]| {
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            (lo, v.iter().copied().fold(lo, f64::max))
+        };
+        let ((alo, ahi), (flo, fhi)) = (range(&amp_mm), range(&hz));
         println!(
-            "{spec}: rms tip deflection {am:.2} mm, sd {asd:.2} ({:.1} %), se {ase:.2}, range \
-             {lo:.2}-{hi:.2}; frequency {fm:.2} Hz, sd {fsd:.2} ({:.1} %), se {fse:.2}",
+            "{spec} ({} runs): rms tip deflection {am:.2} mm, sd {asd:.2} ({:.1} %), se {ase:.2}, \
+             range {alo:.2}-{ahi:.2}; frequency {fm:.2} Hz, sd {fsd:.2} ({:.1} %), se {fse:.2}, \
+             range {flo:.2}-{fhi:.2}",
+            amp_mm.len(),
             100.0 * asd / am,
             100.0 * fsd / fm
         );

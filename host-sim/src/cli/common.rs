@@ -59,6 +59,12 @@ impl From<PlantArg> for PlantKind {
     }
 }
 
+// The help text below states the window.
+const _: () = assert!(
+    crate::realtime::keeper::WINDOW_LEAD.as_micros() == 400
+        && crate::realtime::keeper::WINDOW_HOLD.as_micros() == 600
+);
+
 impl ValueEnum for Keeping {
     fn value_variants<'a>() -> &'a [Self] {
         &[Keeping::Always, Keeping::AroundReleases, Keeping::Off]

@@ -6,11 +6,11 @@
 //! rig); with `--connect HOST:PORT` the link is a TCP byte stream to a board's USART (for
 //! example `ser2net` on the board's serial adapter at 2 Mbaud 8N1).
 //!
-//! Writes `rig.csv` (one row a period: the reading, the command, its telemetry and its cost)
-//! and `summary.json` (the verdict, the host's and the board's counters, the board's `Hello`,
-//! the command line). A period whose reading or command was lost, a frame refused on either
-//! side, or one the board could not send (`tx_dropped`), fails the verdict (exit 3). SIGINT or SIGTERM ends the run with the rows so far, the
-//! board stopped, `"interrupted": true`, exit 128 + signal.
+//! Writes `rig.csv` (one row a period: the reading, the command, its telemetry and its cost) and
+//! `summary.json` (the verdict, the host's and the board's counters, the board's `Hello`, the
+//! command line). A period whose reading or command was lost, a frame refused on either side, or
+//! one the board could not send (`tx_dropped`), fails the verdict (exit 3). SIGINT or SIGTERM ends
+//! the run with the rows so far, the board stopped, `"interrupted": true`, exit 128 + signal.
 
 use super::common::ControllerArg;
 use crate::firmware_image::{self, Sizes};

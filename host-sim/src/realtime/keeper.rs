@@ -121,7 +121,7 @@ pub enum WindowStep {
 }
 
 /// The window keeper's step at `now`: spin within `[t0 + k period - lead, t0 + k period +
-/// hold]`, sleep outside (`lead + hold` below `period`).
+/// hold)`, sleep outside (`lead + hold` below `period`; at or above it, always spin).
 pub fn window_step(
     t0: Instant,
     period: Duration,
@@ -230,8 +230,13 @@ fn spin_while(stop: &AtomicBool, until: Option<Instant>) {
 const STOP_POLL: Duration = Duration::from_millis(20);
 
 /// A window keeper: spins until the clock starts (the run's first release follows at once),
-/// then spins in each release's window and sleeps between them, until `stop`.
+/// then spins in each release's window and sleeps between them, until `stop`. Its timer slack
+/// is 1 ns (a `SCHED_IDLE` thread's default is 50 us, half the margin [`WINDOW_LEAD`] leaves
+/// over the pacer's own).
 fn keep_windows(clock: &ReleaseClock, stop: &AtomicBool) {
+    // SAFETY: prctl on the calling thread with plain integer arguments; a failure (an old
+    // kernel) leaves the default slack.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
     while !stop.load(Ordering::Relaxed) {
         let Some(t0) = clock.t0() else {
             core::hint::spin_loop();
@@ -258,7 +263,7 @@ pub fn for_run(
         (Keeping::Off, _) => {
             return (
                 None,
-                json!({ "keeping": keeping.name(), "cpus": null, "off": "--keep-cpus off" }),
+                json!({ "keeping": keeping.name(), "cpus": null, "off": "not kept (--keep-cpus off)" }),
             );
         }
         (Keeping::Always, _) => None,
@@ -307,8 +312,12 @@ impl Drop for CpuKeepers {
 mod tests {
     use super::*;
 
+    /// The tests that count this process's `SCHED_IDLE` threads, one at a time.
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
     #[test]
     fn keepers_spin_at_the_lowest_priority_and_stop_on_drop() {
+        let _one_at_a_time = SERIAL.lock();
         let cpus = crate::realtime::affinity::allowed_cpus();
         let k = CpuKeepers::start(&cpus, None).expect("keepers");
         assert_eq!(k.cpus(), cpus.as_slice());
@@ -356,6 +365,63 @@ mod tests {
         assert_eq!(
             at(t0 + p * 7 + ms(1)),
             WindowStep::SleepUntil(t0 + p * 8 - lead)
+        );
+    }
+
+    #[test]
+    fn window_keepers_spin_around_releases_and_stop_on_drop() {
+        let _one_at_a_time = SERIAL.lock();
+        let cpus = crate::realtime::affinity::allowed_cpus();
+        let clock = Arc::new(ReleaseClock::new(Duration::from_millis(2)));
+        // Not started: the keepers spin (the first release follows at once), and still stop.
+        let k = CpuKeepers::start(&cpus, Some(clock.clone())).expect("keepers");
+        assert_eq!(idle_threads(), cpus.len());
+        drop(k);
+        let k = CpuKeepers::start(&cpus, Some(clock.clone())).expect("keepers");
+        clock.publish(Instant::now());
+        // Over 100 periods a keeper is on its CPU only in its windows, (400 + 600) us of 2 ms:
+        // half the time at most (less when anything else wants the CPU), where a keeper that
+        // spins throughout takes all of an idle CPU. Its own CPU clock, so nothing else counts.
+        let cpu_ns = |k: &CpuKeepers| -> Vec<u64> { k.threads.iter().map(thread_cpu_ns).collect() };
+        let (before, t0) = (cpu_ns(&k), Instant::now());
+        std::thread::sleep(Duration::from_millis(200));
+        let (after, wall) = (cpu_ns(&k), t0.elapsed().as_nanos() as f64);
+        drop(k);
+        for (b, a) in before.iter().zip(&after) {
+            let busy = (a - b) as f64 / wall;
+            assert!(
+                busy < 0.8,
+                "a window keeper was on its CPU {busy} of the time"
+            );
+        }
+    }
+
+    /// CPU time of thread `t` so far (ns).
+    fn thread_cpu_ns(t: &JoinHandle<()>) -> u64 {
+        use std::os::unix::thread::JoinHandleExt;
+        let mut clock: libc::clockid_t = 0;
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: a live thread's pthread_t (joined only on drop), valid out-pointers.
+        unsafe {
+            assert_eq!(libc::pthread_getcpuclockid(t.as_pthread_t(), &mut clock), 0);
+            assert_eq!(libc::clock_gettime(clock, &mut ts), 0);
+        }
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    }
+
+    #[test]
+    fn window_keeping_without_a_schedule_keeps_nothing_and_says_why() {
+        let (k, v) = for_run(Keeping::AroundReleases, &[0], None);
+        assert!(k.is_none());
+        assert_eq!(v["keeping"], "around-releases");
+        assert!(v["cpus"].is_null() && v["error"].as_str().is_some(), "{v}");
+        let (k, v) = for_run(Keeping::Off, &[0], None);
+        assert!(
+            k.is_none() && v["keeping"] == "off" && v["cpus"].is_null(),
+            "{v}"
         );
     }
 

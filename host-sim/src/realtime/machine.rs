@@ -8,7 +8,8 @@
 //! Steal is time the hypervisor ran something else while this guest's vCPU wanted to run. A
 //! vCPU that halts (an idle guest CPU: a loop that sleeps between periods) is handed back to the
 //! hypervisor and comes back late on a busy host: that shows as steal too, and it is the rig's
-//! to avoid (keep the CPUs busy), not the machine's fault.
+//! to weigh (keep the CPUs busy, [`super::keeper`], or let them idle, whichever measures
+//! better for the build: docs/hil.md), not the machine's fault.
 
 use serde_json::{json, Value};
 use std::time::Instant;

@@ -43,8 +43,9 @@ pub struct FirmwareStats {
     /// Configurations refused (a bad setting, or a limit above the board's full scale); a
     /// whole-link count like `bad_frames`.
     pub config_refused: u32,
-    /// Frames the board could not send (a batch that did not fit its transmit buffer, or whose
-    /// buffer was still going out); 0 on a board that writes each byte as it goes.
+    /// Frames the board could not send since it started (one that did not fit its transmit
+    /// buffer, or each frame of a buffer still going out); a whole-link count like
+    /// `bad_frames`; 0 on a board that writes each byte as it goes.
     pub tx_dropped: u32,
     /// Time from the first tick to the last on the board's free-running clock (ns; TIM5
     /// under QEMU, whose 1 GHz clock is the virtual time); 0 without a control timer.

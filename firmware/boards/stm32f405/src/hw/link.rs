@@ -68,7 +68,7 @@ impl Link {
 }
 
 /// Bytes one DMA transfer carries: what one task invocation sends (a period's status, reading
-/// and command: 181 B with framing), with room.
+/// and command: 185 B with framing), with room.
 pub const TX_BATCH: usize = 512;
 
 /// Bytes of each transmit buffer: [`TX_BATCH`] on silicon, none under QEMU (no DMA there).
@@ -94,7 +94,11 @@ pub struct LinkTx {
     active: usize,
     #[cfg(not(feature = "qemu"))]
     len: usize,
-    /// Frames dropped: a batch that did not fit, or whose buffer the DMA still read.
+    /// Frames in the batch being gathered.
+    #[cfg(not(feature = "qemu"))]
+    batch_frames: u32,
+    /// Frames dropped since start: one that did not fit a batch, or each frame of a batch whose
+    /// buffer the DMA still read.
     dropped: u32,
 }
 
@@ -129,12 +133,14 @@ impl LinkTx {
                 bufs,
                 active: 0,
                 len: 0,
+                batch_frames: 0,
                 dropped: 0,
             }
         }
     }
 
-    /// Frames dropped so far (a batch that did not fit, or a line that did not drain).
+    /// Frames dropped since start (one that did not fit a batch, or a batch's frames whose line
+    /// did not drain).
     pub fn dropped(&self) -> u32 {
         self.dropped
     }
@@ -161,6 +167,7 @@ impl LinkTx {
                 Some(dst) => {
                     dst.copy_from_slice(bytes);
                     self.len += bytes.len();
+                    self.batch_frames += 1;
                 }
                 None => self.dropped = self.dropped.wrapping_add(1),
             }
@@ -180,8 +187,9 @@ impl LinkTx {
             while st.cr().read().en().bit_is_set() {
                 polls += 1;
                 if polls >= DMA_BUSY_POLLS {
-                    self.dropped = self.dropped.wrapping_add(1);
+                    self.dropped = self.dropped.wrapping_add(self.batch_frames);
                     self.len = 0;
+                    self.batch_frames = 0;
                     return;
                 }
             }
@@ -203,6 +211,7 @@ impl LinkTx {
             st.cr().modify(|_, w| w.en().set_bit());
             self.active ^= 1;
             self.len = 0;
+            self.batch_frames = 0;
         }
     }
 }
