@@ -638,64 +638,59 @@ fn a_config_above_the_full_scale_is_refused_by_the_host_and_by_the_board() {
     pil.finish().unwrap();
 }
 
+/// `host-sim pil --board stm32f405 ARGS --out DIR`, which must fail before the run (exit 1,
+/// no run.csv): its standard error.
+fn pil_refused_before_the_run(name: &str, args: &[&str]) -> String {
+    let d = scratch(name);
+    let _ = std::fs::remove_dir_all(&d);
+    let out = std::process::Command::new(fip_tests::host_sim_bin())
+        .args(["pil", "--board", "stm32f405"])
+        .args(args)
+        .args(["--out", d.to_str().unwrap()])
+        .env(firmware_image::STM32_ELF_ENV, stm32_elf())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    println!("{err}");
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(!d.join("run.csv").exists(), "a run.csv was written");
+    err
+}
+
 /// `host-sim pil --board stm32f405 --u1-max-v 1e30 ...` fails before the run, naming the
 /// board's 10 V: no run.csv.
 #[test]
 fn the_cli_refuses_a_limit_above_the_full_scale_before_the_run() {
-    let d = scratch("stm32-cli-1e30");
-    let _ = std::fs::remove_dir_all(&d);
-    let out = std::process::Command::new(fip_tests::host_sim_bin())
-        .args([
-            "pil",
-            "--board",
-            "stm32f405",
-            "--u1-max-v",
-            "1e30",
-            "--controller",
-            "coordinated",
-            "--duration",
-            "1",
-            "--out",
-            d.to_str().unwrap(),
-        ])
-        .env(firmware_image::STM32_ELF_ENV, stm32_elf())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    println!("{err}");
-    assert!(!out.status.success());
+    let args = [
+        "--u1-max-v",
+        "1e30",
+        "--controller",
+        "coordinated",
+        "--duration",
+        "1",
+    ];
+    let err = pil_refused_before_the_run("stm32-cli-1e30", &args);
     assert!(err.contains("full scale of 10 V"), "{err}");
-    assert!(!d.join("run.csv").exists(), "a run.csv was written");
 }
 
 /// `host-sim pil --mode realtime --keep-cpus around-releases` is refused before QEMU starts:
 /// the board's QEMU runs between the host's releases too, and a window keeper would starve it.
 #[test]
 fn realtime_pil_refuses_keepers_around_releases() {
-    let d = scratch("stm32-cli-around-releases");
-    let _ = std::fs::remove_dir_all(&d);
-    let out = std::process::Command::new(fip_tests::host_sim_bin())
-        .args([
-            "pil",
-            "--board",
-            "stm32f405",
-            "--mode",
-            "realtime",
-            "--controller",
-            "lqg",
-        ])
-        .args(["--keep-cpus", "around-releases", "--duration", "1"])
-        .args(["--out", d.to_str().unwrap()])
-        .env(firmware_image::STM32_ELF_ENV, stm32_elf())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let args = [
+        "--mode",
+        "realtime",
+        "--controller",
+        "lqg",
+        "--duration",
+        "1",
+    ];
+    let args = [&args[..], &["--keep-cpus", "around-releases"]].concat();
+    let err = pil_refused_before_the_run("stm32-cli-around-releases", &args);
     assert!(
         err.contains("--keep-cpus around-releases is HIL's"),
         "{err}"
     );
-    assert!(!d.join("run.csv").exists(), "a run.csv was written");
 }
 
 /// The board's defmt log over RTT (feature `defmt`, for a probe on silicon): under QEMU the
