@@ -33,19 +33,6 @@ impl Pacer {
         self.clock.clone()
     }
 
-    /// The scheduled time of release `k`.
-    pub fn release_time(&self, k: u32) -> Option<Instant> {
-        self.t0.map(|t0| t0 + self.period * k)
-    }
-
-    /// Restarts the schedule so that release `k` is due now (after the loop was stopped, e.g.
-    /// while waiting for a restarted controller).
-    pub fn rebase(&mut self, k: u32) {
-        let t0 = Instant::now() - self.period * k;
-        self.t0 = Some(t0);
-        self.clock.publish(t0);
-    }
-
     /// Waits for release `k` (the first call starts the clock); returns the scheduled release
     /// time and the lateness (ns) of the actual release.
     pub fn wait_release(&mut self, k: u32) -> (Instant, f64) {
@@ -91,9 +78,10 @@ mod tests {
         let (r4, _) = p.wait_release(4);
         assert_eq!(r4 - r0, Duration::from_millis(8));
         assert!(Instant::now() >= r4);
-        // A rebase moves the published schedule with it.
-        p.rebase(10);
-        assert_eq!(p.clock().t0(), p.release_time(0));
-        assert_ne!(p.clock().t0(), Some(r0));
+        assert_eq!(
+            p.clock().t0(),
+            Some(r0),
+            "published once, at the first release"
+        );
     }
 }

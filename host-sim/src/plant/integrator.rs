@@ -20,7 +20,7 @@
 //! much harder (|thd| 18 rad/s): drift 1.2e-5 at N = 10, 3.7e-7 at 20, 1.0e-8 at 40 (RK4's
 //! order: the drift is the integrator's, not the model's).
 //!
-//! # Why the default stays RK4 at |s_max| h <= 0.25 (issue 15, `host-sim bench --json`)
+//! # Why the default stays RK4 at |s_max| h <= 0.25 (`host-sim bench --json`)
 //! The run metrics' rms y3 weights the 195 Hz mode by omega^2, so it must be integrated with
 //! little numerical damping: RK4 at 3 sub-steps (equivalent damping ratio 2.3e-3 there, 6e-6
 //! at 10) moves rms y3 by 11 % on unquantised runs; Dormand-Prince at 2 steps has

@@ -18,7 +18,7 @@
 //! sample, the controller's answer and the integration happen, and may halt in between.
 
 use serde_json::{json, Value};
-use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -70,8 +70,8 @@ pub const WINDOW_HOLD: Duration = Duration::from_micros(600);
 #[derive(Debug)]
 pub struct ReleaseClock {
     epoch: Instant,
-    /// `t0` in ns from `epoch` (before it after a rebase: negative); `i64::MIN`: not started.
-    t0_ns: AtomicI64,
+    /// `t0` in ns after `epoch`; `u64::MAX`: not started.
+    t0_ns: AtomicU64,
     period: Duration,
 }
 
@@ -80,28 +80,24 @@ impl ReleaseClock {
     pub fn new(period: Duration) -> Self {
         Self {
             epoch: Instant::now(),
-            t0_ns: AtomicI64::new(i64::MIN),
+            t0_ns: AtomicU64::new(u64::MAX),
             period,
         }
     }
 
-    /// Release 0 is (or was) due at `t0` (within 292 years of the clock's creation).
+    /// Release 0 is (or was) due at `t0`, an instant after the clock was made (an earlier one
+    /// is taken as the clock's creation).
     pub fn publish(&self, t0: Instant) {
-        let after = t0.saturating_duration_since(self.epoch).as_nanos();
-        let before = self.epoch.saturating_duration_since(t0).as_nanos();
-        let ns =
-            i64::try_from(after).unwrap_or(i64::MAX) - i64::try_from(before).unwrap_or(i64::MAX);
+        let ns = t0.saturating_duration_since(self.epoch).as_nanos();
+        let ns = u64::try_from(ns).unwrap_or(u64::MAX - 1).min(u64::MAX - 1);
         self.t0_ns.store(ns, Ordering::Release);
     }
 
     /// When release 0 is due (`None`: not started).
     pub fn t0(&self) -> Option<Instant> {
         match self.t0_ns.load(Ordering::Acquire) {
-            i64::MIN => None,
-            ns if ns >= 0 => Some(self.epoch + Duration::from_nanos(ns.unsigned_abs())),
-            ns => self
-                .epoch
-                .checked_sub(Duration::from_nanos(ns.unsigned_abs())),
+            u64::MAX => None,
+            ns => Some(self.epoch + Duration::from_nanos(ns)),
         }
     }
 
@@ -432,10 +428,6 @@ mod tests {
         let t0 = Instant::now() + Duration::from_nanos(1_234_567);
         c.publish(t0);
         assert_eq!(c.t0(), Some(t0));
-        // Before the clock was made (a rebase to a schedule that began earlier).
-        let early = Instant::now() - Duration::from_nanos(987_654_321);
-        c.publish(early);
-        assert_eq!(c.t0(), Some(early));
     }
 
     /// Threads of this process under `SCHED_IDLE`.
