@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 pub mod controller;
+pub mod limit_cycle;
 pub mod link;
 pub mod plant;
 

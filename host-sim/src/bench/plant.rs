@@ -9,7 +9,8 @@
 //!
 //! [`accuracy_matrix`] is the accuracy check of the default integrator against the reference:
 //! the summary metrics of every controller mode on the nominal plant at 5, 10 and 15 degrees
-//! and on the paper's sweep plants, run with both.
+//! and on the paper's sweep plants, run with both; the LQG-only limit cycle is judged apart, as
+//! an ensemble ([`super::limit_cycle`]).
 
 use crate::plant::{Plant, PlantKind};
 use crate::sim::closed_loop::{self, Scenario};
@@ -185,6 +186,20 @@ pub fn collect(
         out.insert(
             "plant_accuracy_vs_rk4_80_unquantised".into(),
             u.summary_json(),
+        );
+        // The LQG-only limit cycle, judged as an ensemble (one run's cycle moves with its start
+        // by more than the integrators differ): the default's against RK4-80's.
+        let dots = || eprint!(".");
+        eprint!(
+            "bench: the limit cycle over {} starts, twice ",
+            super::limit_cycle::STARTS
+        );
+        let default = super::limit_cycle::spread(&params, &params.integrator, 2, &dots)?;
+        let reference = super::limit_cycle::spread(&params, &converged_integrator(), 2, &dots)?;
+        eprintln!();
+        out.insert(
+            "plant_limit_cycle_vs_rk4_80_unquantised".into(),
+            super::limit_cycle::compare(&default, &reference),
         );
     }
     Ok(())
