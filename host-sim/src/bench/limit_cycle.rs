@@ -112,7 +112,8 @@ pub fn cycle(rows: &[Row], from_s: f64) -> Option<(f64, f64)> {
 }
 
 /// The ensemble of `integrator` on the nominal plant of `params` (encoders unquantised), the
-/// starts shared out over `threads` threads; `on_run` is called after each run (progress).
+/// starts run on `threads` threads ([`super::on_threads`]); `on_run` is called after each run
+/// (progress).
 pub fn spread(
     params: &Params,
     integrator: &Integrator,
@@ -122,45 +123,30 @@ pub fn spread(
     let mut p = params.clone();
     p.sensors.quantize = false;
     p.integrator = integrator.clone();
-    let next = std::sync::atomic::AtomicU32::new(0);
-    let found = std::sync::Mutex::new(Vec::new());
-    let failed = std::sync::Mutex::new(None);
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1) {
-            s.spawn(|| loop {
-                let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                if k >= STARTS {
-                    break;
-                }
-                let scn = Scenario {
-                    mode: ControllerMode::Lqg,
-                    plant: PlantKind::Flexible,
-                    params: p.clone(),
-                    theta0_rad: (FIRST_DEG + f64::from(k) * STEP_DEG).to_radians(),
-                    duration_s: 10.0,
-                    stop_on_divergence: false,
-                    events: Default::default(),
-                };
-                let mut link = scn.in_process_link();
-                match closed_loop::run(&scn, &mut link) {
-                    Ok(run) => {
-                        if let Some(c) = cycle(&run.rows, FROM_S) {
-                            found.lock().expect("not poisoned").push((k, c));
-                        }
-                    }
-                    Err(e) => *failed.lock().expect("not poisoned") = Some(e),
-                }
-                on_run();
-            });
-        }
-    });
-    if let Some(e) = failed.into_inner().expect("not poisoned") {
-        return Err(e);
-    }
-    let mut found = found.into_inner().expect("not poisoned");
-    found.sort_by_key(|(k, _)| *k);
-    let amp: Vec<f64> = found.iter().map(|(_, (a, _))| a * 1e3).collect();
-    let hz: Vec<f64> = found.iter().map(|(_, (_, f))| *f).collect();
+    let starts: Vec<u32> = (0..STARTS).collect();
+    let runs = super::on_threads(threads, &starts, |&k| {
+        let scn = Scenario {
+            mode: ControllerMode::Lqg,
+            plant: PlantKind::Flexible,
+            params: p.clone(),
+            theta0_rad: (FIRST_DEG + f64::from(k) * STEP_DEG).to_radians(),
+            duration_s: 10.0,
+            stop_on_divergence: false,
+            events: Default::default(),
+        };
+        let mut link = scn.in_process_link();
+        let run = closed_loop::run(&scn, &mut link);
+        on_run();
+        run.map(|r| cycle(&r.rows, FROM_S))
+    })?;
+    let found: Vec<(f64, f64)> = runs
+        .into_iter()
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+    let amp: Vec<f64> = found.iter().map(|(a, _)| a * 1e3).collect();
+    let hz: Vec<f64> = found.iter().map(|(_, f)| *f).collect();
     match (Stats::of(&amp), Stats::of(&hz)) {
         (Some(amplitude_mm), Some(frequency_hz)) => Ok(Spread {
             amplitude_mm,

@@ -27,6 +27,22 @@ pub fn time_each(warmup: usize, n: usize, mut f: impl FnMut()) -> Vec<f64> {
     out
 }
 
+/// `f` of every job on a pool of `threads` worker threads (at least one), the results in the
+/// jobs' order whatever thread ran each.
+pub fn on_threads<J: Sync, R: Send>(
+    threads: usize,
+    jobs: &[J],
+    f: impl Fn(&J) -> R + Sync + Send,
+) -> anyhow::Result<Vec<R>> {
+    use anyhow::Context;
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .context("starting the benchmark's worker threads")?;
+    Ok(pool.install(|| jobs.par_iter().map(f).collect()))
+}
+
 /// Times `f` in `batches` batches of `per_batch` calls after `warmup` untimed calls; returns ns
 /// per call of each batch. For calls of tens of ns, where one clock read per call would be most
 /// of what is measured.

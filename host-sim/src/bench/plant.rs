@@ -424,41 +424,21 @@ pub fn compare_integrators_on(
         .into_iter()
         .filter(|(name, _)| keep(name))
         .collect();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<Option<anyhow::Result<AccuracyCase>>>> =
-        jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                let Some((name, scn)) = jobs.get(i) else {
-                    break;
-                };
-                let one = || -> anyhow::Result<AccuracyCase> {
-                    let (default, e_default) = run_counted(scn)?;
-                    let mut r = scn.clone();
-                    r.params.integrator = reference.clone();
-                    let (reference, e_reference) = run_counted(&r)?;
-                    Ok(AccuracyCase {
-                        name: name.clone(),
-                        default,
-                        reference,
-                        evaluations_per_period: (e_default, e_reference),
-                    })
-                };
-                *results[i].lock().expect("not poisoned") = Some(one());
-            });
-        }
-    });
-    let mut cases = Vec::new();
-    for r in results {
-        cases.push(
-            r.into_inner()
-                .expect("not poisoned")
-                .expect("every job ran")?,
-        );
-    }
-    Ok(AccuracyMatrix { cases })
+    let cases = super::on_threads(threads, &jobs, |(name, scn)| {
+        let (default, e_default) = run_counted(scn)?;
+        let mut r = scn.clone();
+        r.params.integrator = reference.clone();
+        let (reference, e_reference) = run_counted(&r)?;
+        Ok(AccuracyCase {
+            name: name.clone(),
+            default,
+            reference,
+            evaluations_per_period: (e_default, e_reference),
+        })
+    })?;
+    Ok(AccuracyMatrix {
+        cases: cases.into_iter().collect::<anyhow::Result<_>>()?,
+    })
 }
 
 /// CPU time consumed by the calling thread (s).

@@ -11,10 +11,9 @@ use std::time::{Duration, Instant};
 pub const SPIN_MARGIN: Duration = Duration::from_micros(300);
 
 /// Releases periods at absolute times.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Pacer {
-    period: Duration,
-    t0: Option<Instant>,
+    /// The schedule: the period, and release 0's time once the first release started it.
     clock: Arc<ReleaseClock>,
 }
 
@@ -22,8 +21,6 @@ impl Pacer {
     /// A pacer with `period`; the clock starts at the first release.
     pub fn new(period: Duration) -> Self {
         Self {
-            period,
-            t0: None,
             clock: Arc::new(ReleaseClock::new(period)),
         }
     }
@@ -36,12 +33,12 @@ impl Pacer {
     /// Waits for release `k` (the first call starts the clock); returns the scheduled release
     /// time and the lateness (ns) of the actual release.
     pub fn wait_release(&mut self, k: u32) -> (Instant, f64) {
-        let t0 = *self.t0.get_or_insert_with(|| {
+        let t0 = self.clock.t0().unwrap_or_else(|| {
             let t0 = Instant::now();
             self.clock.publish(t0);
             t0
         });
-        let due = t0 + self.period * k;
+        let due = t0 + self.clock.period() * k;
         wait_until(due);
         let late = Instant::now().saturating_duration_since(due);
         (due, late.as_nanos() as f64)
